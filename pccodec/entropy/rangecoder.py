@@ -1,0 +1,201 @@
+"""Binary range coder with adaptive two-speed context models, as numba kernels.
+
+Encoder state `est` (int64[5]): low, range, cache, cache_size, pos. Bytes go to `buf`; writes past
+its end are counted but dropped, so a caller that sees `pos > len(buf)` retries with a bigger buffer.
+Decoder state `dst` (int64[5]): code, range, pos, end, overrun. Reading past `end` yields zero
+bytes and counts `overrun`; callers check it once per structure (a sticky error, as in dav1d).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .model_common import (COUNT_MAX, F_COUNT, F_FAST, F_SLOW, FAST_SHIFT, INIT_BYTES, PROB_BITS,
+                           PROB_HALF, PROB_MAX, PROB_MIN, RANGE_INIT, RANGE_TOP, SLOW_SHIFT)
+
+E_LOW, E_RANGE, E_CACHE, E_CSIZE, E_POS = 0, 1, 2, 3, 4
+D_CODE, D_RANGE, D_POS, D_END, D_OVER = 0, 1, 2, 3, 4
+
+
+def new_model(n_contexts: int) -> np.ndarray:
+    """A fresh model array: every context at probability 1/2, count 0."""
+    m = np.zeros((n_contexts, 3), dtype=np.int32)
+    m[:, F_FAST] = PROB_HALF
+    m[:, F_SLOW] = PROB_HALF
+    return m
+
+
+def new_encoder_state() -> np.ndarray:
+    st = np.zeros(5, dtype=np.int64)
+    st[E_RANGE] = RANGE_INIT
+    st[E_CSIZE] = 1
+    return st
+
+
+@njit(cache=True, inline="always")
+def model_p1(model, ctx):
+    p = (model[ctx, F_FAST] + model[ctx, F_SLOW]) >> 1
+    if p < PROB_MIN:
+        p = PROB_MIN
+    elif p > PROB_MAX:
+        p = PROB_MAX
+    return p
+
+
+@njit(cache=True, inline="always")
+def model_update(model, ctx, bit):
+    n = model[ctx, F_COUNT]
+    sf = n + 1 if n + 1 < FAST_SHIFT else FAST_SHIFT
+    ss = n + 1 if n + 1 < SLOW_SHIFT else SLOW_SHIFT
+    target = bit << PROB_BITS
+    model[ctx, F_FAST] += (target - model[ctx, F_FAST]) >> sf
+    model[ctx, F_SLOW] += (target - model[ctx, F_SLOW]) >> ss
+    if n < COUNT_MAX:
+        model[ctx, F_COUNT] = n + 1
+
+
+@njit(cache=True)
+def _shift_low(st, buf):
+    low = st[E_LOW]
+    if low < 0xFF000000 or low >= 0x100000000:
+        carry = low >> 32
+        temp = st[E_CACHE]
+        while True:
+            pos = st[E_POS]
+            if pos < buf.shape[0]:
+                buf[pos] = (temp + carry) & 0xFF
+            st[E_POS] = pos + 1
+            temp = 0xFF
+            st[E_CSIZE] -= 1
+            if st[E_CSIZE] == 0:
+                break
+        st[E_CACHE] = (low >> 24) & 0xFF
+    st[E_CSIZE] += 1
+    st[E_LOW] = (low & 0x00FFFFFF) << 8
+
+
+@njit(cache=True, inline="always")
+def enc_bit_p(st, buf, p1, bit):
+    """Code `bit` with probability p1/65536 of being 1."""
+    bound = (st[E_RANGE] >> PROB_BITS) * p1
+    if bit:
+        st[E_RANGE] = bound
+    else:
+        st[E_LOW] += bound
+        st[E_RANGE] -= bound
+    while st[E_RANGE] < RANGE_TOP:
+        st[E_RANGE] <<= 8
+        _shift_low(st, buf)
+
+
+@njit(cache=True, inline="always")
+def enc_bit(st, buf, model, ctx, bit):
+    """Code `bit` with context `ctx` of `model`, then adapt the context."""
+    enc_bit_p(st, buf, model_p1(model, ctx), bit)
+    model_update(model, ctx, bit)
+
+
+@njit(cache=True)
+def enc_bypass(st, buf, value, nbits):
+    """Code the low `nbits` of `value`, most significant first, at probability 1/2."""
+    for i in range(nbits - 1, -1, -1):
+        enc_bit_p(st, buf, PROB_HALF, (value >> i) & 1)
+
+
+@njit(cache=True)
+def enc_finish(st, buf):
+    """Flush; returns the number of bytes the stream needs (may exceed len(buf): retry)."""
+    for _ in range(5):
+        _shift_low(st, buf)
+    return st[E_POS]
+
+
+@njit(cache=True)
+def _next_byte(st, data):
+    pos = st[D_POS]
+    st[D_POS] = pos + 1
+    if pos < st[D_END]:
+        return np.int64(data[pos])
+    st[D_OVER] += 1
+    return np.int64(0)
+
+
+@njit(cache=True)
+def dec_init(data, start, end):
+    """Decoder state reading data[start:end]."""
+    st = np.zeros(5, dtype=np.int64)
+    st[D_POS] = start
+    st[D_END] = end
+    st[D_RANGE] = RANGE_INIT
+    code = 0
+    for _ in range(INIT_BYTES):
+        code = ((code << 8) | _next_byte(st, data)) & 0xFFFFFFFF
+    st[D_CODE] = code
+    return st
+
+
+@njit(cache=True, inline="always")
+def dec_bit_p(st, data, p1):
+    bound = (st[D_RANGE] >> PROB_BITS) * p1
+    if st[D_CODE] < bound:
+        st[D_RANGE] = bound
+        bit = 1
+    else:
+        st[D_CODE] -= bound
+        st[D_RANGE] -= bound
+        bit = 0
+    while st[D_RANGE] < RANGE_TOP:
+        st[D_RANGE] <<= 8
+        st[D_CODE] = ((st[D_CODE] << 8) | _next_byte(st, data)) & 0xFFFFFFFF
+    return bit
+
+
+@njit(cache=True, inline="always")
+def dec_bit(st, data, model, ctx):
+    bit = dec_bit_p(st, data, model_p1(model, ctx))
+    model_update(model, ctx, bit)
+    return bit
+
+
+@njit(cache=True)
+def dec_bypass(st, data, nbits):
+    v = 0
+    for _ in range(nbits):
+        v = (v << 1) | dec_bit_p(st, data, PROB_HALF)
+    return v
+
+
+# Adaptive Exp-Golomb for unsigned integers: the unary prefix (number of suffix bits) is coded
+# with contexts ctx0 + min(i, n_prefix_ctx - 1); the suffix bits are bypass-coded.
+@njit(cache=True)
+def enc_uint(st, buf, model, ctx0, n_prefix_ctx, value):
+    v = value + 1
+    nb = 0
+    while (v >> (nb + 1)) != 0:
+        nb += 1
+    for i in range(nb):
+        enc_bit(st, buf, model, ctx0 + (i if i < n_prefix_ctx - 1 else n_prefix_ctx - 1), 1)
+    enc_bit(st, buf, model, ctx0 + (nb if nb < n_prefix_ctx - 1 else n_prefix_ctx - 1), 0)
+    enc_bypass(st, buf, v, nb)
+
+
+@njit(cache=True)
+def dec_uint(st, data, model, ctx0, n_prefix_ctx, max_bits):
+    """Inverse of enc_uint; a prefix longer than `max_bits` marks the stream corrupt (returns -1)."""
+    nb = 0
+    while dec_bit(st, data, model, ctx0 + (nb if nb < n_prefix_ctx - 1 else n_prefix_ctx - 1)):
+        nb += 1
+        if nb > max_bits:
+            return -1
+    return ((1 << nb) | dec_bypass(st, data, nb)) - 1
+
+
+@njit(cache=True, inline="always")
+def zigzag(v):
+    """Signed → unsigned: 0, -1, 1, -2 ... → 0, 1, 2, 3 ..."""
+    return 2 * v if v >= 0 else -2 * v - 1
+
+
+@njit(cache=True, inline="always")
+def unzigzag(u):
+    return u >> 1 if (u & 1) == 0 else -((u + 1) >> 1)

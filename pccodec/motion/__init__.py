@@ -1,0 +1,1 @@
+"""Skeleton model, skeleton files, skinning and motion side information."""

@@ -1,0 +1,125 @@
+"""The range-coder kernels against the plain-Python reference, bit-exact on random inputs."""
+import numpy as np
+import pytest
+from numba import njit
+
+from pccodec.entropy import rangecoder as rc
+from pccodec.entropy.reference import RefDecoder, RefEncoder, RefModel
+
+
+@njit(cache=True)
+def _encode_kernel(ctxs, bits, uints, n_ctx, buf):
+    st = np.zeros(5, dtype=np.int64)
+    st[1] = 0xFFFFFFFF
+    st[3] = 1
+    model = np.zeros((n_ctx, 3), dtype=np.int32)
+    model[:, 0] = 32768
+    model[:, 1] = 32768
+    for i in range(bits.shape[0]):
+        rc.enc_bit(st, buf, model, ctxs[i], bits[i])
+        if i % 7 == 0:
+            rc.enc_uint(st, buf, model, 0, 4, uints[i])
+        if i % 11 == 0:
+            rc.enc_bypass(st, buf, uints[i] & 0x3FF, 10)
+    return rc.enc_finish(st, buf)
+
+
+@njit(cache=True)
+def _decode_kernel(data, n, n_ctx):
+    st = rc.dec_init(data, 0, data.shape[0])
+    model = np.zeros((n_ctx, 3), dtype=np.int32)
+    model[:, 0] = 32768
+    model[:, 1] = 32768
+    ctxs = np.empty(n, dtype=np.int64)
+    bits = np.empty(n, dtype=np.int64)
+    uints = np.zeros(n, dtype=np.int64)
+    rng_state = 0
+    for i in range(n):
+        # The decoder must know the context before the bit: reproduce the test's ctx rule.
+        ctx = rng_state % n_ctx
+        ctxs[i] = ctx
+        bits[i] = rc.dec_bit(st, data, model, ctx)
+        rng_state = (rng_state * 1103515245 + 12345 + bits[i]) % 2147483648
+        if i % 7 == 0:
+            uints[i] = rc.dec_uint(st, data, model, 0, 4, 40)
+        if i % 11 == 0:
+            rc.dec_bypass(st, data, 10)
+    return bits, uints, st[4]
+
+
+def _make_symbols(seed, n, n_ctx):
+    rng = np.random.default_rng(seed)
+    skew = rng.uniform(0.02, 0.98, size=n_ctx)
+    ctxs = np.empty(n, dtype=np.int64)
+    bits = np.empty(n, dtype=np.int64)
+    state = 0
+    for i in range(n):
+        ctx = state % n_ctx
+        ctxs[i] = ctx
+        bits[i] = int(rng.random() < skew[ctx])
+        state = (state * 1103515245 + 12345 + int(bits[i])) % 2147483648
+    uints = rng.geometric(0.05, size=n).astype(np.int64) - 1
+    uints[::13] = rng.integers(0, 1 << 20, size=uints[::13].shape[0])
+    return ctxs, bits, uints
+
+
+def _reference_encode(ctxs, bits, uints, n_ctx):
+    enc, model = RefEncoder(), RefModel(n_ctx)
+    for i in range(bits.shape[0]):
+        enc.bit(model, int(ctxs[i]), int(bits[i]))
+        if i % 7 == 0:
+            enc.uint(model, 0, 4, int(uints[i]))
+        if i % 11 == 0:
+            enc.bypass(int(uints[i]) & 0x3FF, 10)
+    return enc.finish()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernel_matches_reference(seed):
+    n, n_ctx = 3000, 24
+    ctxs, bits, uints = _make_symbols(seed, n, n_ctx)
+    buf = np.zeros(n * 4 + 64, dtype=np.uint8)
+    size = _encode_kernel(ctxs, bits, uints, n_ctx, buf)
+    ref = _reference_encode(ctxs, bits, uints, n_ctx)
+    assert bytes(buf[:size]) == ref
+
+    dbits, duints, overrun = _decode_kernel(np.frombuffer(ref, dtype=np.uint8), n, n_ctx)
+    assert np.array_equal(dbits, bits)
+    assert np.array_equal(duints[::7], uints[::7])
+    assert overrun == 0
+
+    dec, model = RefDecoder(ref), RefModel(n_ctx)
+    for i in range(n):
+        assert dec.bit(model, int(ctxs[i])) == bits[i]
+        if i % 7 == 0:
+            assert dec.uint(model, 0, 4) == uints[i]
+        if i % 11 == 0:
+            dec.bypass(10)
+
+
+def test_skewed_source_compresses_near_entropy():
+    rng = np.random.default_rng(1)
+    n = 20000
+    bits = (rng.random(n) < 0.05).astype(np.int64)
+    enc, model = RefEncoder(), RefModel(1)
+    for b in bits:
+        enc.bit(model, 0, int(b))
+    size = len(enc.finish())
+    entropy = -(0.05 * np.log2(0.05) + 0.95 * np.log2(0.95)) * n / 8
+    assert size < entropy * 1.06 + 8
+
+
+def test_small_buffer_reports_needed_size():
+    ctxs, bits, uints = _make_symbols(0, 2000, 8)
+    small = np.zeros(16, dtype=np.uint8)
+    need = _encode_kernel(ctxs, bits, uints, 8, small)
+    assert need > 16
+    big = np.zeros(need, dtype=np.uint8)
+    assert _encode_kernel(ctxs, bits, uints, 8, big) == need
+    assert bytes(big[:16]) == bytes(small)
+
+
+def test_zigzag_roundtrip():
+    for v in range(-1000, 1000):
+        u = rc.zigzag(v)
+        assert u >= 0 and rc.unzigzag(u) == v
