@@ -2,6 +2,7 @@
 rangecoder.py). Written for clarity, not speed: tests compare its bytes with the kernels'."""
 from __future__ import annotations
 
+from .mixer import LR_SHIFT, STRETCH, STRETCH_MAX, W_INIT, W_SHIFT, _squash_py
 from .model_common import (COUNT_MAX, FAST_SHIFT, PROB_BITS, PROB_HALF, PROB_MAX, PROB_MIN,
                            RANGE_INIT, RANGE_TOP, SLOW_SHIFT)
 
@@ -125,3 +126,26 @@ class RefDecoder:
         while self.bit(model, ctx0 + min(nb, nctx - 1)):
             nb += 1
         return ((1 << nb) | self.bypass(nb)) - 1
+
+
+class RefMixer:
+    """Plain-Python twin of mixer.py: logistic mixing with integer weights."""
+
+    def __init__(self, n_sets: int, n_inputs: int) -> None:
+        self.w = [[W_INIT] * n_inputs for _ in range(n_sets)]
+
+    @staticmethod
+    def stretch(p16: int) -> int:
+        return int(STRETCH[p16 >> 4])
+
+    def mix(self, sel: int, s: list[int]) -> int:
+        dot = sum(w * x for w, x in zip(self.w[sel], s)) >> W_SHIFT
+        return _squash_py(max(-STRETCH_MAX, min(STRETCH_MAX, dot)))
+
+    def update(self, sel: int, s: list[int], p12: int, bit: int) -> None:
+        err = (bit << 12) - p12
+        self.w[sel] = [w + ((x * err) >> LR_SHIFT) for w, x in zip(self.w[sel], s)]
+
+    @staticmethod
+    def to_p16(p12: int) -> int:
+        return min(max(p12 << 4, PROB_MIN), PROB_MAX)

@@ -33,7 +33,7 @@ def merge_duplicates(positions: np.ndarray, colours: np.ndarray | None = None,
     n = pos.shape[0]
     if n < 2:
         return Merged(pos, col, nrm, 0)
-    order = np.lexsort((pos[:, 2], pos[:, 1], pos[:, 0]))
+    order = _sort_order(pos)
     p = pos[order]
     first = np.ones(n, dtype=bool)
     first[1:] = np.any(p[1:] != p[:-1], axis=1)
@@ -47,3 +47,14 @@ def merge_duplicates(positions: np.ndarray, colours: np.ndarray | None = None,
         merged_col = np.add.reduceat(col[order], starts, axis=0) / counts[:, None]
     merged_nrm = None if nrm is None else nrm[order[starts]]
     return Merged(p[starts], merged_col, merged_nrm, n - m)
+
+
+def _sort_order(pos: np.ndarray) -> np.ndarray:
+    """An order that puts equal positions next to each other."""
+    lo = pos.min(axis=0)
+    span = pos.max(axis=0) - lo
+    if np.all(span < (1 << 21)) and np.array_equal(pos, np.round(pos)):
+        # Integer grids (the usual case) pack into one int64 key: one sort instead of three.
+        q = (pos - lo).astype(np.int64)
+        return np.argsort((q[:, 0] << 42) | (q[:, 1] << 21) | q[:, 2], kind="stable")
+    return np.lexsort((pos[:, 2], pos[:, 1], pos[:, 0]))

@@ -2,11 +2,12 @@
 
 Estimation: the normal of a point is the eigenvector of the smallest eigenvalue of the covariance
 of its 12 nearest neighbours (the point itself included), the usual PCA normal and the setting the
-anchors' reference normals were made with. Its sign is arbitrary; D2 squares the projection.
+anchors' reference normals were made with. PCA gives no orientation; for results that do not depend
+on the LAPACK build, each normal is signed so that its largest component is positive.
 
 Transfer: pc_error needs normals on the decoded cloud B for the A→B direction and derives them from
-the original's: every point of A adds its normal to its nearest point in B; a point of B that no
-point of A chose takes the normal of its own nearest point in A.
+the original's: a point of B gets the mean of the normals of the points of A whose nearest point
+it is; a point of B that no point of A chose takes the normal of its own nearest point in A.
 """
 from __future__ import annotations
 
@@ -24,41 +25,40 @@ def estimate_normals(positions: np.ndarray, k: int = NORMAL_NEIGHBOURS,
     n = pos.shape[0]
     k = min(k, n)
     tree = cKDTree(pos) if tree is None else tree
+    _, idx = tree.query(pos, k=k, workers=workers)
+    idx = idx.reshape(n, k)
+    coords = [np.ascontiguousarray(pos[:, c]) for c in range(3)]
     out = np.empty((n, 3))
-    for s in range(0, n, _CHUNK):
+    for s in range(0, n, _CHUNK):      # chunks bound the k-neighbour temporaries
         e = min(n, s + _CHUNK)
-        _, idx = tree.query(pos[s:e], k=k, workers=workers)
-        nb = pos[idx.reshape(e - s, k)]
-        nb -= nb.mean(axis=1, keepdims=True)
-        x, y, z = nb[..., 0], nb[..., 1], nb[..., 2]
+        xyz = [c[idx[s:e]] for c in coords]
+        for c in xyz:
+            c -= c.mean(axis=1, keepdims=True)
         cov = np.empty((e - s, 3, 3))
-        cov[:, 0, 0] = (x * x).sum(1)
-        cov[:, 1, 1] = (y * y).sum(1)
-        cov[:, 2, 2] = (z * z).sum(1)
-        cov[:, 0, 1] = cov[:, 1, 0] = (x * y).sum(1)
-        cov[:, 0, 2] = cov[:, 2, 0] = (x * z).sum(1)
-        cov[:, 1, 2] = cov[:, 2, 1] = (y * z).sum(1)
+        for i in range(3):
+            for j in range(i, 3):
+                cov[:, i, j] = cov[:, j, i] = np.einsum("nk,nk->n", xyz[i], xyz[j])
         _, vec = np.linalg.eigh(cov)       # eigenvalues ascending: column 0 is the normal
         out[s:e] = vec[:, :, 0]
+    big = np.argmax(np.abs(out), axis=1)
+    out *= np.where(out[np.arange(n), big] < 0, -1.0, 1.0)[:, None]
     return out
 
 
 def transfer_normals(normals_a: np.ndarray, nearest_in_b: np.ndarray,
                      nearest_in_a: np.ndarray) -> np.ndarray:
-    """Normals for cloud B from A's normals (pc_error's derivation for the reconstructed cloud).
+    """Normals for cloud B from A's normals, pc_error's derivation for the reconstructed cloud.
 
     `nearest_in_b[i]` is the nearest point of B to A[i]; `nearest_in_a[j]` the nearest of A to B[j].
-    Contributions are flipped to agree with the normal B[j] would take by itself before they are
-    summed, so unoriented PCA normals do not cancel; the sum is then scaled to unit length.
+    As in pc_error the contributions are averaged as they are, neither re-oriented nor rescaled to
+    unit length, so differently signed normals partly cancel; this only matters when the A→B
+    direction is the worse one.
     """
-    nb_count = nearest_in_a.shape[0]
-    own = normals_a[nearest_in_a]                      # each B point's fallback normal
-    sign = np.where(np.einsum("ij,ij->i", normals_a, own[nearest_in_b]) < 0, -1.0, 1.0)
-    contrib = normals_a * sign[:, None]
-    acc = np.stack([np.bincount(nearest_in_b, weights=contrib[:, c], minlength=nb_count)
-                    for c in range(3)], axis=1)
-    length = np.linalg.norm(acc, axis=1)
-    chosen = length > 0
-    out = own.copy()
-    out[chosen] = acc[chosen] / length[chosen, None]
+    nb = nearest_in_a.shape[0]
+    out = normals_a[nearest_in_a].copy()
+    count = np.bincount(nearest_in_b, minlength=nb)
+    chosen = count > 0
+    for c in range(3):
+        total = np.bincount(nearest_in_b, weights=normals_a[:, c], minlength=nb)
+        out[chosen, c] = total[chosen] / count[chosen]
     return out

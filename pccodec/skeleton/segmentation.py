@@ -30,25 +30,40 @@ class PatchGraph:
     root: int               # patch holding the root point
 
 
-def knn_graph(points: np.ndarray, k: int, max_edge: float) -> csr_matrix:
-    """Symmetric k-nearest-neighbour graph weighted by length; edges longer than max_edge dropped.
+def knn_graph(points: np.ndarray, k: int, max_edge: float, max_normal_cos: float = 0.6,
+              ) -> csr_matrix:
+    """Symmetric k-nearest-neighbour graph weighted by length.
 
-    Disconnected pieces (holes in a capture, a floating hand) are then bridged: each piece is
-    joined to the rest by its single shortest link, so geodesics exist everywhere.
+    Dropped: links longer than `max_edge`, and links that leave the surface at both ends
+    (|cos| to both local normals above `max_normal_cos`): those cross the gap between two
+    surfaces facing each other, an arm hanging beside the torso. Disconnected pieces (holes in
+    a capture, a floating hand) are then bridged: each piece is joined to the rest by its
+    single shortest link, so geodesics exist everywhere.
     """
     n = len(points)
     tree = cKDTree(points)
     kk = min(k + 1, n)
     d, j = tree.query(points, k=kk)
+    normals = _normals(points, j)
     i = np.repeat(np.arange(n), kk - 1)
     d, j = d[:, 1:].ravel(), j[:, 1:].ravel()
-    keep = (d <= max_edge) & (d > 0)
+    e = (points[j] - points[i]) / np.maximum(d, 1e-12)[:, None]
+    across = (np.abs(np.sum(e * normals[i], axis=1)) > max_normal_cos) & \
+        (np.abs(np.sum(e * normals[j], axis=1)) > max_normal_cos)
+    keep = (d <= max_edge) & (d > 0) & ~across
     g = coo_matrix((d[keep], (i[keep], j[keep])), shape=(n, n)).tocsr()
     g = g.maximum(g.T)
     ncomp, lab = connected_components(g, directed=False)
     if ncomp > 1:
         g = _bridge(points, g, ncomp, lab)
     return g
+
+
+def _normals(points: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """Unit normal per point: the least-spread direction of it and its neighbours."""
+    q = points[nbr] - points[nbr].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", q, q)
+    return np.linalg.eigh(cov)[1][:, :, 0]
 
 
 def _bridge(points: np.ndarray, g: csr_matrix, ncomp: int, lab: np.ndarray) -> csr_matrix:

@@ -1,0 +1,167 @@
+"""The public surface: `encode()` and `open()`. The CLIs are thin layers over these."""
+from __future__ import annotations
+
+import builtins
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Callable, Sequence, Union
+
+import numpy as np
+
+from .errors import InputError
+from .ply import PointCloud, read_ply
+from .sequence_decoder import SpcReader
+
+FrameLike = Union[str, Path, PointCloud, np.ndarray, tuple]
+
+
+@dataclass
+class EncodeSummary:
+    """What encode() did: per-frame reports, the grid, totals."""
+
+    path: Path
+    grid: object
+    reports: list = field(default_factory=list)
+    input_points: int = 0
+    bytes: int = 0
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def bits_per_point(self) -> float:
+        return 8.0 * self.bytes / max(self.input_points, 1)
+
+    def component_bytes(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in self.reports:
+            for k, v in r.bytes.items():
+                out[k] = out.get(k, 0) + v
+        return out
+
+
+def _as_cloud(f: FrameLike) -> PointCloud:
+    if isinstance(f, (str, Path)):
+        return read_ply(f)
+    if isinstance(f, PointCloud):
+        return f
+    if isinstance(f, tuple):
+        pos, col = f
+    else:
+        pos, col = f, None
+    pos = np.asarray(pos, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise InputError(f"positions must be N×3, got shape {pos.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise InputError("positions contain NaN or infinity")
+    if col is not None:
+        col = np.asarray(col)
+        if col.shape != pos.shape or col.dtype != np.uint8:
+            raise InputError("colours must be an N×3 uint8 array matching the positions")
+    return PointCloud(pos, col)
+
+
+def _fps_rational(fps: float | Fraction | tuple[int, int]) -> tuple[int, int]:
+    if isinstance(fps, tuple):
+        num, den = fps
+    else:
+        fr = Fraction(str(fps)).limit_denominator(1_000_000)
+        num, den = fr.numerator, fr.denominator
+    if num <= 0 or den <= 0 or num >= 1 << 32 or den >= 1 << 32:
+        raise InputError("--fps must be a positive number")
+    return int(num), int(den)
+
+
+def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float | None = None,
+           bits: int | None = None, fps: float | tuple[int, int] = 30,
+           colour: str = "lossless", colour_qp: int | None = None,
+           geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
+           skeleton: object = None, tolerance: int = 0, gop_threshold: float = 0.25,
+           max_gop: int = 32, progress: Callable[[str, int, int], None] | None = None
+           ) -> EncodeSummary:
+    """Encode a sequence of frames into a .spc file.
+
+    frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
+    skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
+    none, predicted frames use skeletons the encoder extracts itself.
+    progress: called as progress(stage, done, total).
+    """
+    from .sequence_encoder import EncoderOptions, SequenceEncoder
+    from .voxelize import choose_grid, merge_duplicates
+
+    t0 = time.perf_counter()
+    if colour not in ("lossless", "lossy"):
+        raise InputError("colour must be 'lossless' or 'lossy'")
+    if motion not in ("skeleton", "none"):
+        raise InputError("motion must be 'skeleton' or 'none'")
+    qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 8)
+    if not 0 <= qp <= 63:
+        raise InputError("--colour-qp must be 0..63")
+    if colour == "lossy" and qp == 0:
+        raise InputError("lossy colour needs --colour-qp > 0")
+    if tolerance < 0 or max_gop < 1 or not gop_threshold >= 0:
+        raise InputError("tolerance >= 0, max_gop >= 1 and gop_threshold >= 0 are required")
+    frames = list(frames)
+    if not frames:
+        raise InputError("no frames to encode")
+    clouds = []
+    for k, f in enumerate(frames):
+        clouds.append(_as_cloud(f))
+        if progress:
+            progress("read", k + 1, len(frames))
+    notes = sorted({n for c in clouds for n in c.notes})
+    grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
+    has_colour = not geometry_only and all(c.colours is not None for c in clouds)
+    if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
+        notes.append("some frames have no colour: colour dropped for the whole sequence")
+    joints_fn = None
+    if not intra_only and motion == "skeleton" and len(clouds) > 1:
+        joints_fn = _skeleton_joints(skeleton, clouds, grid, notes)
+    opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
+                          motion=motion, tolerance=int(tolerance), gop_threshold=gop_threshold,
+                          max_gop=max_gop)
+    path = Path(path)
+    summary = EncodeSummary(path, grid, notes=notes)
+    try:
+        out = builtins.open(path, "wb")
+    except OSError as e:
+        raise InputError(f"{path}: cannot write: {e.strerror}") from None
+    with out:
+        names = [Path(f).name for f in frames] if all(isinstance(f, (str, Path))
+                                                         for f in frames) else None
+        enc = SequenceEncoder(out, grid, len(clouds), _fps_rational(fps), has_colour, opts,
+                              joints_fn, names)
+        for k, c in enumerate(clouds):
+            vox, col = merge_duplicates(grid.quantise(c.positions),
+                                        c.colours if has_colour else None)
+            summary.reports.append(enc.add_frame(vox, col, len(c)))
+            summary.input_points += len(c)
+            if progress:
+                progress("encode", k + 1, len(clouds))
+        enc.close()
+    summary.bytes = path.stat().st_size
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _skeleton_joints(skeleton, clouds, grid, notes):
+    """Per-frame joints in voxel units, from a file/SkeletonSequence or extracted."""
+    from .motion.skeleton_io import SkeletonSequence, read_skeleton_json
+    if skeleton is None:
+        from .skeleton import extract_skeletons
+        seq, warns = extract_skeletons([c.positions for c in clouds])
+        notes.extend(warns)
+    elif isinstance(skeleton, SkeletonSequence):
+        seq = skeleton
+    else:
+        seq = read_skeleton_json(skeleton)
+    if len(seq) != len(clouds):
+        raise InputError(f"skeleton has {len(seq)} frames, the sequence {len(clouds)}")
+    vox = (seq.positions - np.asarray(grid.origin)) / grid.voxel_size
+    return lambda i: vox[i]
+
+
+def open(path: str | Path | bytes, max_depth: int | None = None) -> SpcReader:  # noqa: A001
+    """Open a .spc stream for decoding: `len()`, iteration, `reader[i]`, `reader.fps`."""
+    return SpcReader(path, max_depth=max_depth)

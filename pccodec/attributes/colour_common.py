@@ -1,0 +1,573 @@
+"""Rules shared by the colour encoder and decoder (docs/colour-coding.md is the normative text).
+
+Everything the decoder computes to form a prediction lives here and is integer arithmetic with a
+fixed order: the Morton order, the YCoCg-R transform, the causal neighbour search, the predictor
+weights, the context formulas and the quantiser. Changing any of it changes the bitstream.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..errors import CorruptStreamError, InputError
+
+# --- Payload header (docs/colour-coding.md §2) ----------------------------------------------
+PAYLOAD_VERSION = 1
+HEADER_SIZE = 10                  # version, method, qp, qp_chroma, ref_mode, reserved (u8 each),
+                                  # n_points (u32 LE)
+METHOD_PREDICTIVE = 0             # lossless: neighbour prediction + residual coding
+METHOD_RAHT = 1                   # lossy: fixed-point RAHT + quantised coefficients
+REF_NONE = 0                      # intra: no reference colours
+REF_DIRECT = 1                    # code colour - reference
+REF_DPCM = 2                      # code colour - reference, predicted from neighbours' residuals
+MAX_QP = 63
+MAX_DEPTH = 21                    # Morton codes of a 2^21 grid fit in 63 bits
+
+# --- Neighbour search and prediction (§4) ---------------------------------------------------
+K_NEIGHBOURS = 4                  # predict from up to this many nearest causal voxels
+SEARCH_RADIUS = 2                 # Chebyshev radius of the search window
+BLOCK_BITS = 2                    # the search walks 4×4×4 blocks (Morton code >> 6)
+# Predictor weight by squared distance: about 144 / d^4, i.e. close voxels dominate (measured:
+# the JPEG noise in the loot colours is spatially correlated, so the nearest voxel predicts best).
+WEIGHT_BY_D2 = np.array([0, 144, 36, 16, 9, 5, 4, 2, 2, 1, 1, 1, 1], dtype=np.int64)
+
+# --- Residual contexts (§5) -----------------------------------------------------------------
+N_ACT = 10                        # activity classes from the neighbours' residual magnitudes
+N_CROSS = 6                       # classes of the already-coded channels' residual magnitudes
+N_CTX_Y = N_ACT
+N_CTX_C = N_ACT * N_CROSS
+N_CTX = N_CTX_Y + 2 * N_CTX_C     # per binarisation step: Y, Co, Cg
+UNARY_BINS = 14                   # magnitude bins coded in unary with their own contexts
+EG_PREFIX_CTX = 12
+MAX_RESIDUAL_BITS = 12            # Exp-Golomb tail of a magnitude: at most 12 prefix bits
+# Model array layout: one int32 model with these regions.
+CTX_ZERO = 0
+CTX_SIGN = CTX_ZERO + N_CTX
+CTX_MAG = CTX_SIGN + 3
+CTX_EG = CTX_MAG + N_CTX * UNARY_BINS
+N_MODEL_DPCM = CTX_EG + 3 * EG_PREFIX_CTX
+# Legal range of a decoded Y/Co/Cg value (residual modes double the intra range).
+VALUE_LIMIT = 1024
+
+
+def check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
+    """Validate N×3 voxel coordinates on a 2^depth grid; returns them as int64."""
+    if not isinstance(depth, (int, np.integer)) or not 1 <= depth <= MAX_DEPTH:
+        raise InputError(f"colour: depth must be 1..{MAX_DEPTH}, got {depth!r}")
+    v = np.asarray(voxels)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"colour: voxels must be N×3, got shape {v.shape}")
+    if v.shape[0] and not np.issubdtype(v.dtype, np.integer):
+        raise InputError(f"colour: voxels must be integers, got {v.dtype}")
+    v = v.astype(np.int64, copy=False)
+    if v.size and (v.min() < 0 or v.max() >= (1 << depth)):
+        raise InputError(f"colour: voxel coordinates outside the 2^{depth} grid")
+    return v
+
+
+@njit(cache=True)
+def _morton_codes(voxels, depth):
+    n = voxels.shape[0]
+    code = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        c = np.int64(0)
+        for b in range(depth - 1, -1, -1):
+            c = (c << 3) | (((voxels[i, 0] >> b) & 1) << 2) | (((voxels[i, 1] >> b) & 1) << 1) \
+                | ((voxels[i, 2] >> b) & 1)
+        code[i] = c
+    return code
+
+
+def morton_codes(voxels: np.ndarray, depth: int) -> np.ndarray:
+    """Interleave coordinate bits from the most significant level, x the top bit of each triple."""
+    return _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), depth)
+
+
+def decode_order(voxels: np.ndarray, depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """(order, codes): `voxels[order]` is in Morton order; codes are their Morton codes, sorted.
+
+    Raises InputError on a repeated voxel: colours are coded once per occupied voxel.
+    """
+    codes = morton_codes(voxels, depth)
+    if codes.shape[0] > 1 and np.all(codes[1:] > codes[:-1]):
+        order = np.arange(codes.shape[0])
+    else:
+        order = np.argsort(codes, kind="stable")
+        codes = codes[order]
+        if codes.shape[0] > 1 and np.any(codes[1:] == codes[:-1]):
+            raise InputError("colour: repeated voxel (merge duplicate points before colour coding)")
+    return order, codes
+
+
+# --- YCoCg-R (§3): a reversible integer colour transform ------------------------------------
+def rgb_to_ycocg(rgb: np.ndarray) -> np.ndarray:
+    """N×3 RGB → N×3 int32 (Y 0..255, Co and Cg −255..255), exactly invertible."""
+    c = np.asarray(rgb, dtype=np.int32)
+    r, g, b = c[:, 0], c[:, 1], c[:, 2]
+    co = r - b
+    t = b + (co >> 1)
+    cg = g - t
+    y = t + (cg >> 1)
+    return np.stack([y, co, cg], axis=1)
+
+
+def ycocg_to_rgb(ycc: np.ndarray) -> np.ndarray:
+    """Inverse of rgb_to_ycocg, on int arrays; the result is int32 (the caller clips or checks)."""
+    c = np.asarray(ycc, dtype=np.int32)
+    y, co, cg = c[:, 0], c[:, 1], c[:, 2]
+    t = y - (cg >> 1)
+    g = cg + t
+    b = t - (co >> 1)
+    r = b + co
+    return np.stack([r, g, b], axis=1)
+
+
+# --- Causal neighbour search (§4) -----------------------------------------------------------
+@njit(cache=True)
+def _morton3(x, y, z, nbits):
+    code = np.int64(0)
+    for b in range(nbits):
+        code |= (((x >> b) & 1) << (3 * b + 2)) | (((y >> b) & 1) << (3 * b + 1)) | (((z >> b) & 1) << (3 * b))
+    return code
+
+
+@njit(cache=True)
+def _find_block(bcodes, hi, key):
+    """Index of `key` in the sorted bcodes[0:hi], or -1."""
+    lo = 0
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if bcodes[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < bcodes.shape[0] and bcodes[lo] == key:
+        return lo
+    return -1
+
+
+def _window_offsets() -> tuple[np.ndarray, np.ndarray]:
+    """The search window's offsets sorted by squared distance, as linear steps in the block's
+    local map (side WINDOW) and their squared distances."""
+    r = SEARCH_RADIUS
+    offs = np.array([(a, b, c) for a in range(-r, r + 1) for b in range(-r, r + 1)
+                     for c in range(-r, r + 1) if (a, b, c) != (0, 0, 0)], dtype=np.int64)
+    d2 = (offs ** 2).sum(axis=1)
+    o = np.argsort(d2, kind="stable")
+    offs, d2 = offs[o], d2[o]
+    return (offs[:, 0] * WINDOW + offs[:, 1]) * WINDOW + offs[:, 2], d2
+
+
+WINDOW = (1 << BLOCK_BITS) + 2 * SEARCH_RADIUS
+OFF_LIN, OFF_D2 = _window_offsets()
+
+
+@njit(cache=True)
+def _find_neighbours(coords, codes, depth, off_lin, off_d2):
+    n = coords.shape[0]
+    k = K_NEIGHBOURS
+    nb = np.full((n, k), -1, dtype=np.int32)
+    nd = np.zeros((n, k), dtype=np.int32)
+    if n == 0:
+        return nb, nd
+    shift = 3 * BLOCK_BITS
+    nblk = 1
+    for i in range(1, n):
+        if (codes[i] >> shift) != (codes[i - 1] >> shift):
+            nblk += 1
+    starts = np.empty(nblk + 1, dtype=np.int64)
+    bcodes = np.empty(nblk, dtype=np.int64)
+    j = 0
+    starts[0] = 0
+    bcodes[0] = codes[0] >> shift
+    for i in range(1, n):
+        if (codes[i] >> shift) != (codes[i - 1] >> shift):
+            j += 1
+            starts[j] = i
+            bcodes[j] = codes[i] >> shift
+    starts[nblk] = n
+    bbits = depth - BLOCK_BITS if depth > BLOCK_BITS else 0
+    lim = np.int64(1) << bbits
+    w = WINDOW
+    # Local map of the window around the current block: entry a holds voxel slot[a] when
+    # stamp[a] == current block (stamps spare clearing the map for every block).
+    stamp = np.full(w * w * w, -1, dtype=np.int64)
+    slot = np.zeros(w * w * w, dtype=np.int64)
+    bd = np.empty(k, dtype=np.int64)
+    bi = np.empty(k, dtype=np.int64)
+    n_off = off_lin.shape[0]
+    for j in range(nblk):
+        s = starts[j]
+        bx = coords[s, 0] >> BLOCK_BITS
+        by = coords[s, 1] >> BLOCK_BITS
+        bz = coords[s, 2] >> BLOCK_BITS
+        x0 = (bx << BLOCK_BITS) - SEARCH_RADIUS
+        y0 = (by << BLOCK_BITS) - SEARCH_RADIUS
+        z0 = (bz << BLOCK_BITS) - SEARCH_RADIUS
+        for t in range(27):
+            cx = bx + t // 9 - 1
+            cy = by + (t // 3) % 3 - 1
+            cz = bz + t % 3 - 1
+            if cx < 0 or cy < 0 or cz < 0 or cx >= lim or cy >= lim or cz >= lim:
+                continue
+            key = _morton3(cx, cy, cz, bbits)
+            if key > bcodes[j]:               # later blocks hold no earlier voxel
+                continue
+            b = _find_block(bcodes, j + 1, key)
+            if b < 0:
+                continue
+            for q in range(starts[b], starts[b + 1]):
+                lx = coords[q, 0] - x0
+                ly = coords[q, 1] - y0
+                lz = coords[q, 2] - z0
+                if lx < 0 or ly < 0 or lz < 0 or lx >= w or ly >= w or lz >= w:
+                    continue
+                a = (lx * w + ly) * w + lz
+                stamp[a] = j
+                slot[a] = q
+        for i in range(s, starts[j + 1]):
+            centre = ((coords[i, 0] - x0) * w + (coords[i, 1] - y0)) * w + (coords[i, 2] - z0)
+            m = 0
+            for u in range(n_off):
+                d2 = off_d2[u]
+                if m == k and d2 > bd[k - 1]:
+                    break                     # offsets come nearest first: the list is final
+                a = centre + off_lin[u]
+                if stamp[a] != j:
+                    continue
+                q = slot[a]
+                if q >= i:
+                    continue
+                if m == k and bd[k - 1] == d2 and bi[k - 1] > q:
+                    continue
+                # insert: by d2 ascending, then index descending; the last entry drops off
+                p = m if m < k else k - 1
+                while p > 0 and (bd[p - 1] > d2 or (bd[p - 1] == d2 and bi[p - 1] < q)):
+                    bd[p] = bd[p - 1]
+                    bi[p] = bi[p - 1]
+                    p -= 1
+                bd[p] = d2
+                bi[p] = q
+                if m < k:
+                    m += 1
+            for r in range(m):
+                nb[i, r] = bi[r]
+                nd[i, r] = bd[r]
+    return nb, nd
+
+
+def find_neighbours(coords: np.ndarray, codes: np.ndarray, depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each voxel (Morton order), its K_NEIGHBOURS nearest earlier voxels within Chebyshev
+    distance SEARCH_RADIUS, nearest first; ties go to the later (more recently decoded) voxel.
+
+    Returns (nb int32 N×K, d2 int32 N×K); unused slots hold nb = -1, d2 = 0.
+    """
+    return _find_neighbours(np.ascontiguousarray(coords, dtype=np.int64), codes, depth,
+                            OFF_LIN, OFF_D2)
+
+
+# --- Prediction and contexts of the predictive (lossless) method (§5) -----------------------
+@njit(cache=True, inline="always")
+def predict(val, nb, nd, i, ch, fallback):
+    """Weighted mean of the neighbours' values of channel ch, rounded half up (floor division)."""
+    s = np.int64(0)
+    w = np.int64(0)
+    for r in range(nb.shape[1]):
+        q = nb[i, r]
+        if q < 0:
+            break
+        wt = WEIGHT_BY_D2[nd[i, r]]
+        s += wt * val[q, ch]
+        w += wt
+    if w == 0:
+        return fallback
+    return (s + (w >> 1)) // w
+
+
+@njit(cache=True, inline="always")
+def _bitlen(v):
+    n = 0
+    while v > 0:
+        v >>= 1
+        n += 1
+    return n
+
+
+@njit(cache=True, inline="always")
+def activity_class(absres, nb, i, ch):
+    """Class 0..N_ACT-1 of the neighbours' mean |residual| in channel ch (2 × mean, bit length)."""
+    s = 0
+    m = 0
+    for r in range(nb.shape[1]):
+        q = nb[i, r]
+        if q < 0:
+            break
+        s += absres[q, ch]
+        m += 1
+    if m == 0:
+        return N_ACT - 1
+    c = _bitlen((2 * s) // m)
+    return c if c < N_ACT else N_ACT - 1
+
+
+@njit(cache=True, inline="always")
+def residual_context(act, cross, ch):
+    """Context index of channel ch from its activity class and the earlier channels' |residual|."""
+    if ch == 0:
+        return act
+    c = _bitlen(cross)
+    if c >= N_CROSS:
+        c = N_CROSS - 1
+    return N_CTX_Y + (ch - 1) * N_CTX_C + act * N_CROSS + c
+
+
+def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
+    """Parse and check the payload header; returns (method, qp, qp_chroma, ref_mode)."""
+    if len(payload) < HEADER_SIZE:
+        raise CorruptStreamError(f"colour payload of {len(payload)} bytes is shorter than its "
+                                 f"{HEADER_SIZE}-byte header", chunk="COLR", offset=0)
+    version, method, qp, qp_chroma, ref_mode, reserved = payload[:6]
+    n = int.from_bytes(payload[6:10], "little")
+    if version != PAYLOAD_VERSION:
+        raise CorruptStreamError(f"colour payload version {version}, expected {PAYLOAD_VERSION}",
+                                 chunk="COLR", offset=0)
+    if method not in (METHOD_PREDICTIVE, METHOD_RAHT):
+        raise CorruptStreamError(f"colour method {method} unknown", chunk="COLR", offset=1)
+    lossless = method == METHOD_PREDICTIVE
+    for off, q in ((2, qp), (3, qp_chroma)):
+        if q > MAX_QP or (lossless and q != 0) or (not lossless and q == 0):
+            raise CorruptStreamError(f"colour qp {q} not legal with method {method}",
+                                     chunk="COLR", offset=off)
+    if ref_mode not in (REF_NONE, REF_DIRECT, REF_DPCM) or (not lossless and ref_mode == REF_DPCM):
+        raise CorruptStreamError(f"colour reference mode {ref_mode} not legal", chunk="COLR",
+                                 offset=4)
+    if reserved != 0:
+        raise CorruptStreamError("colour header reserved byte is not zero", chunk="COLR",
+                                 offset=5)
+    if n != n_points:
+        raise CorruptStreamError(f"colour payload is for {n} points, geometry has {n_points}",
+                                 chunk="COLR", offset=6)
+    return method, qp, qp_chroma, ref_mode
+
+
+def write_header(method: int, qp: int, qp_chroma: int, ref_mode: int, n_points: int) -> bytes:
+    return bytes([PAYLOAD_VERSION, method, qp, qp_chroma, ref_mode, 0]) \
+        + int(n_points).to_bytes(4, "little")
+
+
+# --- Lossy method: fixed-point RAHT (§6) ----------------------------------------------------
+FRAC_BITS = 6                     # RAHT means and coefficients carry 6 fraction bits
+# BT.709 YCbCr, full range, in 1/4096: the lossy method codes the space the metric measures.
+RGB_TO_YUV = np.array([[871, 2929, 296], [-469, -1579, 2048], [2048, -1860, -188]], dtype=np.int64)
+YUV_TO_RGB = np.array([[4096, -1, 6450], [4096, -767, -1917], [4096, 7601, 0]], dtype=np.int64)
+# qp → quantiser step in 1/64: the step doubles every 6 qp and qp 4 is a step of 1 (as in HEVC).
+LEVEL_SCALE = np.array([40, 45, 51, 57, 64, 72], dtype=np.int64)
+RATIO_BITS = 16                   # precision of sqrt(w / (w1 w2)) in the per-coefficient step
+MEAN_LIMIT = 2048 << FRAC_BITS    # decoded means are clamped to ±this (legal streams stay inside)
+COEF_LIMIT = 4096 << FRAC_BITS    # a dequantised coefficient beyond this marks the stream corrupt
+MAX_COEF_BITS = 24                # Exp-Golomb prefix limit of a coefficient magnitude
+# Coefficient contexts: channel × weight class × parent state × cross-channel state.
+N_WCLASS = 16
+N_PSTATE = 3
+N_XSTATE = 3
+N_CTX_COEF = 3 * N_WCLASS * N_PSTATE * N_XSTATE
+COEF_UNARY = 6
+N_MAG_CTX = 3 * N_WCLASS
+RCTX_ZERO = 0
+RCTX_ONE = RCTX_ZERO + N_CTX_COEF             # "magnitude is 1" flag
+RCTX_MAG = RCTX_ONE + N_CTX_COEF              # unary bins of magnitude − 2
+RCTX_EG = RCTX_MAG + N_MAG_CTX * COEF_UNARY
+RCTX_DC = RCTX_EG + 3 * EG_PREFIX_CTX
+N_MODEL_RAHT = RCTX_DC + 3 * 24
+
+
+def qp_step(qp: int) -> int:
+    """Quantiser step of qp in 1/64 units (qp 4 → 64, i.e. 1.0)."""
+    return int(LEVEL_SCALE[qp % 6]) << (qp // 6)
+
+
+def rgb_to_yuv_fixed(rgb: np.ndarray) -> np.ndarray:
+    """N×3 RGB → N×3 int64 BT.709 Y, Cb, Cr with FRAC_BITS fraction bits (floor rounding)."""
+    c = np.asarray(rgb, dtype=np.int64)
+    return (c @ RGB_TO_YUV.T + (1 << (11 - FRAC_BITS))) >> (12 - FRAC_BITS)
+
+
+def yuv_fixed_to_rgb(yuv: np.ndarray) -> np.ndarray:
+    """Inverse of rgb_to_yuv_fixed, rounded and clipped to uint8."""
+    c = np.asarray(yuv, dtype=np.int64)
+    s = 12 + FRAC_BITS
+    return np.clip((c @ YUV_TO_RGB.T + (1 << (s - 1))) >> s, 0, 255).astype(np.uint8)
+
+
+@njit(cache=True)
+def raht_pairs(codes, depth):
+    """The merges of the binary RAHT tree over Morton codes, bottom-up.
+
+    Returns (pairs int64 (N-1)×3 of leaf ranges [s, mid) + [mid, e), level_start int64 of length
+    3·depth+1: pairs of level b are pairs[level_start[b]:level_start[b+1]]).
+    """
+    n = codes.shape[0]
+    n_pairs = n - 1 if n > 0 else 0
+    pairs = np.empty((n_pairs, 3), dtype=np.int64)
+    levels = 3 * depth
+    level_start = np.zeros(levels + 1, dtype=np.int64)
+    starts = np.arange(n).astype(np.int64)
+    m = n
+    k = 0
+    for b in range(levels):
+        level_start[b] = k
+        if m <= 1:
+            continue
+        new_m = 0
+        p = 0
+        while p < m:
+            s = starts[p]
+            if p + 1 < m and (codes[s] >> (b + 1)) == (codes[starts[p + 1]] >> (b + 1)):
+                pairs[k, 0] = s
+                pairs[k, 1] = starts[p + 1]
+                pairs[k, 2] = starts[p + 2] if p + 2 < m else n
+                k += 1
+                p += 2
+            else:
+                p += 1
+            starts[new_m] = s
+            new_m += 1
+        m = new_m
+    level_start[levels] = k
+    return pairs, level_start
+
+
+@njit(cache=True)
+def isqrt(x):
+    """floor(sqrt(x)) for 0 <= x < 2^62, exact (the float guess is corrected in integers)."""
+    if x <= 0:
+        return np.int64(0)
+    r = np.int64(np.sqrt(np.float64(x)))
+    while r * r > x:
+        r -= 1
+    while (r + 1) * (r + 1) <= x:
+        r += 1
+    return r
+
+
+@njit(cache=True, inline="always")
+def step_ratio(w1, w2):
+    """sqrt((w1 + w2) / (w1 w2)) with RATIO_BITS fraction bits (floor)."""
+    return isqrt(((w1 + w2) << (2 * RATIO_BITS)) // (w1 * w2))
+
+
+@njit(cache=True, inline="always")
+def coef_step(step, ratio):
+    """Step of a coefficient: the qp step scaled by its ratio, rounded, at least 1."""
+    s = (step * ratio + (1 << (RATIO_BITS - 1))) >> RATIO_BITS
+    return s if s > 0 else np.int64(1)
+
+
+@njit(cache=True, inline="always")
+def coef_context(ch, w, pstate, xstate):
+    c = _bitlen(w) - 1
+    wc = c if c < N_WCLASS else N_WCLASS - 1
+    return ((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_XSTATE + xstate
+
+
+@njit(cache=True, inline="always")
+def mag_context(ch, w):
+    c = _bitlen(w) - 1
+    wc = c if c < N_WCLASS else N_WCLASS - 1
+    return (ch * N_WCLASS + wc) * COEF_UNARY
+
+
+@njit(cache=True)
+def raht_topdown(level_start):
+    """Pair indices in coding order: top level first, Morton order within a level."""
+    levels = level_start.shape[0] - 1
+    out = np.empty(level_start[levels], dtype=np.int64)
+    k = 0
+    for b in range(levels - 1, -1, -1):
+        for p in range(level_start[b], level_start[b + 1]):
+            out[k] = p
+            k += 1
+    return out
+
+
+# Transform-domain prediction (§6.3): before a node is split along an axis, the difference of
+# its halves is predicted from the node's neighbours along that axis at the parent level, as the
+# slope of a linear fit: both neighbours (m+ − m−)·PRED_BOTH/8, one neighbour (m± − m)·PRED_ONE/8.
+PRED_BOTH = 2
+PRED_ONE = 2
+_AXIS_MASK = 0x4924924924924924   # key bits 2, 5, 8, ...: the split axis in parent-level keys
+
+
+@njit(cache=True)
+def _find_node(ncodes, m, shift, key):
+    """Index of the node with parent-level key `key` among the m current nodes, or -1."""
+    lo = 0
+    hi = m
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if (ncodes[mid] >> shift) < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < m and (ncodes[lo] >> shift) == key:
+        return lo
+    return -1
+
+
+@njit(cache=True)
+def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
+    """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
+    along the axis of Morton bit b, from the means of that level (before any is split)."""
+    shift = b + 1
+    nbits = levels - shift
+    full = (np.int64(1) << nbits) - 1
+    amask = _AXIS_MASK & full
+    other = full & ~amask
+    for p in range(ps, pe):
+        s = pairs[p, 0]
+        key = codes[s] >> shift
+        kp = (key | other) + 4
+        ip = -1
+        if (kp >> nbits) == 0:
+            ip = _find_node(ncodes, m, shift, (kp & amask) | (key & other))
+        im = -1
+        if (key & amask) != 0:
+            im = _find_node(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other))
+        for ch in range(3):
+            c = mean[s, ch]
+            if ip >= 0 and im >= 0:
+                hpred[p - ps, ch] = ((mean[nodes[ip], ch] - mean[nodes[im], ch]) * PRED_BOTH + 4) >> 3
+            elif ip >= 0:
+                hpred[p - ps, ch] = ((mean[nodes[ip], ch] - c) * PRED_ONE + 4) >> 3
+            elif im >= 0:
+                hpred[p - ps, ch] = ((c - mean[nodes[im], ch]) * PRED_ONE + 4) >> 3
+            else:
+                hpred[p - ps, ch] = 0
+
+
+@njit(cache=True)
+def raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp):
+    """The node list after the pairs ps..pe-1 split their nodes (both lists in Morton order)."""
+    k = 0
+    p = ps
+    for i in range(m):
+        tmp[k] = nodes[i]
+        k += 1
+        if p < pe and pairs[p, 0] == nodes[i]:
+            tmp[k] = pairs[p, 1]
+            k += 1
+            p += 1
+    for i in range(k):
+        nodes[i] = tmp[i]
+        ncodes[i] = codes[tmp[i]]
+    return k
+
+
+@njit(cache=True, inline="always")
+def raht_synthesis(mean, s, mid, w1, w2, ch, hh):
+    """Split the mean at s into its halves at s and mid, given their difference hh (clamped)."""
+    w = w1 + w2
+    m1 = mean[s, ch] - (w2 * hh + (w >> 1)) // w
+    m2 = m1 + hh
+    mean[s, ch] = min(max(m1, -MEAN_LIMIT), MEAN_LIMIT)
+    mean[mid, ch] = min(max(m2, -MEAN_LIMIT), MEAN_LIMIT)

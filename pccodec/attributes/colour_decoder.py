@@ -1,0 +1,191 @@
+"""Colour decoder: voxels in Morton order + colour payload → RGB (docs/colour-coding.md).
+
+Imports only the shared rules and the range decoder: nothing from the encoder side.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..entropy import rangecoder as rc
+from ..entropy.model_common import OVERRUN_SLACK
+from ..errors import CorruptStreamError
+from . import colour_common as cc
+
+
+@njit(cache=True, inline="always")
+def dec_residual(st, data, model, ctx, ch):
+    """Inverse of the encoder's binarisation (§5.3); returns a value beyond VALUE_LIMIT on error."""
+    if not rc.dec_bit(st, data, model, cc.CTX_ZERO + ctx):
+        return 0
+    neg = rc.dec_bit(st, data, model, cc.CTX_SIGN + ch)
+    base = cc.CTX_MAG + ctx * cc.UNARY_BINS
+    m = 0
+    while m < cc.UNARY_BINS and rc.dec_bit(st, data, model, base + m):
+        m += 1
+    if m == cc.UNARY_BINS:
+        t = rc.dec_uint(st, data, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
+                        cc.MAX_RESIDUAL_BITS)
+        if t < 0:
+            return 4 * cc.VALUE_LIMIT
+        m += t
+    return -(m + 1) if neg else m + 1
+
+
+@njit(cache=True)
+def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
+    """Decode N×3 values in Morton order; returns (values, overrun, ok)."""
+    n = nb.shape[0]
+    st = rc.dec_init(data, start, data.shape[0])
+    sig = np.zeros((n, 3), dtype=np.int32)
+    absres = np.zeros((n, 3), dtype=np.int32)
+    for i in range(n):
+        cross = 0
+        for ch in range(3):
+            if use_nb:
+                fb = sig[i - 1, ch] if i > 0 else default[ch]
+                pred = cc.predict(sig, nb, nd, i, ch, fb)
+            else:
+                pred = 0
+            act = cc.activity_class(absres, nb, i, ch)
+            r = dec_residual(st, data, model, cc.residual_context(act, cross, ch), ch)
+            v = pred + r
+            if v < -cc.VALUE_LIMIT or v > cc.VALUE_LIMIT:
+                return sig, st[4], False
+            sig[i, ch] = v
+            a = r if r >= 0 else -r
+            absres[i, ch] = a
+            cross += a
+    return sig, st[4], True
+
+
+@njit(cache=True, inline="always")
+def dec_coef(st, data, model, ctx, mctx, ch):
+    """Inverse of the encoder's coefficient binarisation (§6.4); -1 << 40 marks corruption."""
+    if not rc.dec_bit(st, data, model, cc.RCTX_ZERO + ctx):
+        return np.int64(0)
+    neg = rc.dec_bypass(st, data, 1)
+    if not rc.dec_bit(st, data, model, cc.RCTX_ONE + ctx):
+        return np.int64(-1) if neg else np.int64(1)
+    m = 0
+    while m < cc.COEF_UNARY and rc.dec_bit(st, data, model, cc.RCTX_MAG + mctx + m):
+        m += 1
+    if m == cc.COEF_UNARY:
+        t = rc.dec_uint(st, data, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
+                        cc.MAX_COEF_BITS)
+        if t < 0:
+            return np.int64(-1) << 40
+        m += t
+    a = np.int64(m + 2)
+    return -a if neg else a
+
+
+@njit(cache=True)
+def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, model):
+    """Decode DC and coefficients top-down (level by level, Morton order within a level) and
+    synthesise the leaf values as they come.
+
+    Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
+    """
+    n = codes.shape[0]
+    levels = level_start.shape[0] - 1
+    st = rc.dec_init(data, start, data.shape[0])
+    mean = np.zeros((n, 3), dtype=np.int64)
+    for ch in range(3):
+        u = rc.dec_uint(st, data, model, cc.RCTX_DC + ch * 24, 24, 40)
+        if u < 0:
+            return mean, st[4], False
+        d = rc.unzigzag(u)
+        if d < -cc.MEAN_LIMIT or d > cc.MEAN_LIMIT:
+            return mean, st[4], False
+        if n > 0:
+            mean[0, ch] = d
+    par = np.full(n, -1, dtype=np.int64)
+    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
+    nodes = np.zeros(n, dtype=np.int64)
+    ncodes = np.zeros(n, dtype=np.int64)
+    tmp = np.zeros(n, dtype=np.int64)
+    hpred = np.zeros((n, 3), dtype=np.int64)
+    m = 1 if n > 0 else 0
+    if n > 0:
+        ncodes[0] = codes[0]
+    for b in range(levels - 1, -1, -1):
+        ps = level_start[b]
+        pe = level_start[b + 1]
+        if ps == pe:
+            continue
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
+        for p in range(ps, pe):
+            s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
+            w1 = mid - s
+            w2 = e - mid
+            ratio = cc.step_ratio(w1, w2)
+            pp = par[s]
+            x = 0
+            for ch in range(3):
+                pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
+                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2)
+                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s), ch)
+                a = v if v >= 0 else -v
+                dq = v * cc.coef_step(step_y if ch == 0 else step_c, ratio)
+                if a > cc.COEF_LIMIT or dq < -cc.COEF_LIMIT or dq > cc.COEF_LIMIT:
+                    return mean, st[4], False
+                aq[p, ch] = a
+                x += a
+                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hpred[p - ps, ch] + dq)
+            par[s] = p
+            par[mid] = p
+        m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
+    return mean, st[4], True
+
+
+def _finish_rgb(ycc: np.ndarray, exact: bool) -> np.ndarray:
+    rgb = cc.ycocg_to_rgb(ycc)
+    if exact and rgb.size and (rgb.min() < 0 or rgb.max() > 255):
+        raise CorruptStreamError("lossless colour decodes outside 0..255", chunk="COLR")
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
+                   reference: np.ndarray | None = None) -> np.ndarray:
+    """N×3 uint8 RGB for `voxels` (the same N×3 voxels, in the same order, as were encoded)."""
+    v = cc.check_voxels(voxels, depth)
+    n = v.shape[0]
+    payload = bytes(payload)
+    method, qp, qp_chroma, ref_mode = cc.read_header(payload, n)
+    if ref_mode != cc.REF_NONE:
+        if reference is None:
+            raise CorruptStreamError("colour payload codes against reference colours, but the "
+                                     "frame has none", chunk="COLR", offset=4)
+        ref = np.asarray(reference)
+        if ref.shape != (n, 3) or ref.dtype != np.uint8:
+            raise CorruptStreamError(f"reference colours must be {n}×3 uint8, got {ref.shape} "
+                                     f"{ref.dtype}", chunk="COLR")
+    order, codes = cc.decode_order(v, depth)
+    data = np.frombuffer(payload, dtype=np.uint8)
+    if method == cc.METHOD_PREDICTIVE:
+        nb, nd = cc.find_neighbours(v[order], codes, depth)
+        default = np.array([0, 0, 0] if ref_mode != cc.REF_NONE else [128, 0, 0], dtype=np.int64)
+        sig, overrun, ok = decode_predictive_kernel(data, cc.HEADER_SIZE, nb, nd,
+                                                    ref_mode != cc.REF_DIRECT, default,
+                                                    rc.new_model(cc.N_MODEL_DPCM))
+    else:
+        pairs, level_start = cc.raht_pairs(codes, depth)
+        sig, overrun, ok = decode_raht_kernel(data, cc.HEADER_SIZE, codes, pairs, level_start,
+                                              cc.qp_step(qp), cc.qp_step(qp_chroma),
+                                              rc.new_model(cc.N_MODEL_RAHT))
+    if not ok:
+        raise CorruptStreamError("colour value out of range", chunk="COLR")
+    if overrun > OVERRUN_SLACK:
+        raise CorruptStreamError(f"colour payload ends {overrun} bytes early", chunk="COLR",
+                                 offset=len(payload))
+    out = np.empty((n, 3), dtype=np.uint8)
+    if method == cc.METHOD_PREDICTIVE:
+        if ref_mode != cc.REF_NONE:
+            sig = sig + cc.rgb_to_ycocg(ref[order])
+        out[order] = _finish_rgb(sig, exact=True)
+    else:
+        if ref_mode != cc.REF_NONE:
+            sig = sig + cc.rgb_to_yuv_fixed(ref[order])
+        out[order] = cc.yuv_fixed_to_rgb(sig)
+    return out

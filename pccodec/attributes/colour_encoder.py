@@ -1,0 +1,261 @@
+"""Colour encoder: voxels in Morton order + RGB → colour payload (docs/colour-coding.md).
+
+qp 0 codes losslessly (neighbour prediction, context-coded residuals); qp > 0 codes a fixed-point
+RAHT with quantised coefficients. With `reference` colours (a predicted frame) the encoder tries
+coding against them and keeps whichever mode is smallest, signalled in the header.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..entropy import rangecoder as rc
+from ..errors import InputError
+from . import colour_common as cc
+
+
+@njit(cache=True, inline="always")
+def enc_residual(st, buf, model, ctx, ch, r):
+    """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5.3)."""
+    if r == 0:
+        rc.enc_bit(st, buf, model, cc.CTX_ZERO + ctx, 0)
+        return
+    rc.enc_bit(st, buf, model, cc.CTX_ZERO + ctx, 1)
+    rc.enc_bit(st, buf, model, cc.CTX_SIGN + ch, 1 if r < 0 else 0)
+    m = (r if r > 0 else -r) - 1
+    base = cc.CTX_MAG + ctx * cc.UNARY_BINS
+    for b in range(cc.UNARY_BINS):
+        more = 1 if m > b else 0
+        rc.enc_bit(st, buf, model, base + b, more)
+        if not more:
+            return
+    rc.enc_uint(st, buf, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
+                m - cc.UNARY_BINS)
+
+
+@njit(cache=True)
+def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
+    """Code the N×3 values `sig` (Morton order) predictively; returns the bytes needed."""
+    n = sig.shape[0]
+    absres = np.zeros((n, 3), dtype=np.int32)
+    for i in range(n):
+        cross = 0
+        for ch in range(3):
+            if use_nb:
+                fb = sig[i - 1, ch] if i > 0 else default[ch]
+                pred = cc.predict(sig, nb, nd, i, ch, fb)
+            else:
+                pred = 0
+            r = sig[i, ch] - pred
+            act = cc.activity_class(absres, nb, i, ch)
+            enc_residual(st, buf, model, cc.residual_context(act, cross, ch), ch, r)
+            a = r if r >= 0 else -r
+            absres[i, ch] = a
+            cross += a
+    return rc.enc_finish(st, buf)
+
+
+def _run_coder(kernel, *args) -> bytes:
+    """Run an encoding kernel, retrying with a bigger buffer when the first guess was short."""
+    n_model = args[-1]
+    args = args[:-1]
+    size = 64 + 4 * args[0].shape[0] * 3
+    while True:
+        buf = np.zeros(size, dtype=np.uint8)
+        need = kernel(*args, rc.new_model(n_model), rc.new_encoder_state(), buf)
+        if need <= size:
+            return bytes(buf[:need])
+        size = int(need)
+
+
+def _encode_predictive(sig: np.ndarray, nb: np.ndarray, nd: np.ndarray, ref_mode: int) -> bytes:
+    default = np.array([0, 0, 0] if ref_mode != cc.REF_NONE else [128, 0, 0], dtype=np.int64)
+    use_nb = ref_mode != cc.REF_DIRECT
+    return _run_coder(encode_predictive_kernel, sig, nb, nd, use_nb, default, cc.N_MODEL_DPCM)
+
+
+@njit(cache=True)
+def raht_forward(sig, pairs):
+    """Bottom-up RAHT analysis: per pair, h = mean(right) − mean(left); the parent keeps the
+    weighted mean. Returns (h (N-1)×3, dc 3)."""
+    mean = sig.copy()
+    h = np.zeros((pairs.shape[0], 3), dtype=np.int64)
+    for p in range(pairs.shape[0]):
+        s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
+        w1 = mid - s
+        w2 = e - mid
+        w = e - s
+        for ch in range(3):
+            a = mean[s, ch]
+            b = mean[mid, ch]
+            h[p, ch] = b - a
+            mean[s, ch] = (w1 * a + w2 * b + (w >> 1)) // w
+    dc = np.zeros(3, dtype=np.int64)
+    if sig.shape[0] > 0:
+        dc[:] = mean[0]
+    return h, dc
+
+
+@njit(cache=True)
+def raht_quantise(h, dc, codes, pairs, level_start, step_y, step_c, rounding):
+    """Quantise the residuals h − prediction top-down, reconstructing as the decoder does (the
+    prediction uses decoded means). Deadzone: q = sign · floor(|residual| / step + rounding/64)."""
+    n = codes.shape[0]
+    levels = level_start.shape[0] - 1
+    q = np.zeros(h.shape, dtype=np.int64)
+    mean = np.zeros((n, 3), dtype=np.int64)
+    if n > 0:
+        mean[0, :] = dc
+    nodes = np.zeros(n, dtype=np.int64)
+    ncodes = np.zeros(n, dtype=np.int64)
+    tmp = np.zeros(n, dtype=np.int64)
+    hpred = np.zeros((n, 3), dtype=np.int64)
+    m = 1 if n > 0 else 0
+    if n > 0:
+        ncodes[0] = codes[0]
+    for b in range(levels - 1, -1, -1):
+        ps = level_start[b]
+        pe = level_start[b + 1]
+        if ps == pe:
+            continue
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
+        for p in range(ps, pe):
+            s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
+            w1 = mid - s
+            w2 = e - mid
+            ratio = cc.step_ratio(w1, w2)
+            for ch in range(3):
+                stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
+                r = h[p, ch] - hpred[p - ps, ch]
+                a = r if r >= 0 else -r
+                v = (a * 64 + rounding * stp) // (64 * stp)
+                v = v if r >= 0 else -v
+                q[p, ch] = v
+                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hpred[p - ps, ch] + v * stp)
+        m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
+    return q
+
+
+@njit(cache=True, inline="always")
+def enc_coef(st, buf, model, ctx, mctx, ch, v):
+    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb (§6.4)."""
+    if v == 0:
+        rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 0)
+        return
+    rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 1)
+    rc.enc_bypass(st, buf, 1 if v < 0 else 0, 1)
+    a = v if v > 0 else -v
+    rc.enc_bit(st, buf, model, cc.RCTX_ONE + ctx, 1 if a > 1 else 0)
+    if a == 1:
+        return
+    m = a - 2
+    for b in range(cc.COEF_UNARY):
+        more = 1 if m > b else 0
+        rc.enc_bit(st, buf, model, cc.RCTX_MAG + mctx + b, more)
+        if not more:
+            return
+    rc.enc_uint(st, buf, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
+                m - cc.COEF_UNARY)
+
+
+@njit(cache=True)
+def encode_raht_kernel(q, dc, pairs, order, model, st, buf):
+    """Code the DC and the quantised coefficients in top-down order; returns the bytes needed."""
+    n = pairs.shape[0] + 1
+    for ch in range(3):
+        rc.enc_uint(st, buf, model, cc.RCTX_DC + ch * 24, 24, rc.zigzag(dc[ch]))
+    par = np.full(n, -1, dtype=np.int64)
+    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
+    for k in range(order.shape[0]):
+        p = order[k]
+        s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
+        w = e - s
+        pp = par[s]
+        x = 0
+        for ch in range(3):
+            ps = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
+            ctx = cc.coef_context(ch, w, ps, x if x < 2 else 2)
+            v = q[p, ch]
+            enc_coef(st, buf, model, ctx, cc.mag_context(ch, w), ch, v)
+            a = v if v >= 0 else -v
+            aq[p, ch] = a
+            x += a
+        par[s] = p
+        par[mid] = p
+    return rc.enc_finish(st, buf)
+
+
+RAHT_ROUNDING = 21                # deadzone: round |h|/step up from 1 − 21/64 ≈ 0.67
+
+
+def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
+                 order: np.ndarray, step_y: int, step_c: int) -> bytes:
+    h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
+    q = raht_quantise(h, dc, codes, pairs, level_start, step_y, step_c, RAHT_ROUNDING)
+    return _run_coder(encode_raht_kernel, q, dc, pairs, order, cc.N_MODEL_RAHT)
+
+
+def merge_duplicate_colours(voxels: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge points that share a voxel: one voxel each, with the rounded mean of their colours.
+
+    Returns (unique voxels in lexicographic order, N×3 uint8 colours); the mean rounds half up.
+    """
+    v = np.asarray(voxels, dtype=np.int64)
+    c = np.asarray(colours)
+    uniq, inv, counts = np.unique(v, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    sums = np.zeros((uniq.shape[0], 3), dtype=np.int64)
+    np.add.at(sums, inv, c.astype(np.int64))
+    merged = (sums + counts[:, None] // 2) // counts[:, None]
+    return uniq, merged.astype(np.uint8)
+
+
+def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
+    c = np.asarray(colours)
+    if c.shape != (n, 3):
+        raise InputError(f"colour: {what} must be {n}×3, got shape {c.shape}")
+    if c.dtype != np.uint8:
+        if not np.issubdtype(c.dtype, np.integer) or (c.size and (c.min() < 0 or c.max() > 255)):
+            raise InputError(f"colour: {what} must be uint8 RGB, got {c.dtype}")
+        c = c.astype(np.uint8)
+    return c
+
+
+def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
+                   reference: np.ndarray | None = None, chroma_qp_offset: int = 0) -> bytes:
+    """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
+
+    qp 0 is lossless; 1..63 is lossy (step doubles every 8 qp, §6). `reference`, N×3 uint8, is
+    the colour the decoder will already have for each voxel (a predicted frame); the encoder then
+    keeps the cheapest of intra and reference-based coding. `chroma_qp_offset` moves the chroma
+    qp of the lossy method (clamped to 1..63).
+    """
+    v = cc.check_voxels(voxels, depth)
+    n = v.shape[0]
+    c = _check_colours(colours, n, "colours")
+    if not isinstance(qp, (int, np.integer)) or not 0 <= qp <= cc.MAX_QP:
+        raise InputError(f"colour: qp must be 0..{cc.MAX_QP}, got {qp!r}")
+    ref = None if reference is None else _check_colours(reference, n, "reference")
+    order, codes = cc.decode_order(v, depth)
+    candidates = []
+    if qp == 0:
+        ycc = cc.rgb_to_ycocg(c[order])
+        ref_ycc = None if ref is None else cc.rgb_to_ycocg(ref[order])
+        nb, nd = cc.find_neighbours(v[order], codes, depth)
+        modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT, cc.REF_DPCM]
+        for mode in modes:
+            sig = ycc if mode == cc.REF_NONE else ycc - ref_ycc
+            body = _encode_predictive(np.ascontiguousarray(sig), nb, nd, mode)
+            candidates.append(cc.write_header(cc.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
+    else:
+        qp_c = min(qp + chroma_qp_offset, cc.MAX_QP) if qp + chroma_qp_offset > 0 else 1
+        pairs, level_start = cc.raht_pairs(codes, depth)
+        order_td = cc.raht_topdown(level_start)
+        yuv = cc.rgb_to_yuv_fixed(c[order])
+        modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT]
+        for mode in modes:
+            sig = yuv if mode == cc.REF_NONE else yuv - cc.rgb_to_yuv_fixed(ref[order])
+            body = _encode_raht(sig, codes, pairs, level_start, order_td, cc.qp_step(qp),
+                                cc.qp_step(qp_c))
+            candidates.append(cc.write_header(cc.METHOD_RAHT, qp, qp_c, mode, n) + body)
+    return min(candidates, key=len)

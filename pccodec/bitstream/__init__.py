@@ -1,0 +1,1 @@
+"""The .spc container: identifiers, byte-level reader/writer, chunks and header syntax."""

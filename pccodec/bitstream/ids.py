@@ -1,0 +1,59 @@
+"""Every on-wire identifier of the .spc format, in one place.
+
+WARNING: these values are frozen once a stream has been written with them. Never change or
+reuse one; add new identifiers instead and bump the minor (compatible) or major version.
+"""
+MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
+VERSION_MAJOR = 1
+VERSION_MINOR = 0
+FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
+
+# Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
+# chunk (a decoder that does not know it must stop); lower-case marks an *ancillary* chunk that
+# a decoder skips when it does not know it.
+CHUNK_SEQUENCE_HEADER = b"SHDR"
+CHUNK_FRAME_HEADER = b"FHDR"
+CHUNK_GEOMETRY = b"GEOM"
+CHUNK_COLOUR = b"COLR"
+CHUNK_KEY_SKELETON = b"SKEL"
+CHUNK_BONE_MOTION = b"MOTN"
+CHUNK_FRAME_INDEX = b"FIDX"
+CHUNK_END = b"SEND"
+CHUNK_METADATA = b"meta"           # ancillary: UTF-8 JSON, informative only
+
+KNOWN_CHUNKS = frozenset({CHUNK_SEQUENCE_HEADER, CHUNK_FRAME_HEADER, CHUNK_GEOMETRY,
+                          CHUNK_COLOUR, CHUNK_KEY_SKELETON, CHUNK_BONE_MOTION,
+                          CHUNK_FRAME_INDEX, CHUNK_END, CHUNK_METADATA})
+CHUNK_OVERHEAD = 12                # type(4) length(4) crc(4)
+END_CHUNK_SIZE = CHUNK_OVERHEAD + 8
+
+
+def is_critical(chunk_type: bytes) -> bool:
+    return 65 <= chunk_type[0] <= 90
+
+
+# Frame types (frame_header.frame_type).
+FRAME_KEY = 0
+FRAME_PREDICTED = 1
+FRAME_TYPE_NAMES = {FRAME_KEY: "key", FRAME_PREDICTED: "predicted"}
+
+# Attribute schema (sequence_header.colour_format).
+COLOUR_NONE = 0
+COLOUR_RGB8 = 1
+
+# sequence_header.tools bit flags: coding tools in use in this stream.
+TOOL_COLOUR = 1 << 0
+TOOL_PREDICTED_FRAMES = 1 << 1
+TOOL_SKELETON_MOTION = 1 << 2
+TOOL_GEOMETRY_TOLERANCE = 1 << 3
+TOOLS_KNOWN = TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
+
+# sequence_header.skeleton_model.
+SKELETON_NONE = 0
+SKELETON_STC20 = 1
+
+# Format limits every decoder enforces (docs/bitstream.md, "Limits").
+MAX_GRID_BITS = 21                 # Morton codes of a 2^21 grid fit in 63 bits
+MAX_POINTS_PER_FRAME = 1 << 26
+MAX_FRAMES = 1 << 24
+MAX_CHUNK_SIZE = 1 << 30

@@ -1,0 +1,104 @@
+"""spc-encode: PLY frames → one .spc stream."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..api import encode
+from ..bitstream.ids import FRAME_TYPE_NAMES
+from ..sequence_input import resolve_input
+from .common import Progress, formatter, print_json, run
+
+DESCRIPTION = """\
+Encode a sequence of PLY point-cloud frames into a .spc stream.
+
+INPUT is a directory of .ply files (natural sort order), a glob ('cap/*.ply', quoted), a printf
+pattern ('cap/frame_%04d.ply' with --first/--count) or one .ply file.
+
+By default integer coordinates are coded losslessly on a voxel size of 1; other input is fitted
+to a 10-bit grid. Frames after a key frame are predicted from it by deforming it with the
+skeleton's motion; a new key frame starts when the prediction misses too much.
+"""
+EPILOG = """\
+examples:
+  spc-encode captures/ -o seq.spc
+  spc-encode 'cap/frame_%04d.ply' --first 1000 --count 30 -o seq.spc --intra-only
+  spc-encode gen/ -o seq.spc --skeleton gen/skeleton.json --tolerance 2 --colour-qp 20
+"""
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spc-encode", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=formatter)
+    p.add_argument("input", metavar="INPUT", help="directory, glob, printf pattern or .ply file")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.spc", help="stream to write")
+    p.add_argument("--first", type=int, help="first frame number (pattern) or position")
+    p.add_argument("--count", type=int, help="number of frames")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--voxel-size", type=float, metavar="S", help="voxel edge in input units")
+    g.add_argument("--bits", type=int, metavar="B", help="fit the sequence into a 2^B grid")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    c = p.add_argument_group("colour")
+    c.add_argument("--colour", "--color", choices=("lossless", "lossy"), default="lossless",
+                   help="colour coding mode (default lossless)")
+    c.add_argument("--colour-qp", "--color-qp", type=int, metavar="Q",
+                   help="colour quantisation parameter, 0 = lossless (lossy default 8)")
+    c.add_argument("--geometry-only", action="store_true", help="drop colour")
+    m = p.add_argument_group("prediction")
+    m.add_argument("--intra-only", action="store_true", help="every frame a key frame")
+    m.add_argument("--skeleton", metavar="FILE", help="per-frame joints (skeleton JSON); "
+                   "without it the encoder extracts skeletons itself")
+    m.add_argument("--motion", choices=("skeleton", "none"), default="skeleton",
+                   help="'none' predicts from the key frame as it is (for comparison)")
+    m.add_argument("--tolerance", type=int, default=0, metavar="T",
+                   help="lossy predicted geometry: keep predicted voxels within T voxels")
+    m.add_argument("--gop-threshold", type=float, default=0.25, metavar="R",
+                   help="start a key frame when the prediction misses more than this fraction "
+                        "of the frame's voxels (>= 1: never forced; default 0.25)")
+    m.add_argument("--max-gop", type=int, default=32, metavar="N", help="longest GOP (default 32)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    return p
+
+
+def body(a: argparse.Namespace) -> int:
+    files = resolve_input(a.input, a.first, a.count)
+    prog = Progress(a.quiet or a.json)
+    try:
+        s = encode(files, a.output, voxel_size=a.voxel_size, bits=a.bits, fps=a.fps,
+                   colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
+                   intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
+                   tolerance=a.tolerance, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
+                   progress=prog)
+    finally:
+        prog.close()
+    comp = s.component_bytes()
+    if a.json:
+        print_json({"output": str(s.path), "frames": len(s.reports), "bytes": s.bytes,
+                    "input_points": s.input_points, "bits_per_point": s.bits_per_point,
+                    "component_bytes": comp, "seconds": s.seconds,
+                    "frames_per_second": len(s.reports) / s.seconds, "grid": {
+                        "origin": s.grid.origin, "voxel_size": s.grid.voxel_size,
+                        "bits": s.grid.bits, "reason": s.grid.reason},
+                    "gop": [FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports],
+                    "notes": s.notes})
+    elif not a.quiet:
+        err = sys.stderr
+        print(f"grid: {s.grid.reason} (origin {tuple(round(c, 6) for c in s.grid.origin)}, "
+              f"{s.grid.bits} bits)", file=err)
+        for n in s.notes:
+            print(f"note: {n}", file=err)
+        gop = "".join(FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports)
+        parts = ", ".join(f"{k} {8 * v / max(s.input_points, 1):.3f}" for k, v in comp.items())
+        print(f"{s.path}: {len(s.reports)} frames, {s.bytes:,} bytes, "
+              f"{s.bits_per_point:.4f} bits/point ({parts}), "
+              f"{len(s.reports) / s.seconds:.2f} frames/s; GOPs {gop}", file=err)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run("spc-encode", body, parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

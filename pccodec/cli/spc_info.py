@@ -1,0 +1,68 @@
+"""spc-info: what a .spc stream holds, without decoding it."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..bitstream import ids
+from ..sequence_decoder import SpcReader
+from .common import formatter, print_json, run
+
+DESCRIPTION = """\
+Show a .spc stream's header and, per frame: index, type (key/predicted), the key frame it is
+predicted from, points, and bytes per component (geometry, colour, skeleton side information,
+other). Nothing is decoded, so it is fast on any size of stream.
+"""
+
+TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
+              ids.TOOL_SKELETON_MOTION: "skeleton-motion",
+              ids.TOOL_GEOMETRY_TOLERANCE: "geometry-tolerance"}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spc-info", description=DESCRIPTION,
+                                formatter_class=formatter)
+    p.add_argument("input", metavar="IN.spc")
+    p.add_argument("--json", action="store_true", help="print everything as one JSON object")
+    return p
+
+
+def body(a: argparse.Namespace) -> int:
+    with SpcReader(a.input) as r:
+        h = r.header
+        frames = [r.frame_info(i) for i in range(len(r))]
+        major, minor = r.version
+    tools = [n for bit, n in TOOL_NAMES.items() if h.tools & bit]
+    head = {"version": f"{major}.{minor}", "frames": h.frame_count,
+            "fps": f"{h.fps_num}/{h.fps_den}", "grid_bits": h.grid_bits,
+            "origin": list(h.origin), "voxel_size": h.voxel_size,
+            "colour": "rgb8" if h.has_colour else "none", "tools": tools,
+            "skeleton_model": "stc20" if h.skeleton_model == ids.SKELETON_STC20 else "none"}
+    total = sum(f["bytes"] for f in frames)
+    points = sum(f["points"] for f in frames)
+    gop = "".join(f["type"][0].upper() for f in frames)
+    if a.json:
+        print_json({**head, "gop_structure": gop, "total_frame_bytes": total,
+                    "frames_detail": frames})
+        return 0
+    print(f"{a.input}: .spc version {head['version']}, {h.frame_count} frames at "
+          f"{h.fps_num}/{h.fps_den} fps, {h.grid_bits}-bit grid, voxel size {h.voxel_size:g}, "
+          f"origin {tuple(h.origin)}, colour {head['colour']}, tools: {', '.join(tools) or '-'}")
+    print(f"GOP structure: {gop}")
+    print(f"{'frame':>5} {'type':>9} {'ref':>4} {'points':>9} {'bytes':>9} {'geometry':>9} "
+          f"{'colour':>9} {'skeleton':>8} {'other':>6}")
+    for f in frames:
+        print(f"{f['index']:>5} {f['type']:>9} {f['ref']:>4} {f['points']:>9,} {f['bytes']:>9,} "
+              f"{f['geometry_bytes']:>9,} {f['colour_bytes']:>9,} {f['skeleton_bytes']:>8,} "
+              f"{f['other_bytes']:>6,}")
+    bpp = 8 * total / max(points, 1)
+    print(f"total {total:,} bytes in frames, {points:,} points, {bpp:.4f} bits per decoded point")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run("spc-info", body, parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,404 @@
+"""Octree geometry coding: what encoder and decoder share (docs/geometry-coding.md).
+
+Traversal, hashing of a level's nodes, the child-level neighbour window and the context index
+formulas live here, once, so both sides derive identical contexts. Everything is integer.
+
+Canonical order: Morton order with x the most significant interleaved bit, then y, then z. A
+node's children are visited in child index order i = (dx << 2) | (dy << 1) | dz, which is the
+same order, so every level's node list is in Morton order without sorting.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..entropy.mixer import mix, mix_update, stretch
+from ..entropy.rangecoder import model_p1, model_update
+from ..errors import InputError
+
+MAX_DEPTH = 24            # coordinates fit int32; hash keys mix x, y, z separately
+MAX_POINTS = 1 << 26      # decoder limit on num_points (~67 M)
+
+# Header byte of the payload.
+FLAG_PREDICTED = 1        # contexts also see a prediction (must match the caller's argument)
+FLAGS_KNOWN = FLAG_PREDICTED
+
+# --- child-level neighbour window -----------------------------------------------------------
+# Around the node being coded, a 4x4x4 window of child-level cells: window coordinate
+# u = child coordinate - (2 * node coordinate - 1), so u in 0..3 along each axis and the node's
+# own children sit at u in {1, 2}. Cell (u, v, w) is bit u*16 + v*4 + w of a uint64 mask.
+
+
+def _win_bit(u: int, v: int, w: int) -> int:
+    return u * 16 + v * 4 + w
+
+
+def _make_contrib() -> np.ndarray:
+    """CONTRIB[o, occ]: window cells covered by the occupied children `occ` of the parent-level
+    neighbour at offset o = (a+1)*9 + (b+1)*3 + (c+1), a, b, c in {-1, 0, 1}."""
+    t = np.zeros((27, 256), dtype=np.uint64)
+    for a in (-1, 0, 1):
+        for b in (-1, 0, 1):
+            for c in (-1, 0, 1):
+                o = (a + 1) * 9 + (b + 1) * 3 + (c + 1)
+                for occ in range(256):
+                    m = 0
+                    for ch in range(8):
+                        if not (occ >> ch) & 1:
+                            continue
+                        dx, dy, dz = ch >> 2, (ch >> 1) & 1, ch & 1
+                        u, v, w = 2 * a + dx + 1, 2 * b + dy + 1, 2 * c + dz + 1
+                        if 0 <= u < 4 and 0 <= v < 4 and 0 <= w < 4:
+                            m |= 1 << _win_bit(u, v, w)
+                    t[o, occ] = m
+    return t
+
+
+def _make_child_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """OWN[i]: window bit of child i; CH_PO[i, o], CH_Q[i, o]: for the child-level neighbour
+    of child i at offset o, the parent-level offset index holding it and its child index there;
+    FACE[i], EDGE[i]: window masks of child i's 6 face and 12 edge neighbours."""
+    own = np.zeros(8, dtype=np.uint64)
+    face = np.zeros(8, dtype=np.uint64)
+    edge = np.zeros(8, dtype=np.uint64)
+    ch_po = np.zeros((8, 27), dtype=np.int64)
+    ch_q = np.zeros((8, 27), dtype=np.int64)
+    for ch in range(8):
+        d = (ch >> 2, (ch >> 1) & 1, ch & 1)
+        own[ch] = 1 << _win_bit(d[0] + 1, d[1] + 1, d[2] + 1)
+        for o in range(27):
+            off = (o // 9 - 1, (o // 3) % 3 - 1, o % 3 - 1)
+            t = [d[ax] + off[ax] for ax in range(3)]          # -1..2 on the child grid
+            po = [(t[ax] >> 1) + 1 for ax in range(3)]        # 0..2 parent offset + 1
+            ch_po[ch, o] = po[0] * 9 + po[1] * 3 + po[2]
+            ch_q[ch, o] = ((t[0] & 1) << 2) | ((t[1] & 1) << 1) | (t[2] & 1)
+            wb = np.uint64(1 << _win_bit(t[0] + 1, t[1] + 1, t[2] + 1))
+            if sum(map(abs, off)) == 1:
+                face[ch] |= wb
+            elif sum(map(abs, off)) == 2:
+                edge[ch] |= wb
+    return own, face, edge, ch_po, ch_q
+
+
+CONTRIB = _make_contrib()
+OWN, FACE, EDGE, CH_PO, CH_Q = _make_child_tables()
+SELF_CELLS = CONTRIB[13, 255]
+POPCOUNT8 = np.array([bin(v).count("1") for v in range(256)], dtype=np.int64)
+# RANK[occ, q]: how many of the children flagged in occ come before child q.
+RANK = np.array([[bin(v & ((1 << q) - 1)).count("1") for q in range(8)] for v in range(256)],
+                dtype=np.int64)
+
+# --- contexts and mixing ------------------------------------------------------------------
+# Each coded child bit is predicted by several context models whose probabilities a logistic
+# mixer combines (pccodec.entropy.mixer). All models live in one model array, one region each:
+#   A  pattern of the 18 face + edge neighbour cells (ternary: empty / occupied / unknown), hashed
+#   B  pattern of all 26 neighbour cells, hashed
+#   C  counts: known-occupied and unknown faces, known-occupied and unknown edges
+#   P  (with a prediction only) face counts and the predicted occupancy around the child
+# Cube bit of offset (a, b, c) in {-1, 0, 1}^3 is 9(a+1) + 3(b+1) + (c+1).
+def _cube_mask(keep) -> int:
+    return sum(1 << (9 * (a + 1) + 3 * (b + 1) + (c + 1))
+               for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+               if keep(abs(a) + abs(b) + abs(c)))
+
+
+MASK18 = _cube_mask(lambda d: d in (1, 2))
+MASK26 = _cube_mask(lambda d: d >= 1)
+MASK_FACES = _cube_mask(lambda d: d == 1)
+MASK_EDGES = _cube_mask(lambda d: d == 2)
+N_BANDS = 3                         # band = min(depth - 1 - level, 2): last, second-last, others
+HASH_BITS = 20                      # models A and B: 2^20 contexts each
+HASH_MUL = 0x9E3779B97F4A7C15       # Fibonacci hashing: key * HASH_MUL mod 2^64, top bits
+SIZE_C = 8 * 7 * 7 * 13 * 13 * N_BANDS
+N_PRED_STATES = 70                  # 35 * predicted child + 5 * min(predicted faces, 6)
+                                    # + min(predicted edges, 4)
+SIZE_P = 7 * 7 * N_BANDS * N_PRED_STATES
+BASE_A = 0
+BASE_B = BASE_A + (1 << HASH_BITS)
+BASE_C = BASE_B + (1 << HASH_BITS)
+BASE_P = BASE_C + SIZE_C
+N_CONTEXTS = BASE_P + SIZE_P
+N_INPUTS_INTRA = 3
+N_INPUTS_PRED = 4
+N_MIX_SETS = 32                     # mixer weight set: 4 min(kf, 3) + min(uf, 3) (+16 if the
+                                    # prediction says occupied)
+
+
+def hash_index(key: int) -> int:
+    return ((key * HASH_MUL) & 0xFFFFFFFFFFFFFFFF) >> (64 - HASH_BITS)
+
+
+def pred_state(child_predicted: bool, faces: int, edges: int) -> int:
+    return 35 * int(child_predicted) + 5 * min(faces, 6) + min(edges, 4)
+
+
+def contexts(k27: int, u27: int, child: int, band: int, pstate: int | None
+             ) -> tuple[list[int], int]:
+    """Plain-Python form of the context indices and mixer set for one child bit, from its
+    known-occupied (k27) and unknown (u27) cube masks; pstate is None without a prediction."""
+    def pattern(mask: int) -> int:
+        return ((k27 & mask) << 27) | (u27 & mask)
+    kf, uf = bin(k27 & MASK_FACES).count("1"), bin(u27 & MASK_FACES).count("1")
+    ke, ue = bin(k27 & MASK_EDGES).count("1"), bin(u27 & MASK_EDGES).count("1")
+    ctx = [BASE_A + hash_index((pattern(MASK18) * 8 + child) * N_BANDS + band),
+           BASE_B + hash_index((pattern(MASK26) * 8 + child) * N_BANDS + band),
+           BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band]
+    sel = 4 * min(kf, 3) + min(uf, 3)
+    if pstate is not None:
+        ctx.append(BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate)
+        sel += 16 if pstate >= 35 else 0
+    return ctx, sel
+
+
+# --- per-level node hash ---------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def hash_slot(x, y, z, mask):
+    h = (x * np.int64(-7046029254386353131)) ^ (y * np.int64(-4658895280553007687)) \
+        ^ (z * np.int64(7640891576956012809))
+    h ^= h >> 29
+    return h & mask
+
+
+@njit(cache=True)
+def hash_build(nx, ny, nz):
+    """Open-addressing table (linear probing) of node indices keyed by coordinates."""
+    n = nx.shape[0]
+    size = 16
+    while size < 2 * n:
+        size <<= 1
+    mask = size - 1
+    table = np.full(size, -1, dtype=np.int32)
+    for j in range(n):
+        s = hash_slot(nx[j], ny[j], nz[j], mask)
+        while table[s] >= 0:
+            s = (s + 1) & mask
+        table[s] = j
+    return table
+
+
+@njit(cache=True, inline="always")
+def hash_find(table, nx, ny, nz, x, y, z):
+    mask = table.shape[0] - 1
+    s = hash_slot(x, y, z, mask)
+    while True:
+        k = table[s]
+        if k < 0:
+            return -1
+        if nx[k] == x and ny[k] == y and nz[k] == z:
+            return k
+        s = (s + 1) & mask
+
+
+@njit(cache=True, inline="always")
+def popcount64(m):
+    m = m - ((m >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    m = (m & np.uint64(0x3333333333333333)) + ((m >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    m = (m + (m >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return np.int64((m * np.uint64(0x0101010101010101)) >> np.uint64(56))
+
+
+ROOT_NEIGHBOURS = np.full((1, 27), -1, dtype=np.int32)
+ROOT_NEIGHBOURS[0, 13] = 0
+
+
+@njit(cache=True)
+def expand_level(nx, ny, nz, nbr, occ, with_nbr):
+    """Children of a level's nodes (Morton order): coordinates and (if with_nbr) neighbour lists.
+
+    nbr[j, o] is the index of node j's neighbour at offset o = 9(a+1) + 3(b+1) + (c+1), or -1
+    (nbr[j, 13] = j). A child's neighbour is a child of its parent's neighbour, so no search.
+    """
+    n = nx.shape[0]
+    start = np.empty(n, np.int64)
+    count = 0
+    for j in range(n):
+        start[j] = count
+        count += POPCOUNT8[occ[j]]
+    cx = np.empty(count, np.int64)
+    cy = np.empty(count, np.int64)
+    cz = np.empty(count, np.int64)
+    cnbr = np.empty((count if with_nbr else 0, 27), np.int32)
+    m = 0
+    for j in range(n):
+        o8 = occ[j]
+        for i in range(8):
+            if not (o8 >> i) & 1:
+                continue
+            cx[m] = 2 * nx[j] + (i >> 2)
+            cy[m] = 2 * ny[j] + ((i >> 1) & 1)
+            cz[m] = 2 * nz[j] + (i & 1)
+            if not with_nbr:
+                m += 1
+                continue
+            for o in range(27):
+                k = nbr[j, CH_PO[i, o]]
+                q = CH_Q[i, o]
+                if k >= 0 and (occ[k] >> q) & 1:
+                    cnbr[m, o] = start[k] + RANK[occ[k], q]
+                else:
+                    cnbr[m, o] = -1
+            m += 1
+    return cx, cy, cz, cnbr
+
+
+@njit(cache=True)
+def node_window(nbr, occ, j):
+    """Child-level window of node j: (K1, U) masks. K1 = cells known occupied (children of
+    parent-level neighbours coded before j); U = cells whose parent is occupied but that are
+    not coded yet (neighbours after j, and j's own children). Other cells are known empty."""
+    k1 = np.uint64(0)
+    u = SELF_CELLS
+    for o in range(27):
+        k = nbr[j, o]
+        if k < 0 or o == 13:
+            continue
+        if k < j:
+            k1 |= CONTRIB[o, occ[k]]
+        else:
+            u |= CONTRIB[o, 255]
+    return k1, u
+
+
+@njit(cache=True)
+def pred_window(ptable, px, py, pz, pocc, x, y, z):
+    """Child-level window of predicted occupancy around the node at (x, y, z)."""
+    m = np.uint64(0)
+    o = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for c in range(-1, 2):
+                k = hash_find(ptable, px, py, pz, x + a, y + b, z + c)
+                if k >= 0:
+                    m |= CONTRIB[o, pocc[k]]
+                o += 1
+    return m
+
+
+@njit(cache=True, inline="always")
+def _cube27(m, child):
+    """The 3x3x3 cube of window mask m centred on child `child`, as 27 bits (cube order)."""
+    a = m >> np.uint64((child >> 2) * 16 + ((child >> 1) & 1) * 4 + (child & 1))
+    r = np.uint64(0)
+    seven = np.uint64(7)
+    for row in range(9):
+        r |= ((a >> np.uint64((row // 3) * 16 + (row % 3) * 4)) & seven) << np.uint64(3 * row)
+    return r
+
+
+@njit(cache=True, inline="always")
+def _hash(key):
+    return np.int64((key * np.uint64(HASH_MUL)) >> np.uint64(64 - HASH_BITS))
+
+
+@njit(cache=True, inline="always")
+def child_contexts(k1, u, pm, child, band, use_pred, ctx):
+    """Fill ctx with the model contexts of child `child` from the window masks; return the
+    mixer weight set (docs: "Contexts")."""
+    kc = _cube27(k1, child)
+    uc = _cube27(u, child)
+    m18 = np.uint64(MASK18)
+    m26 = np.uint64(MASK26)
+    tail = np.uint64(8) * np.uint64(N_BANDS)
+    low = np.uint64(child * N_BANDS + band)
+    ctx[0] = BASE_A + _hash((((kc & m18) << np.uint64(27)) | (uc & m18)) * tail + low)
+    ctx[1] = BASE_B + _hash((((kc & m26) << np.uint64(27)) | (uc & m26)) * tail + low)
+    kf = popcount64(k1 & FACE[child])
+    uf = popcount64(u & FACE[child])
+    ke = popcount64(k1 & EDGE[child])
+    ue = popcount64(u & EDGE[child])
+    ctx[2] = BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band
+    sel = 4 * min(kf, 3) + min(uf, 3)
+    if use_pred:
+        pstate = min(popcount64(pm & FACE[child]), 6) * 5 + min(popcount64(pm & EDGE[child]), 4)
+        if pm & OWN[child]:
+            pstate += 35
+            sel += 16
+        ctx[3] = BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate
+    return sel
+
+
+@njit(cache=True, inline="always")
+def predict(model, weights, ctx, sel, s, n):
+    """Mixed 16-bit probability that the child is occupied; fills s with the stretched inputs."""
+    for m in range(n):
+        s[m] = stretch(model_p1(model, ctx[m]))
+    return mix(weights, sel, s, n)
+
+
+@njit(cache=True, inline="always")
+def learn(model, weights, ctx, sel, s, n, p12, bit):
+    for m in range(n):
+        model_update(model, ctx[m], bit)
+    mix_update(weights, sel, s, n, p12, bit)
+
+
+@njit(cache=True)
+def parent_level(cx, cy, cz):
+    """The nodes one level up from Morton-ordered nodes (cx, cy, cz), with their child
+    occupancy bytes (bit i = child i). Duplicate children merge."""
+    n = cx.shape[0]
+    px = np.empty(n, np.int64)
+    py = np.empty(n, np.int64)
+    pz = np.empty(n, np.int64)
+    occ = np.zeros(n, np.uint8)
+    m = -1
+    for t in range(n):
+        x, y, z = cx[t] >> 1, cy[t] >> 1, cz[t] >> 1
+        if m < 0 or x != px[m] or y != py[m] or z != pz[m]:
+            m += 1
+            px[m] = x
+            py[m] = y
+            pz[m] = z
+        occ[m] |= np.uint8(1 << (((cx[t] & 1) << 2) | ((cy[t] & 1) << 1) | (cz[t] & 1)))
+    m += 1
+    return px[:m].copy(), py[:m].copy(), pz[:m].copy(), occ[:m].copy()
+
+
+@njit(cache=True)
+def _morton_keys(v, lo, hi):
+    n = v.shape[0]
+    k = np.zeros(n, np.int64)
+    for t in range(n):
+        key = 0
+        for b in range(hi - 1, lo - 1, -1):
+            key = (key << 3) | (((v[t, 0] >> b) & 1) << 2) | (((v[t, 1] >> b) & 1) << 1) \
+                | ((v[t, 2] >> b) & 1)
+        k[t] = key
+    return k
+
+
+def morton_order(v: np.ndarray, depth: int) -> np.ndarray:
+    """Stable permutation putting integer voxels v (N x 3, in [0, 2^depth)) in Morton order."""
+    v = np.ascontiguousarray(v, dtype=np.int64)
+    if depth <= 21:
+        return np.argsort(_morton_keys(v, 0, depth), kind="stable")
+    return np.lexsort((_morton_keys(v, 0, 12), _morton_keys(v, 12, depth)))
+
+
+def build_levels(v_sorted: np.ndarray, depth: int) -> list:
+    """Levels 0..depth-1 of the octree of Morton-ordered voxels: (x, y, z, occ) per level."""
+    levels = [None] * depth
+    cx = np.ascontiguousarray(v_sorted[:, 0], dtype=np.int64)
+    cy = np.ascontiguousarray(v_sorted[:, 1], dtype=np.int64)
+    cz = np.ascontiguousarray(v_sorted[:, 2], dtype=np.int64)
+    for level in range(depth - 1, -1, -1):
+        cx, cy, cz, occ = parent_level(cx, cy, cz)
+        levels[level] = (cx, cy, cz, occ)
+    return levels
+
+
+def prediction_levels(prediction: np.ndarray | None, depth: int) -> list | None:
+    """Octree levels of a prediction voxel set; voxels outside the grid are dropped."""
+    if prediction is None:
+        return None
+    p = np.asarray(prediction)
+    if p.size == 0:
+        p = np.zeros((0, 3), dtype=np.int64)
+    if p.ndim != 2 or p.shape[1] != 3 or not np.issubdtype(p.dtype, np.integer):
+        raise InputError(f"prediction must be K x 3 integer voxels, got {p.dtype} {p.shape}")
+    p = p.astype(np.int64)
+    keep = np.all((p >= 0) & (p < (1 << depth)), axis=1)
+    p = p[keep]
+    if p.shape[0] == 0:
+        return [(np.zeros(0, np.int64),) * 3 + (np.zeros(0, np.uint8),)] * depth
+    return build_levels(p[morton_order(p, depth)], depth)

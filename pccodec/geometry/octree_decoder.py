@@ -1,0 +1,132 @@
+"""Octree geometry decoder (docs/geometry-coding.md). Imports nothing from the encoder side.
+
+Limits: depth in [0, MAX_DEPTH = 24]; num_points <= MAX_POINTS = 2^26. No level may hold more
+nodes than num_points, the range decoder may not read more than OVERRUN_SLACK bytes past the
+payload, and the last level must hold exactly num_points voxels; otherwise CorruptStreamError.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..entropy import rangecoder as rc
+from ..entropy.mixer import new_mixer, to_p16
+from ..entropy.model_common import OVERRUN_SLACK
+from ..errors import CorruptStreamError, LimitExceededError
+from .octree_common import (FLAG_PREDICTED, FLAGS_KNOWN, MAX_DEPTH, MAX_POINTS, N_CONTEXTS, OWN,
+                            ROOT_NEIGHBOURS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_SETS, child_contexts, learn, predict, expand_level, hash_build, node_window, popcount64, pred_window,
+                            prediction_levels)
+
+_E_TOO_MANY = -1
+_E_OVERRUN = -2
+
+
+@njit(cache=True, inline="always")
+def _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, use_pred, px, py, pz, pocc,
+                  limit):
+    """Decode the occupancy bytes of one level's nodes. Returns (occ, children) or, on a
+    hostile stream, (occ, _E_TOO_MANY / _E_OVERRUN), stopping at once."""
+    n = nbr.shape[0]
+    occ = np.zeros(n, np.uint8)
+    ptable = hash_build(px, py, pz)
+    ctx = np.zeros(N_INPUTS_PRED, np.int64)
+    s = np.zeros(N_INPUTS_PRED, np.int64)
+    n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
+    children = 0
+    pm = np.uint64(0)
+    for j in range(n):
+        k1, u = node_window(nbr, occ, j)
+        if use_pred:
+            pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
+        o8 = 0
+        for i in range(8):
+            if i == 7 and o8 == 0:
+                bit = 1                       # a node has at least one child: inferred
+            else:
+                sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
+                p12 = predict(model, weights, ctx, sel, s, n_in)
+                bit = rc.dec_bit_p(st, data, to_p16(p12))
+                learn(model, weights, ctx, sel, s, n_in, p12, bit)
+            if bit:
+                o8 |= 1 << i
+                k1 |= OWN[i]
+            u &= ~OWN[i]
+        occ[j] = o8
+        children += popcount64(np.uint64(o8))
+        if children > limit:
+            return occ, _E_TOO_MANY
+        if st[4] > OVERRUN_SLACK:
+            return occ, _E_OVERRUN
+    return occ, children
+
+
+# Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
+@njit(cache=True)
+def _decode_level_intra(st, data, model, weights, nbr, band, limit):
+    e = np.zeros(0, np.int64)
+    return _decode_level(st, data, model, weights, e, e, e, nbr, band, False, e, e, e,
+                         np.zeros(0, np.uint8), limit)
+
+
+@njit(cache=True)
+def _decode_level_pred(st, data, model, weights, nx, ny, nz, nbr, band, px, py, pz, pocc, limit):
+    return _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, True, px, py, pz,
+                         pocc, limit)
+
+
+def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int | None = None,
+                    prediction: np.ndarray | None = None) -> np.ndarray:
+    """Decode a geometry payload: M x 3 int64 voxels in Morton order (x most significant).
+
+    With `max_depth` = D < depth, decoding stops after level D and returns that level's nodes
+    on the 2^D grid (a level-of-detail preview). `prediction` must be the same voxel set the
+    encoder was given (or None for both).
+    """
+    if not 0 <= depth <= MAX_DEPTH:
+        raise LimitExceededError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
+    if not 0 <= num_points <= MAX_POINTS:
+        raise LimitExceededError(f"geometry point count {num_points} outside 0..{MAX_POINTS}")
+    if num_points > 8 ** depth:
+        raise CorruptStreamError(f"{num_points} points cannot fit a depth-{depth} grid")
+    stop = depth if max_depth is None else max_depth
+    if not 0 <= stop <= depth:
+        raise LimitExceededError(f"max_depth {max_depth} outside 0..{depth}")
+    data = np.frombuffer(bytes(payload), dtype=np.uint8)
+    if data.shape[0] < 1:
+        raise CorruptStreamError("geometry payload is empty (no header byte)", offset=0)
+    flags = int(data[0])
+    if flags & ~FLAGS_KNOWN:
+        raise CorruptStreamError(f"geometry header has reserved bits set (0x{flags:02x})", offset=0)
+    use_pred = bool(flags & FLAG_PREDICTED)
+    if use_pred != (prediction is not None):
+        raise CorruptStreamError("geometry payload was coded %s a prediction but the decoder "
+                                 "was called %s one" % (("with", "without") if use_pred
+                                                        else ("without", "with")), offset=0)
+    if num_points == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    nx = ny = nz = np.zeros(1, dtype=np.int64)
+    nbr = ROOT_NEIGHBOURS
+    if stop == 0:
+        return np.zeros((1, 3), dtype=np.int64)
+    plev = prediction_levels(prediction, depth) if use_pred else None
+    st = rc.dec_init(data, 1, data.shape[0])
+    model = rc.new_model(N_CONTEXTS)
+    weights = new_mixer(N_MIX_SETS, N_INPUTS_PRED)
+    for level in range(stop):
+        band = min(depth - 1 - level, 2)
+        if plev is None:
+            occ, count = _decode_level_intra(st, data, model, weights, nbr, band, num_points)
+        else:
+            occ, count = _decode_level_pred(st, data, model, weights, nx, ny, nz, nbr, band,
+                                            *plev[level], num_points)
+        if count == _E_TOO_MANY:
+            raise CorruptStreamError(f"geometry level {level + 1} holds more nodes than the "
+                                     f"{num_points} points announced")
+        if count == _E_OVERRUN or st[4] > OVERRUN_SLACK:
+            raise CorruptStreamError(f"geometry payload ends early (at level {level + 1})",
+                                     offset=data.shape[0])
+        nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, level + 1 < stop)
+    if stop == depth and nx.shape[0] != num_points:
+        raise CorruptStreamError(f"geometry decodes to {nx.shape[0]} points, not the "
+                                 f"{num_points} announced")
+    return np.stack((nx, ny, nz), axis=1)

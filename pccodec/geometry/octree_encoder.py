@@ -1,0 +1,109 @@
+"""Octree geometry encoder (docs/geometry-coding.md): the mirror of octree_decoder.py."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..entropy import rangecoder as rc
+from ..entropy.mixer import new_mixer, to_p16
+from ..errors import InputError
+from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_CONTEXTS, OWN, ROOT_NEIGHBOURS,
+                            build_levels, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_SETS, child_contexts, learn, predict, expand_level, hash_build, morton_order, node_window, pred_window,
+                            prediction_levels)
+
+
+@njit(cache=True, inline="always")
+def _encode_level(st, buf, model, weights, nx, ny, nz, nbr, occ, band, use_pred, px, py, pz, pocc):
+    ptable = hash_build(px, py, pz)
+    ctx = np.zeros(N_INPUTS_PRED, np.int64)
+    s = np.zeros(N_INPUTS_PRED, np.int64)
+    n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
+    pm = np.uint64(0)
+    for j in range(occ.shape[0]):
+        k1, u = node_window(nbr, occ, j)
+        if use_pred:
+            pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
+        o8 = occ[j]
+        for i in range(8):
+            bit = (o8 >> i) & 1
+            if i != 7 or (o8 & 0x7F) != 0:   # child 7 of an otherwise empty node is inferred
+                sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
+                p12 = predict(model, weights, ctx, sel, s, n_in)
+                rc.enc_bit_p(st, buf, to_p16(p12), bit)
+                learn(model, weights, ctx, sel, s, n_in, p12, bit)
+            if bit:
+                k1 |= OWN[i]
+            u &= ~OWN[i]
+
+
+# Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
+@njit(cache=True)
+def _encode_level_intra(st, buf, model, weights, nbr, occ, band):
+    e = np.zeros(0, np.int64)
+    _encode_level(st, buf, model, weights, e, e, e, nbr, occ, band, False, e, e, e,
+                  np.zeros(0, np.uint8))
+
+
+@njit(cache=True)
+def _encode_level_pred(st, buf, model, weights, nx, ny, nz, nbr, occ, band, px, py, pz, pocc):
+    _encode_level(st, buf, model, weights, nx, ny, nz, nbr, occ, band, True, px, py, pz, pocc)
+
+
+def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
+    if not 0 <= depth <= MAX_DEPTH:
+        raise InputError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
+    v = np.asarray(voxels)
+    if v.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.integer):
+        raise InputError(f"voxels must be N x 3 integers, got {v.dtype} {v.shape}")
+    if v.shape[0] > MAX_POINTS:
+        raise InputError(f"{v.shape[0]} voxels exceed the limit of {MAX_POINTS}")
+    v = v.astype(np.int64)
+    if v.min() < 0 or v.max() >= (1 << depth):
+        raise InputError(f"voxel coordinates must lie in [0, {1 << depth}) for depth {depth}, "
+                         f"found {v.min()}..{v.max()}")
+    return v
+
+
+def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | None = None
+                    ) -> tuple[bytes, np.ndarray]:
+    """Code unique integer voxels (N x 3, each in [0, 2^depth)) losslessly.
+
+    Returns (payload, order): `voxels[order]` is what decode_geometry returns, i.e. Morton
+    order with x the most significant interleaved bit, then y, then z. With `prediction` (K x 3
+    voxels on the same grid) the contexts also see the predicted occupancy; the decoder must be
+    given the same prediction.
+    """
+    v = _check_voxels(voxels, depth)
+    order = morton_order(v, depth).astype(np.int64)
+    vs = v[order]
+    if vs.shape[0] > 1 and np.any(np.all(vs[1:] == vs[:-1], axis=1)):
+        raise InputError("voxels must be unique (merge duplicate points first)")
+    header = bytes([FLAG_PREDICTED if prediction is not None else 0])
+    plev = prediction_levels(prediction, depth)
+    if vs.shape[0] == 0 or depth == 0:
+        return header, order
+    levels = build_levels(vs, depth)
+    cap = 2 * vs.shape[0] + 64
+    while True:
+        buf = np.zeros(cap, dtype=np.uint8)
+        st = rc.new_encoder_state()
+        model = rc.new_model(N_CONTEXTS)
+        weights = new_mixer(N_MIX_SETS, N_INPUTS_PRED)
+        nx = ny = nz = np.zeros(1, dtype=np.int64)
+        nbr = ROOT_NEIGHBOURS
+        for level in range(depth):
+            occ = levels[level][3]
+            band = min(depth - 1 - level, 2)
+            if plev is None:
+                _encode_level_intra(st, buf, model, weights, nbr, occ, band)
+            else:
+                _encode_level_pred(st, buf, model, weights, nx, ny, nz, nbr, occ, band,
+                                   *plev[level])
+            if level + 1 < depth:
+                nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, True)
+        size = rc.enc_finish(st, buf)
+        if size <= cap:
+            return header + buf[:size].tobytes(), order
+        cap = size

@@ -1,0 +1,336 @@
+"""Encoder-side motion estimation: bone transforms from two skeletons, then refined against the
+target voxels the way a video encoder searches motion vectors (scipy allowed: encoder only).
+
+1. Initial guess from the skeletons: the root bone by a Kabsch fit of the torso joints, every
+   other bone by the smallest rotation taking its key direction (after its parent's rotation) to
+   its target direction — axis from the cross product, angle from atan2 — about its parent
+   joint, and the parent joint's displacement as translation.
+2. Refinement: per bone, a few trimmed ICP iterations (key voxels the bone dominates → nearest
+   target voxels → weighted Kabsch). The refined bones of one body part are kept only when the
+   decoder's own fixed-point prediction then leaves fewer residual voxels.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+from .predict import KeyFrameSkin, key_frame_skin, predict_frame
+from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
+from .skinning_common import (QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_MAX, WEIGHT_BITS, WEIGHT_ONE,
+                              _bone_affines_kernel, check_voxels,
+                              bone_affines, transform_problem)
+from .motion_search import bone_score, cell_table, split_blend
+from .voxelise import morton_codes
+
+ROOT_FIT_JOINTS = (1, 5, 9, 10, 11)   # joints that move rigidly with the upper torso
+ICP_ITERATIONS = 4
+ICP_SAMPLES = 1500                    # key voxels per bone in the ICP (a subsample)
+ICP_MIN_POINTS = 30
+ICP_DOMINANT = WEIGHT_ONE // 2        # a voxel takes part in its nearest bone's ICP above this
+ICP_TRIM_FACTOR = 2.5                 # drop pairs farther than this × the median distance
+ICP_TRIM_MIN = 2.0                    # ... but never trim below this many voxels
+SEARCH_STEPS = (1.0, 0.5, 0.25)       # pattern-search steps, voxels (rotations: at the radius)
+SEARCH_MOVES = 3                      # improving moves per step size
+SEARCH_SAMPLES = 10000                # key voxels per bone scored in the search (a subsample)
+SEARCH_MIN_WEIGHT = WEIGHT_ONE // 16  # voxels a bone moves less than this are left out
+SEARCH_MARGIN = 4                     # target voxels this far around the bone's cells are looked up
+
+
+def quantise_key_skeleton(joints_float: np.ndarray, depth: int) -> np.ndarray:
+    """Key-frame joints (20×3, voxel units) rounded onto the 2^depth grid (int64)."""
+    j = np.asarray(joints_float, dtype=np.float64)
+    if j.shape != (NUM_JOINTS, 3) or not np.all(np.isfinite(j)):
+        raise InputError(f"a skeleton must be {NUM_JOINTS}×3 finite numbers, found {j.shape}")
+    return np.clip(np.floor(j + 0.5), 0, (1 << depth) - 1).astype(np.int64)
+
+
+# --- rotations (floating point: encoder side only) ---------------------------------------
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method, stable everywhere)."""
+    tr = np.trace(m)
+    k = int(np.argmax([tr, m[0, 0], m[1, 1], m[2, 2]]))
+    if k == 0:
+        s = np.sqrt(1.0 + tr) * 2
+        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s,
+                      (m[1, 0] - m[0, 1]) / s])
+    elif k == 1:
+        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s,
+                      (m[0, 2] + m[2, 0]) / s])
+    elif k == 2:
+        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s,
+                      (m[1, 2] + m[2, 1]) / s])
+    else:
+        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s,
+                      (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def _axis_angle_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking direction a to direction b (identity when either is ~0)."""
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na < 1e-9 or nb < 1e-9:
+        return np.eye(3)
+    a, b = a / na, b / nb
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    c = float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # Opposite directions: half a turn about any axis perpendicular to a.
+        perp = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        axis, s, c = perp / np.linalg.norm(perp), 0.0, -1.0
+        theta = np.pi
+    else:
+        axis = axis / s
+        theta = np.arctan2(s, c)
+    kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted least-squares rigid map dst ≈ R src + t."""
+    w = w / w.sum()
+    ms, md = w @ src, w @ dst
+    h = (src - ms).T @ ((dst - md) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, md - r @ ms
+
+
+# --- float bone transforms <-> the quantised syntax ----------------------------------------
+
+def _pivots(joints_q: np.ndarray) -> np.ndarray:
+    return joints_q[[0] + list(PARENTS[1:])].astype(np.float64)
+
+
+def _quantise_bone(rot: np.ndarray, shift: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """The rigid map x -> R x + s as the 7 integers (q, t) of a bone pivoting at `pivot`."""
+    out = np.empty(7, dtype=np.int64)
+    qi = np.round(_matrix_to_quat(rot) * QUAT_ONE).astype(np.int64)
+    qi[0] = max(qi[0], 0)
+    out[:4] = qi
+    t = shift + rot @ pivot - pivot                     # R(x - c) + c + t = R x + s
+    out[4:] = np.clip(np.round(t * (1 << TRANS_BITS)), -TRANS_MAX, TRANS_MAX)
+    return out
+
+
+def quantise_transforms(rots: np.ndarray, shifts: np.ndarray, joints_q: np.ndarray) -> np.ndarray:
+    """Absolute rigid maps x -> R x + s per bone, as the (q, t) syntax about each pivot."""
+    piv = _pivots(joints_q)
+    out = np.stack([_quantise_bone(rots[b], shifts[b], piv[b]) for b in range(NUM_BONES)])
+    assert transform_problem(out) is None
+    return out
+
+
+def _dequantise(transforms_q: np.ndarray, joints_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    piv = _pivots(joints_q)
+    rots = np.stack([_quat_to_matrix(transforms_q[b, :4].astype(np.float64))
+                     for b in range(NUM_BONES)])
+    t = transforms_q[:, 4:] / float(1 << TRANS_BITS)
+    shifts = np.stack([t[b] + piv[b] - rots[b] @ piv[b] for b in range(NUM_BONES)])
+    return rots, shifts
+
+
+def initial_motion(key_joints_q: np.ndarray, target_joints: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Per bone, rotation matrix and shift (x -> R x + s) from the two skeletons."""
+    kj = np.asarray(key_joints_q, dtype=np.float64)
+    tj = np.asarray(target_joints, dtype=np.float64)
+    rots = np.zeros((NUM_BONES, 3, 3))
+    idx = list(ROOT_FIT_JOINTS)
+    src, dst = kj[idx] - kj[0], tj[idx] - tj[0]
+    if np.linalg.matrix_rank(src, tol=1e-6) >= 2 and np.linalg.matrix_rank(dst, tol=1e-6) >= 2:
+        rots[0] = _kabsch(src, dst, np.ones(len(idx)))[0]
+    else:
+        rots[0] = np.eye(3)
+    for b in range(1, NUM_BONES):
+        p = PARENTS[b]
+        parent_rot = rots[p]
+        rots[b] = _axis_angle_matrix(parent_rot @ (kj[b] - kj[p]), tj[b] - tj[p]) @ parent_rot
+    piv = _pivots(np.asarray(key_joints_q))
+    tpiv = tj[[0] + list(PARENTS[1:])]
+    shifts = np.stack([tpiv[b] - rots[b] @ piv[b] for b in range(NUM_BONES)])
+    return rots, shifts
+
+
+# --- residual measure --------------------------------------------------------------------
+
+def target_codes(target_voxels: np.ndarray, depth: int) -> np.ndarray:
+    """Sorted unique Morton codes of the target frame."""
+    codes = np.sort(morton_codes(check_voxels(target_voxels, depth)))
+    if codes.size < 2:
+        return codes
+    return codes[np.concatenate(([True], codes[1:] != codes[:-1]))]
+
+
+def residual_count(pred_voxels: np.ndarray, codes_t: np.ndarray) -> int:
+    """|target XOR prediction| in voxels, with `codes_t` from target_codes."""
+    codes_p = morton_codes(np.ascontiguousarray(pred_voxels, dtype=np.int64))
+    pos = np.searchsorted(codes_t, codes_p)
+    pos[pos == codes_t.shape[0]] = 0
+    common = int(np.count_nonzero(codes_t[pos] == codes_p)) if codes_t.size else 0
+    return int(codes_p.shape[0] + codes_t.shape[0] - 2 * common)
+
+
+# --- refinement ------------------------------------------------------------------------------
+
+def _icp_bone(src: np.ndarray, wts: np.ndarray, tree: cKDTree, target: np.ndarray,
+              rot: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    for _ in range(ICP_ITERATIONS):
+        moved = src @ rot.T + shift
+        dist, nn = tree.query(moved, k=1)
+        lim = max(ICP_TRIM_MIN, ICP_TRIM_FACTOR * float(np.median(dist)))
+        keep = dist <= lim
+        if np.count_nonzero(keep) < ICP_MIN_POINTS:
+            break
+        rot, shift = _kabsch(src[keep], target[nn[keep]], wts[keep])
+    return rot, shift
+
+
+def _icp_all(kv: np.ndarray, skin: KeyFrameSkin, rots: np.ndarray, shifts: np.ndarray,
+             tv: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Per bone, the trimmed-ICP fit of the key voxels it dominates (a subsample)."""
+    tree = cKDTree(tv.astype(np.float64))
+    target_f = tv.astype(np.float64)
+    cand_r, cand_s = rots.copy(), shifts.copy()
+    top = skin.bones[:, 0]
+    w0 = skin.weights[:, 0]
+    for b in range(NUM_BONES):
+        idx = np.flatnonzero((top == b) & (w0 >= ICP_DOMINANT))
+        if idx.size < ICP_MIN_POINTS:
+            continue
+        if idx.size > ICP_SAMPLES:
+            idx = rng.choice(idx, ICP_SAMPLES, replace=False)
+        cand_r[b], cand_s[b] = _icp_bone(kv[idx].astype(np.float64),
+                                         w0[idx].astype(np.float64), tree, target_f,
+                                         rots[b], shifts[b])
+    return cand_r, cand_s
+
+
+def _small_rotation(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i] = r[j, j] = c
+    r[i, j], r[j, i] = -s, s
+    return r
+
+
+def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.ndarray,
+                  shifts: np.ndarray, icp_r: np.ndarray, icp_s: np.ndarray, tv: np.ndarray,
+                  depth: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Per bone in turn (the others at their latest values): start from the skeleton guess or
+    the ICP fit, whichever scores better, then a pattern search over the 6 rigid parameters."""
+    rots, shifts = rots.copy(), shifts.copy()
+    piv = _pivots(kj)
+    rot_q, off_q = bone_affines(quantise_transforms(rots, shifts, kj), kj)
+    scale = float(1 << (ROT_BITS + WEIGHT_BITS))
+    one_rot = np.empty((1, 3, 3), dtype=np.int64)
+    one_off = np.empty((1, 3), dtype=np.int64)
+    tag = 0
+    for b in range(NUM_BONES):
+        sel = np.flatnonzero(((skin.bones == b) & (skin.weights >= SEARCH_MIN_WEIGHT)).any(axis=1))
+        if sel.size < ICP_MIN_POINTS:
+            continue
+        if sel.size > SEARCH_SAMPLES:
+            sel = np.sort(rng.choice(sel, SEARCH_SAMPLES, replace=False))
+        vb = np.ascontiguousarray(kv[sel])
+        acc, wb = split_blend(vb, np.ascontiguousarray(skin.bones[sel]),
+                              np.ascontiguousarray(skin.weights[sel]), rot_q, off_q, b)
+        cur = (acc + wb[:, None] * (vb @ rot_q[b].T + off_q[b])) / scale
+        lo = np.floor(cur.min(axis=0)) - SEARCH_MARGIN
+        hi = np.ceil(cur.max(axis=0)) + SEARCH_MARGIN
+        near = tv[np.all((tv >= lo) & (tv <= hi), axis=1)]
+        table = cell_table(morton_codes(near))
+        size = 1 << int(2 * vb.shape[0] + 2).bit_length()
+        seen_keys = np.zeros(size, dtype=np.int64)
+        seen_tags = np.zeros(size, dtype=np.int64)
+        centre = cur.mean(axis=0)
+        radius = max(1.0, float(np.sqrt(np.mean(np.sum((cur - centre) ** 2, axis=1)))))
+
+        def score(r: np.ndarray, s_: np.ndarray) -> int:
+            nonlocal tag
+            tag += 1
+            t7 = _quantise_bone(r, s_, piv[b])
+            _bone_affines_kernel(t7[None], piv[b][None].astype(np.int64), one_rot, one_off)
+            return int(bone_score(vb, acc, wb, one_rot[0], one_off[0], depth, table,
+                                  seen_keys, seen_tags, tag))
+
+        r_b, s_b = rots[b], shifts[b]
+        best = score(r_b, s_b)
+        icp_score = score(icp_r[b], icp_s[b])
+        if icp_score < best:
+            best, r_b, s_b = icp_score, icp_r[b], icp_s[b].copy()
+        for step in SEARCH_STEPS:
+            for _ in range(SEARCH_MOVES):
+                moved = False
+                for p in range(6):
+                    for sign in (1.0, -1.0):
+                        if p < 3:
+                            cand_r, cand_s = r_b, s_b.copy()
+                            cand_s[p] += sign * step
+                        else:
+                            d = _small_rotation(p - 3, sign * step / radius)
+                            cand_r, cand_s = d @ r_b, d @ (s_b - centre) + centre
+                        sc = score(cand_r, cand_s)
+                        if sc < best:
+                            best, r_b, s_b, moved = sc, cand_r, cand_s, True
+                            break
+                if not moved:
+                    break
+        rots[b], shifts[b] = r_b, s_b
+        t7 = _quantise_bone(r_b, s_b, piv[b])
+        _bone_affines_kernel(t7[None], piv[b][None].astype(np.int64), one_rot, one_off)
+        rot_q[b], off_q[b] = one_rot[0], one_off[0]
+    return rots, shifts
+
+
+def estimate_motion(key_voxels: np.ndarray, key_joints: np.ndarray, target_voxels: np.ndarray,
+                    target_joints: np.ndarray, depth: int, refine: bool = True,
+                    skin: KeyFrameSkin | None = None, seed: int = 0,
+                    stats: dict | None = None) -> np.ndarray:
+    """Quantised bone transforms (NUM_BONES×7) predicting `target_voxels` from the key frame.
+
+    `key_joints` may be float (it is quantised with quantise_key_skeleton, as the stream
+    carries it); `skin` is the key frame's KeyFrameSkin when the caller already has it.
+    `stats`, when given, receives the residual voxel counts of the initial and refined motion."""
+    kv = check_voxels(key_voxels, depth)
+    kj = quantise_key_skeleton(key_joints, depth)
+    tj = np.asarray(target_joints, dtype=np.float64)
+    if tj.shape != (NUM_JOINTS, 3) or not np.all(np.isfinite(tj)):
+        raise InputError(f"target skeleton must be {NUM_JOINTS}×3 finite numbers")
+    rots, shifts = initial_motion(kj, tj)
+    first_q = quantise_transforms(rots, shifts, kj)
+    if not refine:
+        return first_q
+    if skin is None:
+        skin = key_frame_skin(kv, kj, depth)
+    tv = check_voxels(target_voxels, depth)
+    codes_t = target_codes(tv, depth)
+    first = residual_count(predict_frame(kv, None, kj, first_q, depth, skin)[0], codes_t)
+    rng = np.random.default_rng(seed)
+    rots, shifts = _dequantise(first_q, kj)
+    icp_r, icp_s = _icp_all(kv, skin, rots, shifts, tv, rng)
+    s_rots, s_shifts = _search_bones(kv, skin, kj, rots, shifts, icp_r, icp_s, tv, depth, rng)
+    refined_q = quantise_transforms(s_rots, s_shifts, kj)
+    refined = residual_count(predict_frame(kv, None, kj, refined_q, depth, skin)[0], codes_t)
+    if stats is not None:
+        stats["initial"] = first
+        stats["refined"] = min(first, refined)
+    # The bone-local scores ignore how bones' cells overlap: keep the guess if that misled.
+    return refined_q if refined < first else first_q

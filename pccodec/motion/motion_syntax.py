@@ -1,0 +1,158 @@
+"""Key-skeleton and bone-motion syntax (docs/motion-prediction.md): writer and reader side by
+side, field for field. Decoder side: numpy + numba only.
+
+Both payloads are one range-coded stream (pccodec/entropy) of adaptive Exp-Golomb integers;
+the container gives their byte length. Readers check every value against its legal range and
+raise CorruptStreamError on anything else, so hostile bytes never reach the skinning kernels.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..entropy import rangecoder as rc
+from ..entropy.model_common import OVERRUN_SLACK
+from ..errors import CorruptStreamError
+from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
+from .skinning_common import (MOTION_MAX_DEPTH, TRANSFORM_FIELDS, identity_transforms,
+                              transform_problem)
+
+PREFIX_CONTEXTS = 24               # Exp-Golomb prefix contexts per context group
+
+# Context groups of the key skeleton: the root joint's coordinates, then one group per axis
+# for the other joints' offsets from their parent.
+SKEL_GROUP_ROOT = 0
+SKEL_GROUP_OFFSET = (1, 2, 3)
+SKEL_GROUPS = 4
+SKEL_MAX_BITS = MOTION_MAX_DEPTH + 1
+
+# Context groups of the bone motion: one per transform field (w, x, y, z, tx, ty, tz).
+MOTION_GROUPS = TRANSFORM_FIELDS
+MOTION_MAX_BITS = 29               # zigzag of a translation residual is below 2^28
+
+
+class _Writer:
+    """Adaptive Exp-Golomb integers into one range-coded payload."""
+
+    def __init__(self, n_groups: int) -> None:
+        self.values: list[tuple[int, int]] = []
+        self.n_groups = n_groups
+
+    def uint(self, group: int, value: int) -> None:
+        self.values.append((group, value))
+
+    def sint(self, group: int, value: int) -> None:
+        self.values.append((group, int(rc.zigzag(value))))
+
+    def finish(self) -> bytes:
+        size = 64 + 8 * len(self.values)
+        while True:
+            st = rc.new_encoder_state()
+            buf = np.zeros(size, dtype=np.uint8)
+            model = rc.new_model(self.n_groups * PREFIX_CONTEXTS)
+            for group, value in self.values:
+                rc.enc_uint(st, buf, model, group * PREFIX_CONTEXTS, PREFIX_CONTEXTS, value)
+            need = int(rc.enc_finish(st, buf))
+            if need <= size:
+                return bytes(buf[:need])
+            size = need
+
+
+class _Reader:
+    """The matching reader; a prefix longer than max_bits or an overrun is CorruptStreamError."""
+
+    def __init__(self, data: bytes, n_groups: int, what: str) -> None:
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise CorruptStreamError(f"{what}: payload must be bytes")
+        self.data = np.frombuffer(bytes(data), dtype=np.uint8)
+        self.st = rc.dec_init(self.data, 0, self.data.shape[0])
+        self.model = rc.new_model(n_groups * PREFIX_CONTEXTS)
+        self.what = what
+
+    def uint(self, group: int, max_bits: int) -> int:
+        v = int(rc.dec_uint(self.st, self.data, self.model, group * PREFIX_CONTEXTS,
+                            PREFIX_CONTEXTS, max_bits))
+        if v < 0:
+            raise CorruptStreamError(f"{self.what}: integer longer than {max_bits} bits")
+        return v
+
+    def sint(self, group: int, max_bits: int) -> int:
+        return int(rc.unzigzag(self.uint(group, max_bits)))
+
+    def done(self) -> None:
+        over = int(self.st[rc.D_OVER])
+        if over > OVERRUN_SLACK:
+            raise CorruptStreamError(f"{self.what}: payload truncated "
+                                     f"(read {over} bytes past its end)")
+
+
+def write_key_skeleton(joints_q: np.ndarray) -> bytes:
+    """key_skeleton(): joint 0 as unsigned grid coordinates, every other joint as the signed
+    offset from its parent joint, per axis."""
+    j = np.asarray(joints_q, dtype=np.int64)
+    if j.shape != (NUM_JOINTS, 3) or j.min() < 0 or j.max() >= (1 << MOTION_MAX_DEPTH):
+        raise ValueError(f"key joints must be {NUM_JOINTS}×3 non-negative grid coordinates")
+    w = _Writer(SKEL_GROUPS)
+    for a in range(3):
+        w.uint(SKEL_GROUP_ROOT, int(j[0, a]))
+    for n in range(1, NUM_JOINTS):
+        for a in range(3):
+            w.sint(SKEL_GROUP_OFFSET[a], int(j[n, a] - j[PARENTS[n], a]))
+    return w.finish()
+
+
+def read_key_skeleton(data: bytes, depth: int = MOTION_MAX_DEPTH) -> np.ndarray:
+    """Inverse of write_key_skeleton: joints (int64 20×3); each must lie on the 2^depth grid."""
+    r = _Reader(data, SKEL_GROUPS, "key_skeleton")
+    lim = 1 << depth
+    j = np.zeros((NUM_JOINTS, 3), dtype=np.int64)
+    for a in range(3):
+        j[0, a] = r.uint(SKEL_GROUP_ROOT, SKEL_MAX_BITS)
+    for n in range(1, NUM_JOINTS):
+        for a in range(3):
+            j[n, a] = j[PARENTS[n], a] + r.sint(SKEL_GROUP_OFFSET[a], SKEL_MAX_BITS + 1)
+    r.done()
+    bad = np.argwhere((j < 0) | (j >= lim))
+    if bad.size:
+        n, a = bad[0]
+        raise CorruptStreamError(f"key_skeleton: joint {n} axis {a} = {j[n, a]} is off the "
+                                 f"2^{depth} grid")
+    return j
+
+
+def _check_previous(previous_q: np.ndarray | None) -> np.ndarray:
+    if previous_q is None:
+        return identity_transforms()
+    problem = transform_problem(previous_q)
+    if problem:
+        raise ValueError(f"previous bone motion: {problem}")
+    return np.asarray(previous_q, dtype=np.int64)
+
+
+def write_bone_motion(transforms_q: np.ndarray, previous_q: np.ndarray | None) -> bytes:
+    """bone_motion(): per bone, per field (w, x, y, z, tx, ty, tz), the signed difference from
+    the previous predicted frame of the GOP (from the identity in the first one)."""
+    problem = transform_problem(transforms_q)
+    if problem:
+        raise ValueError(f"bone motion: {problem}")
+    t = np.asarray(transforms_q, dtype=np.int64)
+    prev = _check_previous(previous_q)
+    w = _Writer(MOTION_GROUPS)
+    for b in range(NUM_BONES):
+        for f in range(TRANSFORM_FIELDS):
+            w.sint(f, int(t[b, f] - prev[b, f]))
+    return w.finish()
+
+
+def read_bone_motion(data: bytes, previous_q: np.ndarray | None) -> np.ndarray:
+    """Inverse of write_bone_motion: transforms (int64 NUM_BONES×7), range-checked."""
+    prev = _check_previous(previous_q)
+    r = _Reader(data, MOTION_GROUPS, "bone_motion")
+    t = np.zeros((NUM_BONES, TRANSFORM_FIELDS), dtype=np.int64)
+    for b in range(NUM_BONES):
+        for f in range(TRANSFORM_FIELDS):
+            t[b, f] = prev[b, f] + r.sint(f, MOTION_MAX_BITS)
+    r.done()
+    problem = transform_problem(t)
+    if problem:
+        raise CorruptStreamError(f"bone_motion: {problem}")
+    return t

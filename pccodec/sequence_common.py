@@ -1,0 +1,108 @@
+"""What the sequence encoder and decoder share: decoded frames, grid mapping, frame layout."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bitstream import ids
+from .bitstream.syntax import SequenceHeader
+from .motion.predict import KeyFrameSkin, key_frame_skin, predict_frame
+
+# Which chunks follow a frame header, in this order (docs/bitstream.md, "Frame layout").
+COMPONENT_NAMES = {ids.CHUNK_GEOMETRY: "geometry", ids.CHUNK_COLOUR: "colour",
+                   ids.CHUNK_KEY_SKELETON: "skeleton", ids.CHUNK_BONE_MOTION: "skeleton"}
+
+
+def frame_layout(seq: SequenceHeader, frame_type: int) -> tuple[bytes, ...]:
+    """The component chunks a frame of this type carries, in stream order."""
+    skel = bool(seq.tools & ids.TOOL_SKELETON_MOTION)
+    colour = seq.has_colour
+    if frame_type == ids.FRAME_KEY:
+        return ((ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
+                + ((ids.CHUNK_KEY_SKELETON,) if skel else ()))
+    return (((ids.CHUNK_BONE_MOTION,) if skel else ()) + (ids.CHUNK_GEOMETRY,)
+            + ((ids.CHUNK_COLOUR,) if colour else ()))
+
+
+@dataclass
+class DecodedFrame:
+    """One decoded frame. `voxels` are integer grid coordinates in decode (Morton) order, at
+    `level` (the grid's bits unless decoded at a coarser level of detail)."""
+
+    index: int
+    frame_type: int
+    pts: int
+    voxels: np.ndarray
+    colours: np.ndarray | None
+    level: int
+    seq: SequenceHeader
+
+    @property
+    def type_name(self) -> str:
+        return ids.FRAME_TYPE_NAMES[self.frame_type]
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Positions in the input's units: the centre of each voxel (or coarse node)."""
+        scale = 1 << (self.seq.grid_bits - self.level)
+        centre = (self.voxels.astype(np.float64) + 0.5) * scale - 0.5
+        return np.asarray(self.seq.origin) + centre * self.seq.voxel_size
+
+    def __len__(self) -> int:
+        return int(self.voxels.shape[0])
+
+
+def morton_codes(voxels: np.ndarray, bits: int) -> np.ndarray:
+    """Morton code of each voxel: bits interleaved from the most significant level, x first."""
+    code = np.zeros(len(voxels), dtype=np.int64)
+    v = voxels.astype(np.int64)
+    for b in range(bits - 1, -1, -1):
+        code = (code << 3) | (((v[:, 0] >> b) & 1) << 2) | (((v[:, 1] >> b) & 1) << 1) \
+            | ((v[:, 2] >> b) & 1)
+    return code
+
+
+def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray,
+                  bits: int) -> np.ndarray:
+    """Reference colour of each target voxel from the prediction: the predicted voxel at the
+    same place, else the nearer (L1) of its Morton-order neighbours in the prediction (ties:
+    the predecessor). Integer-only and order-defined, so both sides agree."""
+    n = len(target)
+    if len(pred) == 0:
+        return np.full((n, 3), 128, dtype=np.uint8)
+    tc, pc = morton_codes(target, bits), morton_codes(pred, bits)
+    order = np.argsort(pc, kind="stable")
+    pc, pv, pcol = pc[order], pred[order].astype(np.int64), pred_colours[order]
+    hi = np.searchsorted(pc, tc, side="left")
+    exact = (hi < len(pc)) & (pc[np.minimum(hi, len(pc) - 1)] == tc)
+    lo = np.clip(hi - 1, 0, len(pc) - 1)
+    hi_c = np.minimum(hi, len(pc) - 1)
+    t = target.astype(np.int64)
+    d_lo = np.abs(pv[lo] - t).sum(axis=1)
+    d_hi = np.abs(pv[hi_c] - t).sum(axis=1)
+    pick = np.where(exact | (d_hi < d_lo), hi_c, lo)
+    return pcol[pick]
+
+
+class KeyFramePredictor:
+    """The reference of a GOP: the decoded key frame, its skeleton and (computed once, on first
+    use) its skinning weights. Encoder and decoder both predict through this object."""
+
+    def __init__(self, voxels: np.ndarray, colours: np.ndarray | None,
+                 joints_q: np.ndarray | None, depth: int) -> None:
+        self.voxels, self.colours, self.joints_q, self.depth = voxels, colours, joints_q, depth
+        self._skin: KeyFrameSkin | None = None
+
+    @property
+    def skin(self) -> KeyFrameSkin:
+        if self._skin is None:
+            self._skin = key_frame_skin(self.voxels, self.joints_q, self.depth)
+        return self._skin
+
+    def predict(self, motion: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Predicted voxels (Morton order) and colours; motion None = the key frame as is."""
+        if motion is None or self.joints_q is None:
+            return predict_frame(self.voxels, self.colours, None, None, self.depth)
+        return predict_frame(self.voxels, self.colours, self.joints_q, motion, self.depth,
+                             self.skin)

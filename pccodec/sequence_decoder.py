@@ -1,0 +1,370 @@
+"""Reading .spc streams: sequential (streaming) or random access through the frame index.
+
+Decoder side: imports only numpy/numba code (no encoder module, scipy, open3d or trimesh).
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO, Iterator
+
+import numpy as np
+
+from .attributes.colour_decoder import decode_colours
+from .bitstream import ids
+from .bitstream.container import Chunk, ChunkReader
+from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
+                               read_end, read_frame_header, read_frame_index,
+                               read_sequence_header)
+from .errors import BitstreamError, CorruptStreamError, InputError, TruncatedStreamError
+from .geometry.octree_decoder import decode_geometry
+from .motion.motion_syntax import read_bone_motion, read_key_skeleton
+from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
+                              frame_layout, morton_codes)
+
+
+def _parse_metadata(payload: bytes) -> dict:
+    """Informative JSON metadata; anything unreadable is ignored, as for any ancillary chunk."""
+    import json
+    try:
+        obj = json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+@dataclass
+class _KeyState:
+    index: int
+    voxels: np.ndarray
+    colours: np.ndarray | None
+    predictor: KeyFramePredictor | None
+    prev_motion: np.ndarray | None = None     # last decoded bone motion of this GOP
+    motion_frame: int = -1                     # the frame prev_motion belongs to
+
+
+@dataclass
+class FrameChunks:
+    header: FrameHeader
+    chunks: dict[bytes, Chunk]
+    offset: int
+    size: int
+
+    def component_bytes(self) -> dict[str, int]:
+        out = {"geometry": 0, "colour": 0, "skeleton": 0, "other": 0}
+        for c in self.chunks.values():
+            out[COMPONENT_NAMES.get(c.type, "other")] += c.size
+        out["other"] += ids.CHUNK_OVERHEAD + len(self.chunks_header_payload)
+        return out
+
+    chunks_header_payload: bytes = b""
+
+
+class SpcReader:
+    """A .spc stream. `len()`, iteration (front to back), `reader[i]` (random access through
+    the frame index), `reader.fps`, `reader.header`, `reader.frame_info(i)`."""
+
+    def __init__(self, source: str | Path | BinaryIO | bytes, max_depth: int | None = None):
+        if isinstance(source, (bytes, bytearray)):
+            self._f: BinaryIO = io.BytesIO(source)
+            self._owned = True
+        elif isinstance(source, (str, Path)):
+            try:
+                self._f = open(source, "rb")
+            except OSError as e:
+                raise InputError(f"{source}: cannot open: {e.strerror}") from None
+            self._owned = True
+        else:
+            self._f, self._owned = source, False
+        self._reader = ChunkReader(self._f)
+        first = self._reader.next()
+        if first is None or first.type != ids.CHUNK_SEQUENCE_HEADER:
+            raise CorruptStreamError("stream does not start with a sequence header",
+                                     offset=ids.FILE_HEADER_SIZE)
+        self.header: SequenceHeader = read_sequence_header(first.payload, first.offset + 8)
+        if max_depth is not None and not 0 <= max_depth:
+            raise InputError("max_depth must be >= 0")
+        self.max_depth = None if max_depth is None or max_depth >= self.header.grid_bits \
+            else max_depth
+        self.metadata: dict = {}
+        self._frames_start = self._reader.pos
+        nxt = self._reader.next()
+        if nxt is not None and nxt.type == ids.CHUNK_METADATA:
+            self.metadata = _parse_metadata(nxt.payload)
+            self._frames_start = self._reader.pos
+        self._reader.seek(self._frames_start)
+        self._index: FrameIndex | None = None
+        self._key: _KeyState | None = None
+        self._load_index()
+
+    # --- index ---------------------------------------------------------------------------
+    def _file_size(self) -> int | None:
+        try:
+            pos = self._f.tell()
+            self._f.seek(0, io.SEEK_END)
+            size = self._f.tell()
+            self._f.seek(pos)
+            return size
+        except (OSError, ValueError):
+            return None
+
+    def _load_index(self) -> None:
+        """Read the index through the SEND trailer when the stream is complete and seekable;
+        otherwise frames are found by scanning (a stream still arriving)."""
+        size = self._file_size()
+        if size is None or size < self._frames_start + ids.END_CHUNK_SIZE:
+            return
+        # Peek first: the tail of a cut stream is arbitrary bytes, not a chunk to reject.
+        self._f.seek(size - ids.END_CHUNK_SIZE)
+        if self._f.read(8) != ids.CHUNK_END + (ids.END_CHUNK_SIZE - ids.CHUNK_OVERHEAD
+                                              ).to_bytes(4, "little"):
+            self._reader.seek(self._frames_start)
+            return
+        self._reader.seek(size - ids.END_CHUNK_SIZE)
+        try:
+            end = self._reader.next()
+            if end is None or end.type != ids.CHUNK_END:
+                return
+            idx_off = read_end(end.payload, end.offset + 8)
+            if not self._frames_start <= idx_off < end.offset:
+                raise CorruptStreamError("end chunk points outside the stream", offset=end.offset)
+            self._reader.seek(idx_off)
+            c = self._reader.next()
+            if c is None or c.type != ids.CHUNK_FRAME_INDEX:
+                raise CorruptStreamError("end chunk does not point at the frame index",
+                                         offset=idx_off)
+            self._index = read_frame_index(c.payload, c.offset + 8, size)
+        finally:
+            self._reader.seek(self._frames_start)
+        if len(self._index.entries) != self.header.frame_count:
+            raise CorruptStreamError("frame index and sequence header disagree on frame count")
+
+    def frame_name(self, i: int) -> str:
+        """The input file name of frame i when the encoder recorded it, else frame_NNNNNN.ply."""
+        names = self.metadata.get("frame_names")
+        if isinstance(names, list) and len(names) == len(self) and isinstance(names[i], str):
+            name = names[i].replace("/", "_").replace("\\", "_")
+            if name and not name.startswith("."):
+                return name
+        return f"frame_{i:06d}.ply"
+
+    @property
+    def version(self) -> tuple[int, int]:
+        """(major, minor) of the stream."""
+        return self._reader.version
+
+    @property
+    def fps(self) -> float:
+        return self.header.fps
+
+    def __len__(self) -> int:
+        return self.header.frame_count
+
+    @property
+    def index(self) -> list[IndexEntry] | None:
+        return None if self._index is None else list(self._index.entries)
+
+    # --- chunk grouping --------------------------------------------------------------------
+    def _read_frame_chunks(self, expect_index: int) -> FrameChunks:
+        c = self._reader.next()
+        if c is None:
+            raise TruncatedStreamError(f"stream ends before frame {expect_index}",
+                                       offset=self._reader.pos)
+        if c.type != ids.CHUNK_FRAME_HEADER:
+            raise CorruptStreamError(f"expected a frame header, found {c.name}", offset=c.offset,
+                                     frame=expect_index)
+        fh = read_frame_header(c.payload, c.offset + 8, self.header)
+        if fh.frame_index != expect_index:
+            raise CorruptStreamError(f"frame header says frame {fh.frame_index}",
+                                     offset=c.offset, frame=expect_index)
+        chunks: dict[bytes, Chunk] = {}
+        for ctype in frame_layout(self.header, fh.frame_type):
+            nxt = self._reader.next()
+            while nxt is not None and nxt.type == ids.CHUNK_METADATA:
+                nxt = self._reader.next()
+            if nxt is None:
+                raise TruncatedStreamError(f"frame ends before its {ctype.decode()} chunk",
+                                           offset=self._reader.pos, frame=fh.frame_index)
+            if nxt.type != ctype:
+                raise CorruptStreamError(f"expected chunk {ctype.decode()}, found {nxt.name}",
+                                         offset=nxt.offset, frame=fh.frame_index)
+            chunks[ctype] = nxt
+        fc = FrameChunks(fh, chunks, c.offset, self._reader.pos - c.offset)
+        fc.chunks_header_payload = c.payload
+        return fc
+
+    # --- decoding --------------------------------------------------------------------------
+    def _decode(self, fc: FrameChunks) -> DecodedFrame:
+        fh, seq = fc.header, self.header
+        try:
+            if fh.frame_type == ids.FRAME_KEY:
+                return self._decode_key(fc)
+            return self._decode_predicted(fc)
+        except BitstreamError as e:
+            if e.frame is None:
+                e.frame = fh.frame_index
+                e.args = (f"{e.args[0]} (frame {fh.frame_index})",)
+            raise
+
+    def _decode_key(self, fc: FrameChunks) -> DecodedFrame:
+        fh, seq = fc.header, self.header
+        g = fc.chunks[ids.CHUNK_GEOMETRY]
+        full = self.max_depth is None or seq.tools & ids.TOOL_PREDICTED_FRAMES
+        voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
+                                 max_depth=None if full else self.max_depth)
+        colours = None
+        if seq.has_colour and full:
+            colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload, seq.grid_bits)
+        predictor = None
+        if ids.CHUNK_KEY_SKELETON in fc.chunks:
+            joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
+            predictor = KeyFramePredictor(voxels, colours, joints, seq.grid_bits)
+        elif seq.tools & ids.TOOL_PREDICTED_FRAMES:
+            predictor = KeyFramePredictor(voxels, colours, None, seq.grid_bits)
+        if seq.tools & ids.TOOL_PREDICTED_FRAMES:
+            self._key = _KeyState(fh.frame_index, voxels, colours, predictor,
+                                  motion_frame=fh.frame_index)
+        return self._finish(fh, voxels, colours, full)
+
+    def _decode_predicted(self, fc: FrameChunks) -> DecodedFrame:
+        fh, seq = fc.header, self.header
+        key = self._key
+        if key is None or key.index != fh.ref_index:
+            raise CorruptStreamError(f"predicted frame refers to key frame {fh.ref_index}, "
+                                     "which is not the current key frame")
+        motion = None
+        if ids.CHUNK_BONE_MOTION in fc.chunks:
+            if key.motion_frame != fh.frame_index - 1:
+                raise CorruptStreamError("predicted frames of a GOP must be decoded in order")
+            motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion)
+            key.prev_motion = motion
+        key.motion_frame = fh.frame_index
+        pred_voxels, pred_colours = key.predictor.predict(motion)
+        voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
+                                 fh.num_points, prediction=pred_voxels)
+        colours = None
+        if seq.has_colour:
+            ref = carry_colours(voxels, pred_voxels, pred_colours, seq.grid_bits)
+            colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload, seq.grid_bits,
+                                     reference=ref)
+        return self._finish(fh, voxels, colours, True)
+
+    def _finish(self, fh: FrameHeader, voxels: np.ndarray, colours: np.ndarray | None,
+                full: bool) -> DecodedFrame:
+        seq = self.header
+        if self.max_depth is None:
+            return DecodedFrame(fh.frame_index, fh.frame_type, fh.pts, voxels, colours,
+                                seq.grid_bits, seq)
+        if full:            # decoded in full (a predicted stream): coarsen afterwards
+            shift = seq.grid_bits - self.max_depth
+            voxels = np.unique(voxels >> shift, axis=0)
+            voxels = voxels[np.argsort(morton_codes(voxels, self.max_depth), kind="stable")]
+        return DecodedFrame(fh.frame_index, fh.frame_type, fh.pts, voxels, None,
+                            self.max_depth, seq)
+
+    # --- public access ---------------------------------------------------------------------
+    def __iter__(self) -> Iterator[DecodedFrame]:
+        self._reader.seek(self._frames_start)
+        self._key = None
+        seen = []
+        for i in range(self.header.frame_count):
+            fc = self._read_frame_chunks(i)
+            seen.append((fc.offset, fc.size, fc.header.frame_type, fc.header.pts))
+            yield self._decode(fc)
+        self._check_tail(seen)
+
+    def _check_tail(self, seen: list[tuple[int, int, int, int]]) -> None:
+        """After the last frame: the frame index, matching the frames just read, then the end
+        chunk pointing at it, then nothing (docs/bitstream.md §1, §6)."""
+        c = self._reader.next()
+        while c is not None and c.type == ids.CHUNK_METADATA:
+            c = self._reader.next()
+        if c is None:
+            raise TruncatedStreamError("stream ends before its frame index",
+                                       offset=self._reader.pos)
+        if c.type != ids.CHUNK_FRAME_INDEX:
+            raise CorruptStreamError(f"expected the frame index after the last frame, found "
+                                     f"{c.name}", offset=c.offset)
+        idx = read_frame_index(c.payload, c.offset + 8, c.offset)
+        if [(e.offset, e.size, e.frame_type, e.pts) for e in idx.entries] != seen:
+            raise CorruptStreamError("frame index disagrees with the frames", offset=c.offset,
+                                     chunk="FIDX")
+        end = self._reader.next()
+        if end is None:
+            raise TruncatedStreamError("stream ends before its end chunk",
+                                       offset=self._reader.pos)
+        if end.type != ids.CHUNK_END:
+            raise CorruptStreamError(f"expected the end chunk, found {end.name}",
+                                     offset=end.offset)
+        if read_end(end.payload, end.offset + 8) != c.offset:
+            raise CorruptStreamError("end chunk does not point at the frame index",
+                                     offset=end.offset, chunk="SEND")
+        if self._f.read(1):
+            raise CorruptStreamError("data after the end chunk", offset=self._reader.pos)
+
+    def frame_chunks(self, i: int) -> FrameChunks:
+        """The chunks of frame i, without decoding them (spc-info)."""
+        entry = self._entry(i)
+        self._reader.seek(entry.offset)
+        fc = self._read_frame_chunks(i)
+        if (fc.size, fc.header.frame_type, fc.header.pts) != (entry.size, entry.frame_type,
+                                                               entry.pts):
+            raise CorruptStreamError("frame index entry disagrees with the frame's chunks",
+                                     offset=entry.offset, frame=i)
+        return fc
+
+    def _entry(self, i: int) -> IndexEntry:
+        if self._index is None:
+            raise InputError("this stream has no frame index (incomplete file?): "
+                             "iterate it front to back instead")
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"frame {i} out of range (0..{len(self) - 1})")
+        return self._index.entries[i % len(self)]
+
+    def __getitem__(self, i: int) -> DecodedFrame:
+        i = i % len(self) if -len(self) <= i < 0 else i
+        fc = self.frame_chunks(i)
+        if fc.header.frame_type == ids.FRAME_PREDICTED:
+            ref = fc.header.ref_index
+            if self._key is None or self._key.index != ref:
+                key = self.frame_chunks(ref)
+                if key.header.frame_type != ids.FRAME_KEY:
+                    raise CorruptStreamError("reference of a predicted frame is not a key frame",
+                                             frame=i)
+                self._decode(key)
+            if self._key.motion_frame != i - 1:
+                self._replay_motion(ref, i)
+            fc = self.frame_chunks(i)
+        return self._decode(fc)
+
+    def _replay_motion(self, ref: int, i: int) -> None:
+        """Bone motion is coded against the previous predicted frame of the GOP: decode the
+        motion (only) of frames ref+1 .. i-1."""
+        key = self._key
+        key.prev_motion, key.motion_frame = None, ref
+        for j in range(ref + 1, i):
+            fc = self.frame_chunks(j)
+            if fc.header.frame_type != ids.FRAME_PREDICTED or fc.header.ref_index != ref:
+                raise CorruptStreamError("GOP structure is inconsistent", frame=j)
+            if ids.CHUNK_BONE_MOTION in fc.chunks:
+                key.prev_motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload,
+                                                   key.prev_motion)
+            key.motion_frame = j
+
+    def frame_info(self, i: int) -> dict:
+        fc = self.frame_chunks(i)
+        return {"index": i, "type": ids.FRAME_TYPE_NAMES[fc.header.frame_type],
+                "pts": fc.header.pts, "points": fc.header.num_points,
+                "ref": fc.header.ref_index, "offset": fc.offset, "bytes": fc.size,
+                **{f"{k}_bytes": v for k, v in fc.component_bytes().items()}}
+
+    def close(self) -> None:
+        if self._owned:
+            self._f.close()
+
+    def __enter__(self) -> "SpcReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,224 @@
+"""Writing .spc streams: grid choice, key/predicted frame decisions, chunk layout.
+
+Mirrors sequence_decoder.py step for step; the encoder runs the decoder's own prediction
+(KeyFramePredictor) so both sides predict from identical integers.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import BinaryIO, Callable
+
+import numpy as np
+
+from .attributes.colour_encoder import encode_colours
+from .bitstream import ids
+from .bitstream.container import ChunkWriter
+from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
+                               write_end, write_frame_header, write_frame_index,
+                               write_sequence_header)
+from .geometry.octree_encoder import encode_geometry
+from .motion.motion_estimation import estimate_motion, quantise_key_skeleton
+from .motion.motion_syntax import write_bone_motion, write_key_skeleton
+from .sequence_common import KeyFramePredictor, carry_colours
+from .voxelize import Grid
+
+
+@dataclass
+class EncoderOptions:
+    colour_qp: int = 0                  # 0 = lossless colour
+    geometry_only: bool = False
+    intra_only: bool = False
+    motion: str = "skeleton"            # "skeleton" | "none"
+    tolerance: int = 0                  # lossy predicted geometry: voxels kept within T
+    gop_threshold: float = 0.25         # key frame when the prediction misses this fraction
+    max_gop: int = 32
+
+
+@dataclass
+class FrameReport:
+    index: int
+    frame_type: int
+    points: int
+    input_points: int
+    bytes: dict[str, int] = field(default_factory=dict)
+    missed_fraction: float | None = None
+
+    @property
+    def total_bytes(self) -> int:
+        return sum(self.bytes.values())
+
+
+@dataclass
+class _Key:
+    index: int
+    voxels: np.ndarray
+    colours: np.ndarray | None
+    joints: np.ndarray | None
+    predictor: KeyFramePredictor
+    bytes_per_point: float
+    prev_motion: np.ndarray | None = None
+    gop_len: int = 1
+
+
+class SequenceEncoder:
+    """Encode frames one at a time into `f`. `frame_count` must be known up front (it goes into
+    the sequence header); the frame index is written on close()."""
+
+    def __init__(self, f: BinaryIO, grid: Grid, frame_count: int, fps: tuple[int, int],
+                 has_colour: bool, options: EncoderOptions,
+                 skeleton_joints: Callable[[int], np.ndarray] | None = None,
+                 frame_names: list[str] | None = None) -> None:
+        self.opt = options
+        self.grid = grid
+        predicted = not options.intra_only and frame_count > 1
+        use_skeleton = predicted and options.motion == "skeleton" and skeleton_joints is not None
+        tools = ((ids.TOOL_COLOUR if has_colour else 0)
+                 | (ids.TOOL_PREDICTED_FRAMES if predicted else 0)
+                 | (ids.TOOL_SKELETON_MOTION if use_skeleton else 0)
+                 | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0))
+        self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
+                                  grid.voxel_size,
+                                  ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
+                                  ids.SKELETON_STC20 if use_skeleton else ids.SKELETON_NONE)
+        self._joints = skeleton_joints if use_skeleton else None
+        self._w = ChunkWriter(f)
+        self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
+        if frame_names:
+            meta = {"encoder": "pccodec", "frame_names": frame_names}
+            self._w.chunk(ids.CHUNK_METADATA, json.dumps(meta).encode("utf-8"))
+        self._index = FrameIndex()
+        self._key: _Key | None = None
+        self._n = 0
+
+    # --- frame decisions ----------------------------------------------------------------------
+    def add_frame(self, voxels: np.ndarray, colours: np.ndarray | None,
+                  input_points: int | None = None) -> FrameReport:
+        """Code one frame of unique voxels (and colours when the stream has colour)."""
+        i = self._n
+        if i >= self.seq.frame_count:
+            raise ValueError("more frames than the sequence header announced")
+        if not self.seq.has_colour:
+            colours = None
+        npts = len(voxels) if input_points is None else input_points
+        chunks, report = None, None
+        if self._key is not None and self._key.gop_len < self.opt.max_gop:
+            chunks, report = self._try_predicted(i, voxels, colours, npts)
+        if chunks is None:
+            chunks, report = self._code_key(i, voxels, colours, npts)
+        off = self._w.pos
+        for ctype, payload in chunks:
+            self._w.chunk(ctype, payload)
+        self._index.entries.append(IndexEntry(off, self._w.pos - off, report.frame_type, i))
+        self._n += 1
+        return report
+
+    def _code_key(self, i, voxels, colours, npts):
+        seq = self.seq
+        payload, order = encode_geometry(voxels, seq.grid_bits)
+        voxels = voxels[order]
+        chunks = [(ids.CHUNK_FRAME_HEADER,
+                   write_frame_header(FrameHeader(i, ids.FRAME_KEY, i, len(voxels), i))),
+                  (ids.CHUNK_GEOMETRY, payload)]
+        if colours is not None:
+            colours = colours[order]
+            cpay = encode_colours(voxels, colours, seq.grid_bits, qp=self.opt.colour_qp)
+            chunks.append((ids.CHUNK_COLOUR, cpay))
+        joints = None
+        if self._joints is not None:
+            joints = quantise_key_skeleton(self._joints(i), seq.grid_bits)
+            chunks.append((ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints)))
+        report = _report(i, ids.FRAME_KEY, len(voxels), npts, chunks)
+        if seq.tools & ids.TOOL_PREDICTED_FRAMES:
+            # Predict from what the decoder will have: lossy colour must be decoded colour.
+            dec_colours = colours
+            if colours is not None and self.opt.colour_qp:
+                from .attributes.colour_decoder import decode_colours
+                dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
+            self._key = _Key(i, voxels, dec_colours, joints,
+                             KeyFramePredictor(voxels, dec_colours, joints, seq.grid_bits),
+                             report.total_bytes / max(len(voxels), 1))
+        return chunks, report
+
+    def _try_predicted(self, i, target, colours, npts):
+        """Code frame i against the key frame; None when a key frame is the better choice."""
+        seq, key = self.seq, self._key
+        motion = None
+        if self._joints is not None:
+            motion = estimate_motion(key.voxels, key.joints, target, self._joints(i),
+                                     seq.grid_bits, skin=key.predictor.skin)
+        pred_voxels, pred_colours = key.predictor.predict(motion)
+        missed = _missed_fraction(target, pred_voxels)
+        if missed > self.opt.gop_threshold:
+            return None, None
+        if self.opt.tolerance:
+            target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance, colours)
+        chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
+        if motion is not None:
+            chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
+        payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels)
+        target = target[order]
+        chunks.append((ids.CHUNK_GEOMETRY, payload))
+        if colours is not None:
+            colours = colours[order]
+            ref = carry_colours(target, pred_voxels, pred_colours, seq.grid_bits)
+            chunks.append((ids.CHUNK_COLOUR, encode_colours(target, colours, seq.grid_bits,
+                                                            qp=self.opt.colour_qp,
+                                                            reference=ref)))
+        chunks[0] = (ids.CHUNK_FRAME_HEADER, write_frame_header(
+            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))
+        report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
+        report.missed_fraction = missed
+        # A predicted frame that costs more than a key frame would is not worth it.
+        if report.total_bytes > key.bytes_per_point * len(target):
+            return None, None
+        key.prev_motion = motion
+        key.gop_len += 1
+        return chunks, report
+
+    def close(self) -> None:
+        if self._n != self.seq.frame_count:
+            raise ValueError(f"{self._n} frames coded, {self.seq.frame_count} announced")
+        idx_off = self._w.chunk(ids.CHUNK_FRAME_INDEX, write_frame_index(self._index))
+        self._w.chunk(ids.CHUNK_END, write_end(idx_off))
+
+
+def _report(i, ftype, points, npts, chunks) -> FrameReport:
+    r = FrameReport(i, ftype, points, npts)
+    names = {ids.CHUNK_FRAME_HEADER: "other", ids.CHUNK_GEOMETRY: "geometry",
+             ids.CHUNK_COLOUR: "colour", ids.CHUNK_KEY_SKELETON: "skeleton",
+             ids.CHUNK_BONE_MOTION: "skeleton"}
+    for ctype, payload in chunks:
+        k = names[ctype]
+        r.bytes[k] = r.bytes.get(k, 0) + len(payload) + ids.CHUNK_OVERHEAD
+    return r
+
+
+def _keys(v: np.ndarray) -> np.ndarray:
+    v = v.astype(np.int64)
+    return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
+
+
+def _missed_fraction(target: np.ndarray, pred: np.ndarray) -> float:
+    """Fraction of the target's voxels that the prediction does not contain."""
+    if len(target) == 0:
+        return 0.0
+    return float(1.0 - np.isin(_keys(target), _keys(pred)).mean())
+
+
+def _apply_tolerance(target, pred, tol, colours):
+    """Lossy predicted geometry: keep predicted voxels within `tol` (Chebyshev) of the target,
+    and the target voxels the prediction does not come that close to."""
+    from scipy.spatial import cKDTree
+    if len(target) == 0 or len(pred) == 0:
+        return target, colours
+    d_pred, nn_t = cKDTree(target).query(pred, k=1, p=np.inf, workers=-1)
+    keep_pred = d_pred <= tol
+    d_tgt, _ = cKDTree(pred[keep_pred]).query(target, k=1, p=np.inf, workers=-1) \
+        if keep_pred.any() else (np.full(len(target), np.inf), None)
+    keep_tgt = d_tgt > tol
+    out = np.concatenate([pred[keep_pred], target[keep_tgt]])
+    out_col = None
+    if colours is not None:
+        out_col = np.concatenate([colours[nn_t[keep_pred]], colours[keep_tgt]])
+    return out, out_col

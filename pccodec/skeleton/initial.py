@@ -1,0 +1,374 @@
+"""The initial 20-joint skeleton of one normalised frame (encoder side).
+
+Input: the downsampled frame in normalised coordinates (up = +y, feet at 0, height 1).
+Steps, after the STC paper's section 3.2, adapted to a level-set segmentation:
+
+1. Patches: geodesic level sets from the top of the head (segmentation.py); the shortest-path
+   tree of the patch graph from the head patch.
+2. Pseudo-skeleton: every patch's centroid; tree edges join adjacent patches.
+3. Extremities: tree leaves ranked by persistence (how far they stick out of the part of the
+   tree already chosen); the four most persistent are the hands and feet, the root is the head.
+4. CShoulder, Waist, Head: with the tree collapsed to its branching nodes, the Waist is where the
+   two feet meet (degree three: torso + two legs, the lowest such node), CShoulder is the
+   branching node nearest the head (maximum degree, ties: the highest), Head is the
+   degree-one part adjacent to CShoulder (the root branch).
+5. L/R Shoulder: the CShoulder patch (the geodesic band just below the neck) is cut into three
+   parts of equal size across the body; the left and right parts' centroids.
+6. Completion: each component's chain of patch centroids is resampled at the standard model's
+   proportions (arc length measured along the chain), which fixes the joint count per
+   component. Where a limb touches the torso its chain ends early; the chain's straight end
+   (a forearm, a shin) is then extended to the standard length.
+
+Every step that can fail falls back to a proportional template and records a warning.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from ..motion.skeleton_model import JOINT_INDEX, NUM_JOINTS
+from . import segmentation as seg
+
+J = JOINT_INDEX
+
+
+@dataclass
+class Params:
+    """Tunables, in normalised units (1 = body height)."""
+
+    grid: float = 0.01            # downsampling cell (paper: 0.03 of the unit box)
+    k: int = 8                    # neighbours per point
+    max_edge: float = 0.025       # longer neighbour links are not surface
+    level_width: float = 0.02     # geodesic level-set width
+    min_persistence: float = 0.2   # a limb sticks out at least this far (shoulders: ~0.15)
+    # Proportions along chains (body heights), after standard anthropometry.
+    head_frac: float = 0.34       # Head joint at this fraction of the top-to-neck distance
+    cshoulder_below_neck: float = -0.02
+    shoulder_band: float = 0.10   # geodesic depth of the CShoulder patch below the neck
+    shoulder_band_above: float = 0.0
+    hand_from_tip: float = 0.035
+    wrist_from_tip: float = 0.095
+    forearm: float = 0.135
+    upper_arm: float = 0.15
+    foot_from_tip: float = 0.012
+    ankle_height: float = 0.035
+    shin: float = 0.235
+    hip_below_waist: float = 0.018
+    waist_above_crotch: float = 0.085
+    spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
+    trunk_back: float = 0.02      # spine and skull joints lie behind the trunk's centroids
+    shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
+
+
+@dataclass
+class FrameSkeleton:
+    joints: np.ndarray                  # 20×3 normalised
+    forward: np.ndarray                 # unit horizontal facing direction used for left/right
+    warnings: list[str] = field(default_factory=list)
+    found: set[str] = field(default_factory=set)   # limb components seen in this frame
+
+
+class _Tree:
+    """Shortest-path tree of the patch graph rooted at the head patch."""
+
+    def __init__(self, pg: seg.PatchGraph) -> None:
+        p = len(pg.size)
+        w = np.linalg.norm(pg.centroid[pg.edges[:, 0]] - pg.centroid[pg.edges[:, 1]], axis=1)
+        g = coo_matrix((np.maximum(w, 1e-9), (pg.edges[:, 0], pg.edges[:, 1])), shape=(p, p))
+        self.d, self.pred = dijkstra(g.tocsr(), directed=False, indices=pg.root,
+                                     return_predecessors=True)
+        self.pg = pg
+        self.root = pg.root
+        # Farthest geodesic distance below each patch: a limb's true tip, whichever finger
+        # or toe its own leaf happens to be.
+        self.reach = pg.dist.copy()
+        for n in np.argsort(-np.where(np.isfinite(self.d), self.d, -1.0)):
+            par = self.pred[n]
+            if par >= 0:
+                self.reach[par] = max(self.reach[par], self.reach[n])
+
+    def path(self, n: int) -> list[int]:
+        """Patches from n up to the root (inclusive)."""
+        out = []
+        while n >= 0:
+            out.append(int(n))
+            n = self.pred[n]
+        return out
+
+    def leaves(self) -> np.ndarray:
+        is_leaf = np.isfinite(self.d)
+        is_leaf[self.pred[self.pred >= 0]] = False
+        is_leaf[self.root] = False
+        return np.flatnonzero(is_leaf)
+
+    def extremities(self, count: int, min_persistence: float) -> list[tuple[int, float]]:
+        """Up to `count` leaves, most persistent first: (leaf, persistence)."""
+        chosen = np.zeros(len(self.d), dtype=bool)
+        chosen[self.root] = True
+        out: list[tuple[int, float]] = []
+        leaves = list(self.leaves())
+        paths = {l: self.path(l) for l in leaves}
+        for _ in range(count):
+            best = None
+            for l in leaves:
+                p = paths[l]
+                k = next(i for i, n in enumerate(p) if chosen[n])
+                pers = self.d[l] - self.d[p[k]]
+                if best is None or pers > best[0]:
+                    best = (pers, l, p[:k])
+            if best is None or best[0] < min_persistence:
+                break
+            out.append((best[1], float(best[0])))
+            chosen[best[2]] = True
+            leaves.remove(best[1])
+        return out
+
+
+def _chain_at(pts: np.ndarray, s: np.ndarray, target: float, reach: float = 0.1) -> np.ndarray:
+    """Point at arc length `target` on a polyline with increasing arc lengths `s`.
+
+    Beyond the chain's end the line fitted to its last `reach` of length is extended: a limb
+    that runs into the torso is straight there (a forearm, a shin), so its axis carries on.
+    """
+    if len(s) == 1 or s[-1] <= 0:
+        return pts[-1].copy()
+    if target <= s[-1]:
+        return np.array([np.interp(target, s, pts[:, d]) for d in range(3)])
+    sel = s >= s[-1] - reach
+    if sel.sum() < 2:
+        sel[-2:] = True
+    c = pts[sel] - pts[sel].mean(axis=0)
+    v = np.linalg.svd(c, full_matrices=False)[2][0]
+    if v @ (pts[-1] - pts[sel][0]) < 0:
+        v = -v
+    return pts[-1] + v * (target - s[-1])
+
+
+def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarray,
+              ) -> np.ndarray:
+    """Middle joint b with |b-a| = la, |b-c| = lc (as near as the distance |a-c| allows), on
+    the side of the line a-c where `hint` lies: an elbow between shoulder and wrist."""
+    ac = c - a
+    dist = float(np.linalg.norm(ac))
+    if dist < 1e-9:
+        return hint.copy()
+    u = ac / dist
+    dist = min(dist, la + lc)
+    x = (la * la - lc * lc + dist * dist) / (2 * dist)
+    h = np.sqrt(max(la * la - x * x, 0.0))
+    v = (hint - a) - u * ((hint - a) @ u)
+    nv = float(np.linalg.norm(v))
+    return a + u * x + (v / nv * h if nv > 1e-9 else 0.0)
+
+
+def template(forward: np.ndarray, p: Params) -> np.ndarray:
+    """A standing skeleton of height 1 facing `forward`: the fallback of last resort."""
+    f = np.array([forward[0], 0.0, forward[2]])
+    f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([0.0, 0.0, 1.0])
+    left = np.cross([0.0, 1.0, 0.0], f)
+    # (lateral, height, forward) per joint, in body heights.
+    table = {
+        "CShoulder": (0, .82, 0), "LShoulder": (.11, .81, 0), "LElbow": (.14, .63, 0),
+        "LWrist": (.15, .48, .02), "LHand": (.15, .43, .02), "Head": (0, .92, 0),
+        "Spine": (0, .70, 0), "Waist": (0, .55, 0), "LHip": (.05, .52, 0),
+        "LKnee": (.055, .285, .01), "LAnkle": (.06, .045, 0), "LFoot": (.06, .01, .09),
+    }
+    out = np.zeros((NUM_JOINTS, 3))
+    for name, (lat, hgt, fwd) in table.items():
+        out[J[name]] = left * lat + np.array([0.0, hgt, 0.0]) + f * fwd
+        if name[0] == "L":
+            out[J["R" + name[1:]]] = -left * lat + np.array([0.0, hgt, 0.0]) + f * fwd
+    return out
+
+
+def _pick_root(q: np.ndarray) -> int:
+    # Top of the head: the highest point near the body's vertical axis (raised hands are
+    # usually off to the side).
+    hz = np.hypot(q[:, 0], q[:, 2])
+    for r in (0.1, 0.2, np.inf):
+        cand = np.flatnonzero(hz < r)
+        if len(cand) >= 10:
+            return int(cand[np.argmax(q[cand, 1])])
+    return int(np.argmax(q[:, 1]))
+
+
+def _limb_chain(tree: _Tree, leaf: int, stop: set[int], tip_depth: float = 0.06,
+                ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Centroids from the leaf up to (excluding) the first patch in `stop`, their arc length
+    from the limb's farthest tip (geodesic), and the patch where the chain meets `stop`."""
+    path = tree.path(leaf)
+    k = next((i for i, n in enumerate(path) if n in stop), len(path) - 1)
+    nodes = path[: max(k, 1)]
+    d = tree.pg.dist[nodes]
+    deep = np.flatnonzero(d[0] - d >= tip_depth)
+    k0 = int(deep[0]) if len(deep) else len(nodes) - 1
+    s = np.maximum.accumulate(np.maximum(tree.reach[nodes[k0]] - d, 0.0))
+    return tree.pg.centroid[nodes], s, path[k]
+
+
+def _clean_chain(pts: np.ndarray, s: np.ndarray, sizes: np.ndarray) -> int:
+    """How many chain nodes (from the tip) still look like one limb: a ring that suddenly
+    grows to several times the limb's usual size has run into the torso."""
+    if len(sizes) < 4:
+        return len(sizes)
+    typical = np.median(sizes[: max(3, len(sizes) // 3)])
+    big = np.flatnonzero(sizes > 3.0 * max(typical, 1))
+    return int(big[0]) if len(big) and big[0] >= 2 else len(sizes)
+
+
+def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
+    head = np.flatnonzero((td > 0.04) & (td < 0.16))
+    if len(head) == 0:
+        return None
+    i = int(head[np.argmax(radius[head])])
+    rmin = radius[i]
+    for k in range(i + 1, len(td)):
+        rmin = min(rmin, radius[k])
+        if td[k] > 0.4:
+            return None
+        if radius[k] >= 1.3 * rmin and k > 0:
+            r0, r1 = radius[k - 1], radius[k]
+            f = (1.3 * rmin - r0) / (r1 - r0) if r1 > r0 else 1.0
+            return float(td[k - 1] + f * (td[k] - td[k - 1]))
+    return None
+
+
+def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.ndarray,
+           ) -> list[tuple[int, str]]:
+    lat = [float((centroid[n] - centre) @ left) for n in nodes]
+    if len(nodes) == 2:
+        return [(nodes[int(np.argmax(lat))], "L"), (nodes[int(np.argmin(lat))], "R")]
+    return [(n, "L" if v > 0 else "R") for n, v in zip(nodes, lat)]
+
+
+def initial_skeleton(q: np.ndarray, p: Params | None = None,
+                     forward_hint: np.ndarray | None = None) -> FrameSkeleton:
+    """Initial skeleton of one downsampled, normalised frame `q` (M×3)."""
+    p = p or Params()
+    warns: list[str] = []
+    g = seg.knn_graph(q, p.k, p.max_edge)
+    root = _pick_root(q)
+    dist = seg.geodesic(g, root)
+    pg = seg.level_set_patches(q, g, dist, p.level_width, root)
+    tree = _Tree(pg)
+    ext = tree.extremities(4, p.min_persistence)
+    fwd0 = forward_hint if forward_hint is not None else np.array([0.0, 0.0, 1.0])
+    if len(ext) < 4:
+        warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
+                     "the missing ones come from the template")
+    leaves = [e[0] for e in ext]
+    by_height = sorted(leaves, key=lambda n: pg.centroid[n, 1])
+    feet = [n for n in by_height[:2] if pg.centroid[n, 1] < 0.25]
+    hands = [n for n in leaves if n not in feet]
+
+    # Trunk: head patch down to where the feet meet (the Waist branching node).
+    if len(feet) == 2:
+        pa, pb = tree.path(feet[0]), set(tree.path(feet[1]))
+        waist_node = next(n for n in pa if n in pb)
+    else:
+        # One leg: the trunk ends where that leg leaves the lowest hand-free part.
+        below = [n for n in range(len(pg.size)) if abs(pg.centroid[n, 1] - 0.47) < 0.03
+                 and np.isfinite(tree.d[n])]
+        waist_node = below[int(np.argmin(np.abs(pg.centroid[below, 0])))] if below else pg.root
+        warns.append("the two legs were not both found: the Waist is placed by proportion")
+    trunk = tree.path(waist_node)[::-1]          # head .. waist
+    trunk_set = set(trunk)
+    tc = pg.centroid[trunk]
+    td = pg.dist[trunk]
+
+    # Facing direction from the feet (toes point forward), for left/right.
+    fwd_votes = []
+    for f in feet:
+        fp, fs, _ = _limb_chain(tree, f, trunk_set)
+        ank = _chain_at(fp, fs, 0.12)
+        v = pg.centroid[f] - ank
+        v[1] = 0.0
+        if np.linalg.norm(v) > 0.02:
+            fwd_votes.append(v / np.linalg.norm(v))
+    if fwd_votes:
+        fwd = np.sum(fwd_votes, axis=0)
+        if len(fwd_votes) == 2 and fwd_votes[0] @ fwd_votes[1] < 0:
+            warns.append("feet point in opposite directions: facing direction uncertain")
+        if np.linalg.norm(fwd) < 1e-6:
+            fwd = fwd0
+    else:
+        fwd = fwd0
+        warns.append("no foot direction: facing direction taken from the previous frame")
+    fwd = fwd / np.linalg.norm(fwd)
+    left = np.cross([0.0, 1.0, 0.0], fwd)
+
+    out = template(fwd, p)
+    found: set[str] = set()
+    # Neck: below the head's widest ring, the trunk first widens past 1.3 × its narrowest
+    # radius at the base of the neck; interpolated so the level-set width does not quantise it.
+    radius = np.array([np.mean(np.linalg.norm(q[pg.labels == n] - pg.centroid[n], axis=1))
+                       for n in trunk])
+    d_sh = _neck_base(td, radius)
+    if d_sh is None:
+        d_sh = 0.2
+        warns.append("no neck found on the trunk: head and shoulders placed by proportion")
+    out[J["Head"]] = _chain_at(tc, td, p.head_frac * d_sh)
+    out[J["CShoulder"]] = _chain_at(tc, td, d_sh + p.cshoulder_below_neck)
+
+    # L/R Shoulder: the CShoulder patch split in three across the body.
+    sel = (dist >= d_sh - p.shoulder_band_above) & (dist <= d_sh + p.shoulder_band)
+    if sel.sum() >= 9:
+        sp = q[sel]
+        lat = (sp - out[J["CShoulder"]]) @ left
+        order = np.argsort(lat)
+        third = len(order) // 3
+        cs = out[J["CShoulder"]]
+        out[J["RShoulder"]] = cs + p.shoulder_spread * (sp[order[:third]].mean(axis=0) - cs)
+        out[J["LShoulder"]] = cs + p.shoulder_spread * (sp[order[-third:]].mean(axis=0) - cs)
+    else:
+        warns.append("shoulder band too small: shoulders placed by proportion")
+
+    # Waist and Spine on the trunk above the crotch.
+    d_crotch = float(pg.dist[waist_node])
+    out[J["Waist"]] = _chain_at(tc, td, d_crotch - p.waist_above_crotch)
+    d_cs = d_sh + p.cshoulder_below_neck
+    d_w = d_crotch - p.waist_above_crotch
+    out[J["Spine"]] = _chain_at(tc, td, d_cs + p.spine_frac * (d_w - d_cs))
+    for name in ("Head", "CShoulder", "Spine", "Waist"):
+        out[J[name]] -= fwd * p.trunk_back
+
+    # Legs: with two, the one further to the body's left is the left leg.
+    for f, side in _sides(feet, pg.centroid, out[J["Waist"]], left):
+        fp, fs, _ = _limb_chain(tree, f, trunk_set)
+        # Hip: beside the Waist, as far out as the thigh's axis where it leaves the trunk.
+        lat = (fp[-1] - out[J["Waist"]]) @ left
+        hip = out[J["Waist"]] + left * lat
+        hip[1] -= p.hip_below_waist
+        foot = _chain_at(fp, fs, p.foot_from_tip)
+        # Ankle: where the chain, walking up from the toes, reaches ankle height.
+        k = np.flatnonzero(fp[:, 1] - fp[0, 1] >= p.ankle_height)
+        rise = np.maximum.accumulate(fp[: k[0] + 1, 1]) if len(k) else fp[:, 1]
+        s_ank = float(np.interp(fp[0, 1] + p.ankle_height, rise, fs[: len(rise)])) \
+            if len(k) and k[0] > 0 else float(fs[-1])
+        ankle = _chain_at(fp, fs, s_ank)
+        s_knee = s_ank + p.shin
+        knee = _chain_at(fp, fs, s_knee)
+        out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
+        out[J[side + "Ankle"]], out[J[side + "Foot"]] = ankle, foot
+        found.add(side + "Leg")
+    # Arms.
+    for h, side in _sides(hands, pg.centroid, out[J["CShoulder"]], left):
+        hp, hs, _ = _limb_chain(tree, h, trunk_set)
+        path = tree.path(h)[: len(hp)]
+        n_ok = _clean_chain(hp, hs, pg.size[path])
+        hp, hs = hp[:n_ok], hs[:n_ok]
+        hand = _chain_at(hp, hs, p.hand_from_tip)
+        wrist = _chain_at(hp, hs, p.wrist_from_tip)
+        s_elb = p.wrist_from_tip + p.forearm
+        elbow = _chain_at(hp, hs, s_elb)
+        if hs[-1] < s_elb:
+            # The forearm ran into the body before the elbow: keep the extended forearm's
+            # side of the bend but put the elbow at arm's length from shoulder and wrist.
+            elbow = _two_bone(out[J[side + "Shoulder"]], wrist, p.upper_arm,
+                              p.forearm, elbow)
+        out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
+        found.add(side + "Arm")
+    return FrameSkeleton(out, fwd, warns, found)

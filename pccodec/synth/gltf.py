@@ -1,0 +1,311 @@
+"""A skinned, animated glTF character (e.g. CesiumMan): skin, animation and texture, read directly.
+
+pygltflib gives the JSON structure; accessors, the skin's inverse bind matrices and the
+animation samplers are decoded here. Skinning follows the glTF rule: a vertex goes through
+sum_k w_k * (global(joint_k) @ inverse_bind_k); the mesh node's own transform is ignored.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+from ..motion.skeleton_model import JOINT_NAMES
+
+_COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+_MAX_ACCESSOR = 50_000_000
+
+# CesiumMan's joints for the 20-joint model: (node, carrier, f). With no carrier the joint is
+# the node's origin. Otherwise it is the point a fraction f of the way from the node's rest
+# origin to the rest centroid of the vertices the node drives most, carried rigidly by the
+# carrier node: this rig has no hand or head-centre joint. CShoulder, Spine and Waist are the
+# pivots of the torso chain, so every 20-joint bone is rigid (constant length). The head is
+# big: its centroid is ~12 cm from the skin, so Head sits 30 % of the way up (~6 cm inside).
+CESIUMMAN_JOINTS: dict[str, tuple[str, str | None, float]] = {
+    "CShoulder": ("Skeleton_neck_joint_1", None, 0.0),
+    "Head": ("Skeleton_neck_joint_2", "Skeleton_neck_joint_1", 0.3),
+    "Spine": ("torso_joint_3", None, 0.0),
+    "Waist": ("Skeleton_torso_joint_2", None, 0.0),
+    "LShoulder": ("Skeleton_arm_joint_L__4_", None, 0.0),
+    "LElbow": ("Skeleton_arm_joint_L__3_", None, 0.0),
+    "LWrist": ("Skeleton_arm_joint_L__2_", None, 0.0),
+    "LHand": ("Skeleton_arm_joint_L__2_", "Skeleton_arm_joint_L__2_", 1.0),
+    "RShoulder": ("Skeleton_arm_joint_R", None, 0.0),
+    "RElbow": ("Skeleton_arm_joint_R__2_", None, 0.0),
+    "RWrist": ("Skeleton_arm_joint_R__3_", None, 0.0),
+    "RHand": ("Skeleton_arm_joint_R__3_", "Skeleton_arm_joint_R__3_", 1.0),
+    "LHip": ("leg_joint_L_1", None, 0.0), "LKnee": ("leg_joint_L_2", None, 0.0),
+    "LAnkle": ("leg_joint_L_3", None, 0.0), "LFoot": ("leg_joint_L_5", None, 0.0),
+    "RHip": ("leg_joint_R_1", None, 0.0), "RKnee": ("leg_joint_R_2", None, 0.0),
+    "RAnkle": ("leg_joint_R_3", None, 0.0), "RFoot": ("leg_joint_R_5", None, 0.0),
+}
+
+
+@dataclass
+class _Channel:
+    node: int
+    path: str              # translation | rotation | scale
+    times: np.ndarray
+    values: np.ndarray
+    step: bool
+
+
+@dataclass
+class GltfCharacter:
+    """Mesh in the skin's bind space, rig nodes, animation channels and texture."""
+
+    vertices: np.ndarray        # V×3 bind-pose positions (mesh space)
+    faces: np.ndarray           # T×3
+    uv: np.ndarray | None       # V×2 texture coordinates (glTF: origin top-left)
+    texture: np.ndarray | None  # H×W×3 uint8
+    joint_idx: np.ndarray       # V×4 skin joint slots
+    joint_w: np.ndarray         # V×4 weights, rows sum to 1
+    skin_joints: tuple[int, ...]   # node index per skin joint slot
+    inverse_bind: np.ndarray    # J×4×4
+    node_names: tuple[str, ...]
+    node_parents: np.ndarray    # N, -1 for scene roots
+    node_trs: np.ndarray        # N×10 default translation (3), rotation xyzw (4), scale (3)
+    node_matrix: dict[int, np.ndarray]   # nodes given by a fixed matrix instead of TRS
+    channels: list[_Channel]
+    duration: float
+    _rest_points: dict[tuple[str, str, float], np.ndarray] = field(default_factory=dict)
+
+    def node(self, name: str) -> int:
+        try:
+            return self.node_names.index(name)
+        except ValueError:
+            raise InputError(f"glTF has no node named {name!r}") from None
+
+    def global_matrices(self, t: float) -> np.ndarray:
+        """World matrix of every node (N×4×4) at time t (seconds, looped over the clip)."""
+        if self.duration > 0:
+            t = t % self.duration
+        trs = self.node_trs.copy()
+        slot = {"translation": slice(0, 3), "rotation": slice(3, 7), "scale": slice(7, 10)}
+        for ch in self.channels:
+            trs[ch.node, slot[ch.path]] = _sample(ch, t)
+        n = len(self.node_names)
+        out = np.empty((n, 4, 4))
+        for i in range(n):   # parents come first (checked on load)
+            if i in self.node_matrix:
+                local = self.node_matrix[i]
+            else:
+                local = np.eye(4)
+                q = trs[i, 3:7] / np.linalg.norm(trs[i, 3:7])
+                local[:3, :3] = Rotation.from_quat(q).as_matrix() * trs[i, 7:10]
+                local[:3, 3] = trs[i, 0:3]
+            p = self.node_parents[i]
+            out[i] = local if p < 0 else out[p] @ local
+        return out
+
+    def skin(self, glob: np.ndarray) -> np.ndarray:
+        """Skinned vertex positions (V×3) for node matrices `glob`."""
+        joint_m = glob[list(self.skin_joints)] @ self.inverse_bind          # J×4×4
+        blended = np.einsum("vk,vkij->vij", self.joint_w, joint_m[self.joint_idx])
+        return np.einsum("vij,vj->vi", blended[:, :3, :3], self.vertices) + blended[:, :3, 3]
+
+    def joints20(self, glob: np.ndarray,
+                 spec: dict[str, tuple[str, str | None, float]] = CESIUMMAN_JOINTS
+                 ) -> np.ndarray:
+        """The 20 ground-truth joints (20×3) for node matrices `glob`."""
+        out = np.empty((len(JOINT_NAMES), 3))
+        for k, name in enumerate(JOINT_NAMES):
+            node, carrier, frac = spec[name]
+            n = self.node(node)
+            if carrier is None:
+                out[k] = glob[n][:3, 3]
+                continue
+            key = (node, carrier, frac)
+            if key not in self._rest_points:
+                # The point in the carrier's local frame, from the rest pose (computed once).
+                rest = self.global_matrices_rest()
+                point = (1 - frac) * rest[n][:3, 3] + frac * self._rest_centroid(n, rest)
+                self._rest_points[key] = np.linalg.solve(rest[self.node(carrier)],
+                                                         np.append(point, 1.0))
+            out[k] = (glob[self.node(carrier)] @ self._rest_points[key])[:3]
+        return out
+
+    def _rest_centroid(self, node: int, rest: np.ndarray) -> np.ndarray:
+        """Rest-pose centroid (world) of the vertices whose strongest influence is `node`."""
+        if node not in self.skin_joints:
+            raise InputError(f"glTF node {self.node_names[node]!r} is not a skin joint")
+        slot = self.skin_joints.index(node)
+        strongest = self.joint_idx[np.arange(len(self.joint_idx)),
+                                   np.argmax(self.joint_w, axis=1)]
+        members = strongest == slot
+        if not np.any(members):
+            raise InputError(f"glTF joint {self.node_names[node]!r} drives no vertex most")
+        bind = rest[list(self.skin_joints)] @ self.inverse_bind
+        m = np.einsum("vk,vkij->vij", self.joint_w[members], bind[self.joint_idx[members]])
+        pts = np.einsum("vij,vj->vi", m[:, :3, :3], self.vertices[members]) + m[:, :3, 3]
+        return pts.mean(axis=0)
+
+    def global_matrices_rest(self) -> np.ndarray:
+        """Node matrices of the default (unanimated) node transforms."""
+        saved, self.channels = self.channels, []
+        try:
+            return self.global_matrices(0.0)
+        finally:
+            self.channels = saved
+
+    def colours(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Texture colour (N×3 uint8) at barycentric points of triangles `tri` (nearest texel)."""
+        if self.texture is None or self.uv is None:
+            return np.full((len(tri), 3), 180, dtype=np.uint8)
+        uv = np.einsum("nk,nkc->nc", bary, self.uv[self.faces[tri]])
+        h, w = self.texture.shape[:2]
+        # REPEAT wrapping, as the CesiumMan sampler asks.
+        x = np.floor(np.mod(uv[:, 0], 1.0) * w).astype(np.int64) % w
+        y = np.floor(np.mod(uv[:, 1], 1.0) * h).astype(np.int64) % h
+        return self.texture[y, x]
+
+
+def _sample(ch: _Channel, t: float) -> np.ndarray:
+    times, vals = ch.times, ch.values
+    if t <= times[0]:
+        return vals[0]
+    if t >= times[-1]:
+        return vals[-1]
+    k = int(np.searchsorted(times, t, side="right")) - 1
+    if ch.step:
+        return vals[k]
+    a = (t - times[k]) / (times[k + 1] - times[k])
+    if ch.path != "rotation":
+        return vals[k] + a * (vals[k + 1] - vals[k])
+    q0, q1 = vals[k], vals[k + 1]
+    if np.dot(q0, q1) < 0:      # take the short way round
+        q1 = -q1
+    r0, r1 = Rotation.from_quat(q0), Rotation.from_quat(q1)
+    return (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * a)).as_quat()
+
+
+def _accessor(gltf, blob: bytes, index: int) -> np.ndarray:
+    try:
+        acc = gltf.accessors[index]
+        view = gltf.bufferViews[acc.bufferView]
+        dt = np.dtype(_COMPONENTS[acc.componentType])
+        width = _WIDTH[acc.type]
+    except (IndexError, KeyError, TypeError):
+        raise InputError(f"glTF accessor {index} is missing or of an unsupported type") from None
+    if not 0 < acc.count <= _MAX_ACCESSOR:
+        raise InputError(f"glTF accessor {index} has a bad count {acc.count}")
+    elem = dt.itemsize * width
+    stride = view.byteStride or elem
+    start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+    end = start + stride * (acc.count - 1) + elem
+    if stride < elem or end > (view.byteOffset or 0) + view.byteLength or end > len(blob):
+        raise InputError(f"glTF accessor {index} runs past its buffer")
+    raw = np.frombuffer(blob, dtype=np.uint8, count=end - start, offset=start)
+    rows = np.lib.stride_tricks.as_strided(raw, shape=(acc.count, elem), strides=(stride, 1))
+    out = np.ascontiguousarray(rows).view(dt).reshape(acc.count, width).astype(np.float64)
+    if acc.normalized and dt.kind in "iu":
+        out /= float(np.iinfo(dt).max)
+    return out
+
+
+def load_gltf(path: str | Path) -> GltfCharacter:
+    """Load a .glb with one skinned mesh primitive and (optionally) one animation."""
+    import pygltflib
+    from PIL import Image
+
+    path = Path(path)
+    try:
+        gltf = pygltflib.GLTF2().load(str(path))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such glTF file") from None
+    except Exception as e:   # pygltflib raises assorted errors on malformed files
+        raise InputError(f"{path}: cannot read glTF: {e}") from None
+    if gltf is None:
+        raise InputError(f"{path}: cannot read glTF")
+    blob = gltf.binary_blob()
+    if blob is None:
+        raise InputError(f"{path}: only .glb files with an embedded buffer are supported")
+    if not gltf.skins or not gltf.meshes:
+        raise InputError(f"{path}: glTF has no skinned mesh")
+    prim = gltf.meshes[0].primitives[0]
+    att = prim.attributes
+    if att.POSITION is None or att.JOINTS_0 is None or att.WEIGHTS_0 is None:
+        raise InputError(f"{path}: mesh lacks POSITION, JOINTS_0 or WEIGHTS_0")
+    verts = _accessor(gltf, blob, att.POSITION)
+    nv = len(verts)
+    if prim.indices is None:
+        faces = np.arange(nv, dtype=np.int64).reshape(-1, 3)
+    else:
+        faces = _accessor(gltf, blob, prim.indices).astype(np.int64).reshape(-1, 3)
+    if faces.min() < 0 or faces.max() >= nv:
+        raise InputError(f"{path}: triangle index out of range")
+    jidx = _accessor(gltf, blob, att.JOINTS_0).astype(np.int64)
+    jw = _accessor(gltf, blob, att.WEIGHTS_0)
+    skin = gltf.skins[0]
+    skin_joints = tuple(int(j) for j in skin.joints)
+    if jidx.shape != (nv, 4) or jw.shape != (nv, 4) or jidx.max() >= len(skin_joints):
+        raise InputError(f"{path}: skin joints/weights do not match the mesh")
+    tot = jw.sum(axis=1)
+    if np.any(tot <= 0):
+        raise InputError(f"{path}: a vertex has no skin weight")
+    jw = jw / tot[:, None]
+    if skin.inverseBindMatrices is None:
+        ibm = np.tile(np.eye(4), (len(skin_joints), 1, 1))
+    else:
+        # glTF matrices are column-major.
+        ibm = _accessor(gltf, blob, skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+
+    n = len(gltf.nodes)
+    parents = np.full(n, -1, dtype=np.int64)
+    for i, node in enumerate(gltf.nodes):
+        for c in node.children or []:
+            parents[c] = i
+    if np.any((parents >= 0) & (parents >= np.arange(n))):
+        # Simple evaluation needs parents before children, which CesiumMan satisfies.
+        raise InputError(f"{path}: node order has a child before its parent; unsupported")
+    trs = np.zeros((n, 10))
+    trs[:, 6] = 1.0
+    trs[:, 7:10] = 1.0
+    fixed: dict[int, np.ndarray] = {}
+    for i, node in enumerate(gltf.nodes):
+        if node.matrix:
+            fixed[i] = np.asarray(node.matrix, dtype=np.float64).reshape(4, 4).T
+        if node.translation:
+            trs[i, 0:3] = node.translation
+        if node.rotation:
+            trs[i, 3:7] = node.rotation
+        if node.scale:
+            trs[i, 7:10] = node.scale
+    channels: list[_Channel] = []
+    duration = 0.0
+    if gltf.animations:
+        anim = gltf.animations[0]
+        for ch in anim.channels:
+            smp = anim.samplers[ch.sampler]
+            if ch.target.path not in ("translation", "rotation", "scale"):
+                continue
+            if smp.interpolation not in (None, "LINEAR", "STEP"):
+                raise InputError(f"{path}: {smp.interpolation} animation is not supported")
+            times = _accessor(gltf, blob, smp.input)[:, 0]
+            vals = _accessor(gltf, blob, smp.output)
+            if len(times) != len(vals) or np.any(np.diff(times) <= 0):
+                raise InputError(f"{path}: animation sampler {ch.sampler} is malformed")
+            channels.append(_Channel(int(ch.target.node), ch.target.path, times, vals,
+                                     smp.interpolation == "STEP"))
+            duration = max(duration, float(times[-1]))
+    uv = _accessor(gltf, blob, att.TEXCOORD_0) if att.TEXCOORD_0 is not None else None
+    texture = None
+    try:
+        mat = gltf.materials[prim.material]
+        tex = gltf.textures[mat.pbrMetallicRoughness.baseColorTexture.index]
+        img = gltf.images[tex.source]
+        view = gltf.bufferViews[img.bufferView]
+        data = blob[(view.byteOffset or 0):(view.byteOffset or 0) + view.byteLength]
+        texture = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), dtype=np.uint8)
+    except (TypeError, IndexError, AttributeError):
+        texture = None      # untextured: a flat grey
+    except OSError as e:
+        raise InputError(f"{path}: cannot decode the base colour texture: {e}") from None
+    names = tuple(node.name or f"node{i}" for i, node in enumerate(gltf.nodes))
+    return GltfCharacter(verts, faces, uv, texture, jidx, jw, skin_joints, ibm, names, parents,
+                         trs, fixed, channels, duration)

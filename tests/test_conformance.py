@@ -1,0 +1,184 @@
+"""The conformance suite: every frozen stream passes, the runner really catches wrong hashes and
+wrong error classes, and the current encoder round-trips every conformance feature."""
+import hashlib
+import json
+import random
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pccodec import conformance
+from pccodec.errors import PccodecError
+from pccodec.sequence_decoder import SpcReader
+
+TOOLS = Path(__file__).resolve().parent.parent / "tools"
+sys.path.insert(0, str(TOOLS))
+import make_conformance as mc  # noqa: E402
+
+ROOT = conformance.DEFAULT_DIR
+VALID = sorted((ROOT / "valid").glob("*.json"))
+INVALID = sorted((ROOT / "invalid").glob("*.json"))
+
+
+def test_repository_has_the_streams_the_issue_asks_for():
+    names = {p.stem for p in VALID}
+    for f in mc.FEATURES:
+        assert f"v{mc.VERSION}-{f.name}" in names, f"missing valid stream for {f.name}"
+    assert len(INVALID) >= 40
+
+
+def test_every_frozen_stream_passes():
+    results = conformance.run(ROOT)
+    failed = [f"{r.name}: {r.message}" for r in results if not r.ok]
+    assert not failed, "\n".join(failed)
+    assert {r.kind for r in results} == {"valid", "invalid"}
+
+
+def test_cli_json_and_exit_status(capsys):
+    assert conformance.main([str(ROOT), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["failed"] == 0 and out["passed"] == len(VALID) + len(INVALID)
+
+
+def _copy(tmp_path, desc_path: Path, edit) -> Path:
+    dst = tmp_path / desc_path.parent.name
+    dst.mkdir(exist_ok=True)
+    shutil.copy(desc_path.with_suffix(".spc"), dst)
+    desc = json.loads(desc_path.read_text())
+    edit(desc)
+    (dst / desc_path.name).write_text(json.dumps(desc))
+    return dst / desc_path.name
+
+
+def _only_result(tmp_path):
+    (r,) = conformance.run(tmp_path)
+    return r
+
+
+def test_runner_fails_on_a_wrong_hash(tmp_path, capsys):
+    src = ROOT / "valid" / f"v{mc.VERSION}-colour-lossless.json"
+
+    def edit(d):
+        d["frames"][1]["md5"] = hashlib.md5(b"not this frame").hexdigest()
+    _copy(tmp_path, src, edit)
+    r = _only_result(tmp_path)
+    assert not r.ok and "md5" in r.message and "frame 1" in r.message
+    assert conformance.main([str(tmp_path), "--quiet"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+def test_runner_fails_on_a_wrong_point_count_or_frame_count(tmp_path):
+    src = ROOT / "valid" / f"v{mc.VERSION}-several-gops.json"
+    _copy(tmp_path, src, lambda d: d["frames"][0].update(points=d["frames"][0]["points"] + 1))
+    assert "points" in _only_result(tmp_path).message
+    _copy(tmp_path, src, lambda d: d["frames"].pop())
+    assert "frames" in _only_result(tmp_path).message
+
+
+def test_runner_fails_on_a_wrong_error_class(tmp_path):
+    src = ROOT / "invalid" / "truncated-payload.json"
+    _copy(tmp_path, src, lambda d: d.update(error="LimitExceededError"))
+    r = _only_result(tmp_path)
+    assert not r.ok and "TruncatedStreamError" in r.message and "LimitExceededError" in r.message
+
+
+def test_runner_fails_when_an_invalid_stream_decodes(tmp_path):
+    valid = ROOT / "valid" / f"v{mc.VERSION}-single-point.json"
+    dst = tmp_path / "invalid"
+    dst.mkdir()
+    shutil.copy(valid.with_suffix(".spc"), dst / "x.spc")
+    (dst / "x.json").write_text(json.dumps({"description": "d", "error": "CorruptStreamError"}))
+    r = _only_result(tmp_path)
+    assert not r.ok and "without error" in r.message
+
+
+def test_runner_reports_a_crash_instead_of_raising(tmp_path, monkeypatch):
+    _copy(tmp_path, ROOT / "invalid" / "bad-crc.json", lambda d: None)
+
+    def boom(*a, **k):
+        raise IndexError("decoder bug")
+    monkeypatch.setattr(conformance, "decode_everything", boom)
+    r = _only_result(tmp_path)
+    assert not r.ok and "crashed with IndexError" in r.message
+
+
+def test_runner_rejects_malformed_descriptions(tmp_path, capsys):
+    _copy(tmp_path, ROOT / "invalid" / "bad-crc.json", lambda d: d.update(error="KeyError"))
+    assert "bad description" in _only_result(tmp_path).message
+    assert conformance.main([str(tmp_path / "nowhere")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("spc-conformance: error:") and "Traceback" not in err
+
+
+def test_canonical_form_is_morton_ordered_little_endian():
+    vox = np.array([[1, 0, 0], [0, 0, 1], [0, 1, 0]])
+    col = np.array([[1, 2, 3], [4, 5, 6], [7, 8, 9]], dtype=np.uint8)
+    b = conformance.canonical_bytes(vox, col, 1)
+    # Morton codes: (0,0,1)=1, (0,1,0)=2, (1,0,0)=4.
+    assert b[:12] == bytes([0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0])
+    assert b[12:24] == bytes([0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0])
+    assert b[-9:] == bytes([4, 5, 6, 7, 8, 9, 1, 2, 3])
+    assert conformance.canonical_bytes(vox, None, 1) == b[:36]
+
+
+# --- round trip with the current encoder --------------------------------------------------
+LOSSY = {"colour-lossy", "predicted-tolerance"}
+
+
+def _input_md5s(frames, summary, max_depth):
+    """What a lossless decode of `frames` must hash to: the quantised, merged input voxels."""
+    from pccodec.api import _as_cloud
+    from pccodec.voxelize import merge_duplicates
+    grid = summary.grid
+    out = []
+    for f in frames:
+        c = _as_cloud(f)
+        vox, col = merge_duplicates(grid.quantise(c.positions), c.colours)
+        level = grid.bits
+        if max_depth is not None and max_depth < grid.bits:
+            vox, col, level = np.unique(vox >> (grid.bits - max_depth), axis=0), None, max_depth
+        out.append(hashlib.md5(conformance.canonical_bytes(vox, col, level)).hexdigest())
+    return out
+
+
+@pytest.mark.parametrize("feature", mc.FEATURES, ids=lambda f: f.name)
+def test_current_encoder_round_trips(feature, tmp_path):
+    import pccodec
+    frames, kw = feature.make()
+    path = tmp_path / "s.spc"
+    summary = pccodec.encode(frames, path, **{k: v for k, v in kw.items() if v is not None})
+    data = path.read_bytes()
+    if feature.post:
+        data = feature.post(data)
+    dec = feature.decode
+    got = [conformance.frame_md5(f) for f in conformance.decode_frames(data, dec["max_depth"])]
+    again = [conformance.frame_md5(f) for f in conformance.decode_frames(data, dec["max_depth"])]
+    assert got == again
+    if feature.name in LOSSY:
+        return
+    want = _input_md5s(frames, summary, dec["max_depth"])
+    assert got == want
+    a, b = dec["frames"] or (0, len(got))
+    frozen = json.loads((ROOT / "valid" / feature.filename).with_suffix(".json").read_text())
+    assert got[a:b] == [f["md5"] for f in frozen["frames"]], "frozen stream's input changed?"
+
+
+@pytest.mark.parametrize("name", ["several-gops", "random-access", "predicted-skeleton"])
+def test_random_access_equals_sequential_decode(name):
+    path = ROOT / "valid" / f"v{mc.VERSION}-{name}.spc"
+    with SpcReader(path) as r:
+        seq = [conformance.frame_md5(f) for f in r]
+        order = list(range(len(r)))
+        random.Random(5).shuffle(order)
+        for i in order + order[::-1]:
+            assert conformance.frame_md5(r[i]) == seq[i], f"frame {i}"
+
+
+def test_invalid_stream_errors_are_pccodec_errors():
+    # Every class the invalid streams name is a PccodecError the CLIs turn into one line.
+    import pccodec.errors as e
+    for p in INVALID:
+        assert issubclass(getattr(e, json.loads(p.read_text())["error"]), PccodecError)

@@ -1,0 +1,66 @@
+"""Ground-truth sequences of the skinned CesiumMan glTF walker (pccodec.synth.gltf)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pccodec.errors import InputError
+from pccodec.motion.skeleton_io import read_skeleton_json
+from pccodec.ply import read_ply
+from pccodec.synth.checks import bone_length_spread, joint_surface_distances_m
+from pccodec.synth.gltf import load_gltf
+from pccodec.synth.sequence import DEFAULT_GLB, make_sequence
+
+
+@pytest.fixture(scope="module")
+def walker(tmp_path_factory):
+    return make_sequence("gltf", out_dir=tmp_path_factory.mktemp("cm"), frames=5, fps=5.0,
+                         bits=9, density=2.0, seed=0, png=False)
+
+
+def test_skin_reproduces_bind_pose_and_animates():
+    ch = load_gltf(DEFAULT_GLB)
+    assert len(ch.vertices) == 3273 and len(ch.skin_joints) == 19
+    assert ch.duration == pytest.approx(2.0)
+    bind = ch.global_matrices_rest()
+    # The default node transforms are the bind pose: skinning moves no vertex relative to the
+    # others (it may only apply the scene's z-up to y-up turn).
+    a, b = ch.skin(bind), ch.vertices
+    np.testing.assert_allclose(np.linalg.norm(a - a[0], axis=1),
+                               np.linalg.norm(b - b[0], axis=1), atol=1e-4)
+    moved = ch.skin(ch.global_matrices(0.5)) - ch.skin(ch.global_matrices(1.0))
+    assert np.abs(moved).max() > 0.05
+
+
+def test_joints_inside_and_bones_rigid(walker):
+    d = joint_surface_distances_m(walker.ply_paths, walker.skeleton_path)
+    assert d.max() < 0.08
+    assert bone_length_spread(walker.skeleton_path).max() < 0.01
+
+
+def test_texture_colours_are_used(walker):
+    col = read_ply(walker.ply_paths[0]).colours
+    # CesiumMan is white with blue and green patterns: many distinct colours, not one.
+    assert len(np.unique(col, axis=0)) > 100
+    blue = (col[:, 2] > col[:, 0] + 60)
+    green = (col[:, 1] > col[:, 2] + 40)
+    assert blue.mean() > 0.02 and green.mean() > 0.02
+
+
+def test_walks_in_place_y_up(walker):
+    skel = read_skeleton_json(walker.skeleton_path)
+    p = skel.positions / skel.units_per_metre
+    assert np.all(p[:, 9, 1] > p[:, 11, 1]) and np.all(p[:, 11, 1] > p[:, 14, 1])
+    assert np.ptp(p[:, 11, [0, 2]], axis=0).max() < 0.1
+    # Legs swing: the ankles swap places along the walking axis during the cycle.
+    ahead = p[:, 14, 2] - p[:, 18, 2]
+    assert ahead.max() > 0.1 and ahead.min() < -0.1
+
+
+def test_bad_glb_raises_input_error(tmp_path):
+    p = tmp_path / "bad.glb"
+    p.write_bytes(b"glTF\x02\x00\x00\x00garbage")
+    with pytest.raises(InputError):
+        load_gltf(p)
+    with pytest.raises(InputError, match="no such"):
+        load_gltf(tmp_path / "missing.glb")

@@ -1,0 +1,165 @@
+#!/usr/bin/env python3
+"""Intra (key-frame) benchmark on the real loot frames: pccodec geometry-only and with colour,
+DracoPy on the same grid, and the TMC13 anchors, in one table: bits per point (by component),
+encode/decode frames/s after warm-up, peak memory while decoding.
+
+Every frame is coded as a key frame (`--intra-only`). Needs ../shared (the loot frames)."""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchlib import anchors, dump_json, parse_frames, peak_rss, print_table
+
+import pccodec
+from pccodec.datasets import loot_frame
+from pccodec.ply import read_ply
+
+
+def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path) -> list[dict]:
+    rows = []
+    # Warm-up: compile or load every kernel once on a small frame.
+    small = (clouds[0].positions[:5000], clouds[0].colours[:5000])
+    pccodec.encode([small], tmp / "warm.spc", intra_only=True)
+    list(pccodec.open(tmp / "warm.spc"))
+    for k, c in enumerate(clouds):
+        path = tmp / f"f{k}.spc"
+        t0 = time.perf_counter()
+        s = pccodec.encode([c], path, intra_only=True, geometry_only=geometry_only,
+                           colour="lossy" if colour_qp else "lossless",
+                           colour_qp=colour_qp or None)
+        enc = time.perf_counter() - t0
+        with peak_rss() as mem:
+            t0 = time.perf_counter()
+            with pccodec.open(path) as r:
+                f = r[0]
+            dec = time.perf_counter() - t0
+        ok = len(f) == len(c)
+        if ok and not colour_qp:
+            a = np.lexsort(np.asarray(f.positions).T)
+            b = np.lexsort(c.positions.T)
+            ok = np.array_equal(f.positions[a], c.positions[b]) and (
+                geometry_only or np.array_equal(f.colours[a], c.colours[b]))
+        comp = s.component_bytes()
+        n = len(c)
+        rows.append({"codec": "pccodec", "setting": ("geometry" if geometry_only else
+                     "geometry+colour" + (f" qp {colour_qp}" if colour_qp else "")),
+                     "points": n, "bytes": s.bytes, "bpp": 8 * s.bytes / n,
+                     "geom_bpp": 8 * comp.get("geometry", 0) / n,
+                     "colour_bpp": 8 * comp.get("colour", 0) / n,
+                     "enc_fps": 1 / enc, "dec_fps": 1 / dec, "dec_peak_mib": mem["peak"] / 2**20,
+                     "dec_delta_mib": mem["delta"] / 2**20,
+                     "exact": ok if not colour_qp else None})
+    return rows
+
+
+def bench_draco(clouds, with_colour: bool) -> list[dict]:
+    import DracoPy
+    rows = []
+    for c in clouds:
+        lo = c.positions.min(axis=0)
+        span = float((c.positions.max(axis=0) - lo).max())
+        bits = max(int(np.ceil(np.log2(span + 1))), 1)
+        kw = dict(quantization_bits=bits, compression_level=10,
+                  quantization_range=float((1 << bits) - 1), quantization_origin=lo.tolist())
+        if with_colour:
+            kw["colors"] = c.colours
+        t0 = time.perf_counter()
+        buf = DracoPy.encode(c.positions.astype(np.float32), **kw)
+        enc = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        DracoPy.decode(buf)
+        dec = time.perf_counter() - t0
+        rows.append({"codec": "draco (DracoPy)", "setting": ("geometry+colour" if with_colour
+                     else "geometry") + f", {bits}-bit grid, cl 10", "points": len(c),
+                     "bytes": len(buf), "bpp": 8 * len(buf) / len(c), "enc_fps": 1 / enc,
+                     "dec_fps": 1 / dec})
+    return rows
+
+
+def anchor_rows(frames: list[int]) -> list[dict]:
+    want = {f"loot_{i:04d}" for i in frames}
+    rows = []
+    for a in anchors():
+        if a["frame"] in want and a["codec"].startswith("tmc13") and "lossless" in a["setting"] \
+                and "inter" not in a["setting"]:
+            n = int(a["points"])
+            rows.append({"codec": a["codec"] + " (anchor)", "setting": a["setting"], "points": n,
+                         "bytes": int(a["bytes"]), "bpp": float(a["bpp"]),
+                         "geom_bpp": 8 * int(a["geometry_bytes"]) / n,
+                         "colour_bpp": 8 * int(a["colour_bytes"]) / n if a["colour_bytes"] else None,
+                         "enc_fps": 1 / float(a["enc_s"]) if a["enc_s"] else None,
+                         "dec_fps": 1 / float(a["dec_s"]) if a["dec_s"] else None})
+    return rows
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """One row per (codec, setting): totals and means over the frames."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["codec"], r["setting"]), []).append(r)
+    out = []
+    for (codec, setting), rs in groups.items():
+        pts = sum(r["points"] for r in rs)
+        row = {"codec": codec, "setting": setting, "frames": len(rs),
+               "bpp": 8 * sum(r["bytes"] for r in rs) / pts}
+        for k in ("geom_bpp", "colour_bpp"):
+            if all(r.get(k) is not None for r in rs):
+                row[k] = sum(r[k] * r["points"] for r in rs) / pts
+        for k in ("enc_fps", "dec_fps"):
+            if all(r.get(k) for r in rs):
+                row[k] = len(rs) / sum(1 / r[k] for r in rs)
+        if all("dec_peak_mib" in r for r in rs):
+            row["dec_peak_mib"] = max(r["dec_peak_mib"] for r in rs)
+        if all(r.get("exact") is not None for r in rs):
+            row["exact"] = "yes" if all(r["exact"] for r in rs) else "NO"
+        out.append(row)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", default="1:4", help="loot frames, e.g. 1:4 (1..3) or 1,5,9")
+    ap.add_argument("--colour-qp", type=int, nargs="*", default=[],
+                    help="also measure lossy colour at these qps")
+    ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
+    ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
+    ap.add_argument("-q", "--quiet", action="store_true", help="print only the summary table")
+    a = ap.parse_args(argv)
+    frames = parse_frames(a.frames)
+    paths = [loot_frame(i) for i in frames]
+    if any(p is None for p in paths):
+        print("bench_intra: error: the loot frames (../shared/data/loot) are not available",
+              file=sys.stderr)
+        return 1
+    clouds = [read_ply(p) for p in paths]
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        rows += bench_pccodec(clouds, True, 0, tmp)
+        rows += bench_pccodec(clouds, False, 0, tmp)
+        for qp in a.colour_qp:
+            rows += bench_pccodec(clouds, False, qp, tmp)
+    if not a.no_draco:
+        rows += bench_draco(clouds, False) + bench_draco(clouds, True)
+    rows += anchor_rows(frames)
+    summary = summarise(rows)
+    print(f"loot frames {frames[0]}..{frames[-1]} ({len(frames)} frames, "
+          f"{np.mean([len(c) for c in clouds]):,.0f} points each), all frames intra")
+    print_table(summary, [("codec", "codec", ""), ("setting", "setting", ""),
+                          ("bpp", "bpp", ".4f"), ("geom_bpp", "geom bpp", ".4f"),
+                          ("colour_bpp", "colour bpp", ".4f"), ("enc_fps", "enc f/s", ".2f"),
+                          ("dec_fps", "dec f/s", ".2f"), ("dec_peak_mib", "dec peak MiB", ".0f"),
+                          ("exact", "lossless", "")])
+    dump_json({"frames": frames, "rows": rows, "summary": summary}, a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

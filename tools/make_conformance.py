@@ -1,0 +1,609 @@
+#!/usr/bin/env python3
+"""Generate the conformance streams: valid ones from small synthetic sequences encoded with the
+current encoder, invalid ones by mutating the valid ones (conformance/README.md).
+
+Frozen streams are never rewritten: a stream whose .spc already exists is kept as it is
+(--force rewrites it, allowed only until the first release). Each valid stream's .json records
+the MD5 of every decoded frame's canonical form (pccodec.conformance.canonical_bytes); each
+invalid stream's .json names the error class every decoder must raise.
+
+  .venv/bin/python tools/make_conformance.py              # add what is missing
+  .venv/bin/python tools/make_conformance.py --list       # what it would generate
+  .venv/bin/python tools/make_conformance.py --add-invalid crash-1234 --name fuzz-geom-overrun \\
+      --error CorruptStreamError --description "found by atheris: ..."
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import sys
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import spc_mutate as sm  # noqa: E402
+
+import pccodec  # noqa: E402
+from pccodec import conformance  # noqa: E402
+from pccodec.errors import PccodecError  # noqa: E402
+from pccodec.motion.skeleton_io import SkeletonSequence  # noqa: E402
+from pccodec.motion.skeleton_model import NUM_JOINTS, PARENTS  # noqa: E402
+
+VERSION = "1.0"
+UNITS_PER_METRE = 40.0          # a body ~70 voxels tall: a few thousand points per frame
+
+# --- synthetic moving body ----------------------------------------------------------------
+T_POSE_M = np.array([
+    [0.00, 1.45, 0.0],
+    [0.18, 1.43, 0.0], [0.45, 1.43, 0.0], [0.70, 1.43, 0.0], [0.80, 1.43, 0.0],
+    [-0.18, 1.43, 0.0], [-0.45, 1.43, 0.0], [-0.70, 1.43, 0.0], [-0.80, 1.43, 0.0],
+    [0.00, 1.70, 0.0],
+    [0.00, 1.20, 0.0], [0.00, 1.00, 0.0],
+    [0.10, 0.95, 0.0], [0.10, 0.52, 0.0], [0.10, 0.10, 0.0], [0.10, 0.03, 0.12],
+    [-0.10, 0.95, 0.0], [-0.10, 0.52, 0.0], [-0.10, 0.10, 0.0], [-0.10, 0.03, 0.12],
+])
+RADII_M = np.array([0, .06, .045, .038, .035, .06, .045, .038, .035, .10, .14, .13,
+                    .08, .075, .05, .04, .08, .075, .05, .04])
+SWING_JOINTS = {1: (0, 0, 1), 2: (0, 0, 1), 5: (0, 0, -1), 6: (0, 0, -1),
+                12: (1, 0, 0), 13: (1, 0, 0), 16: (-1, 0, 0), 17: (-1, 0, 0)}
+
+
+def _rotation(axis, degrees: float) -> np.ndarray:
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    th = np.radians(degrees)
+    return np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
+
+
+@dataclass
+class Body:
+    """Points sampled once on capsules around the bones, carried rigidly by each bone."""
+
+    rest: np.ndarray                    # N×3 rest positions (input units)
+    bone: np.ndarray                    # N bone (child joint) of each point
+    colours: np.ndarray                 # N×3 uint8
+    joints: np.ndarray                  # 20×3 rest joints
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Points and joints at time t (frames): arms and legs swing, the body drifts."""
+        rot = [np.eye(3)] * NUM_JOINTS
+        for j in range(NUM_JOINTS):
+            local = _rotation(SWING_JOINTS[j], 14 * np.sin(0.5 * t + j)) if j in SWING_JOINTS \
+                else np.eye(3)
+            rot[j] = local if PARENTS[j] < 0 else rot[PARENTS[j]] @ local
+        posed = self.joints.copy()
+        for j in range(1, NUM_JOINTS):
+            p = PARENTS[j]
+            posed[j] = posed[p] + rot[p] @ (self.joints[j] - self.joints[p])
+        pts = np.empty_like(self.rest)
+        for b in range(1, NUM_JOINTS):
+            m, p = self.bone == b, PARENTS[b]
+            pts[m] = posed[p] + (self.rest[m] - self.joints[p]) @ rot[p].T
+        drift = np.array([0.6 * t, 0.0, 0.3 * t])
+        return pts + drift, posed + drift
+
+
+def make_body(n: int = 2500, seed: int = 7) -> Body:
+    rng = np.random.default_rng(seed)
+    joints = T_POSE_M * UNITS_PER_METRE + np.array([40.0, 4.0, 20.0])
+    radii = RADII_M * UNITS_PER_METRE
+    lengths = np.array([0] + [np.linalg.norm(joints[b] - joints[PARENTS[b]]) + 1
+                              for b in range(1, NUM_JOINTS)])
+    area = lengths * radii
+    bones = rng.choice(NUM_JOINTS, size=n, p=area / area.sum())
+    p, q = joints[np.array(PARENTS)[bones]], joints[bones]
+    e = q - p
+    t = rng.uniform(0, 1, n)[:, None]
+    u = np.cross(e, [0.3, 0.5, 0.8])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(e / np.linalg.norm(e, axis=1, keepdims=True), u)
+    phi = rng.uniform(0, 2 * np.pi, n)[:, None]
+    rest = p + t * e + radii[bones][:, None] * (np.cos(phi) * u + np.sin(phi) * v)
+    base = rng.integers(40, 216, size=(NUM_JOINTS, 3))
+    colours = np.clip(base[bones] + (60 * t - 30).astype(int), 0, 255).astype(np.uint8)
+    return Body(rest, bones, colours, joints)
+
+
+def body_sequence(frames: int, n: int = 2500) -> tuple[list, SkeletonSequence]:
+    body = make_body(n)
+    clouds, joints = [], []
+    for t in range(frames):
+        pts, j = body.pose(float(t))
+        clouds.append((pts, body.colours))
+        joints.append(j)
+    return clouds, SkeletonSequence(np.stack(joints), UNITS_PER_METRE)
+
+
+def geometry_only(clouds: list) -> list:
+    return [c[0] for c in clouds]
+
+
+# --- the valid streams --------------------------------------------------------------------
+@dataclass
+class Feature:
+    name: str
+    description: str
+    make: Callable[[], tuple[list, dict]]           # () -> (frames, encode keyword arguments)
+    decode: dict = field(default_factory=lambda: {"max_depth": None, "frames": None})
+    post: Callable[[bytes], bytes] | None = None    # rewrite the encoded stream
+
+    @property
+    def filename(self) -> str:
+        return f"v{VERSION}-{self.name}.spc"
+
+
+def _seq(frames, **kw):
+    clouds, skel = body_sequence(frames)
+    return clouds, {"skeleton": skel, **kw}
+
+
+def _integer_frames():
+    clouds, _ = body_sequence(2)
+    return [np.round(c[0]) for c in clouds], {"voxel_size": 1.0, "intra_only": True}
+
+
+def _coarse():
+    clouds, _ = body_sequence(2)
+    return geometry_only(clouds), {"voxel_size": 4.0, "intra_only": True}
+
+
+def _with_empty():
+    clouds, skel = body_sequence(3)
+    empty = (np.zeros((0, 3)), np.zeros((0, 3), dtype=np.uint8))
+    return [clouds[0], empty, clouds[2]], {"voxel_size": 1.0, "motion": "none"}
+
+
+def _single_point():
+    return [(np.array([[3.0, 5.0, 6.0]]), np.array([[200, 10, 90]], dtype=np.uint8)),
+            (np.array([[9.0, 1.0, 4.0]]), np.array([[20, 110, 190]], dtype=np.uint8))], \
+        {"voxel_size": 1.0, "intra_only": True}
+
+
+def _single_point_zero_grid():
+    return [np.array([[3.0, 5.0, 6.0]])], {"voxel_size": 1.0}
+
+
+def _max_grid():
+    rng = np.random.default_rng(3)
+    top = float((1 << 21) - 1)
+    pts = np.concatenate([[[0, 0, 0], [top, top, top], [top, 0, 0], [0, top, 0], [0, 0, top]],
+                          rng.integers(0, 1 << 21, size=(300, 3))]).astype(np.float64)
+    col = rng.integers(0, 256, size=(len(pts), 3), dtype=np.uint8)
+    return [(pts, col)], {"voxel_size": 1.0}
+
+
+def _insert_unknown_chunks(stream: bytes) -> bytes:
+    """Unknown ancillary chunks after SHDR, inside a key and a predicted frame, before FIDX;
+    frame index and end chunk rewritten to the new offsets."""
+    head, chunks = sm.split(stream)
+    junk = [sm.RawChunk(b"zzzz", b"ancillary chunk a decoder must skip"),
+            sm.RawChunk(b"xTRA", bytes(range(256)) * 3), sm.RawChunk(b"qnil", b"")]
+    out = []
+    fhdr_seen = 0
+    for c in chunks:
+        if c.type == b"FIDX":
+            out.append(junk[0])
+        out.append(c)
+        if c.type == b"SHDR":
+            out.append(junk[1])
+        if c.type == b"FHDR":
+            fhdr_seen += 1
+            if fhdr_seen in (1, 2):
+                out.append(junk[2] if fhdr_seen == 1 else junk[0])
+        if c.type == b"GEOM" and fhdr_seen == 2:
+            out.append(junk[1])
+    return sm.join(head, out, fix_index=True)
+
+
+def _future_minor(stream: bytes) -> bytes:
+    head, chunks = sm.split(stream)
+    head = head[:9] + bytes([9]) + head[10:]
+    at = sm.find(chunks, b"FIDX")
+    chunks.insert(at, sm.RawChunk(b"fut1", b"an ancillary chunk of a later minor version"))
+    return sm.join(head, chunks, fix_index=True)
+
+
+FEATURES = [
+    Feature("geometry-lossless", "Two key frames, geometry only, integer input coded losslessly "
+            "with voxel size 1.", _integer_frames),
+    Feature("geometry-coarse-voxel", "Two key frames, geometry only, float input on a coarse "
+            "grid (voxel size 4).", _coarse),
+    Feature("colour-lossless", "Two key frames with lossless colour.",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True)),
+    Feature("colour-lossy", "Two key frames with lossy colour (colour_qp 8).",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True, colour="lossy", colour_qp=8)),
+    Feature("lod-intra", "Key frames with colour decoded at level of detail 4 (of the grid's "
+            "bits): the occupied level-4 nodes, no colour.",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True), {"max_depth": 4, "frames": None}),
+    Feature("lod-predicted", "A GOP with predicted frames decoded at level of detail 5: every "
+            "frame decoded in full, then coarsened.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), {"max_depth": 5, "frames": None}),
+    Feature("predicted-skeleton", "One GOP: a key frame and predicted frames with skeleton "
+            "motion (SKEL, MOTN), lossless geometry and colour.",
+            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0)),
+    Feature("predicted-tolerance", "Predicted frames with skeleton motion and geometry "
+            "tolerance 1 (lossy predicted geometry).",
+            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, tolerance=1)),
+    Feature("predicted-no-motion", "Predicted frames without motion (--motion none): the key "
+            "frame itself is the prediction.",
+            lambda: _seq(3, voxel_size=1.0, motion="none", gop_threshold=1.0)),
+    Feature("several-gops", "Eight frames in GOPs of at most three frames.",
+            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=3)),
+    Feature("random-access", "Eight frames in GOPs of four, decoded by random access from frame "
+            "6 (key frame 4, motion of frame 5 replayed) to the end.",
+            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=4),
+            {"max_depth": None, "frames": [6, 8]}),
+    Feature("zero-point-frame", "Three frames, the middle one empty (zero points).", _with_empty),
+    Feature("single-point", "Two key frames of one coloured point each.", _single_point),
+    Feature("single-point-zero-grid", "One frame of one point, geometry only: the grid has "
+            "grid_bits 0 (a single voxel).", _single_point_zero_grid),
+    Feature("max-grid", "One key frame on the largest grid the format allows (grid_bits 21), "
+            "with points at the corners.", _max_grid),
+    Feature("unknown-chunks", "Predicted frames with unknown ancillary chunks (zzzz, xTRA, "
+            "qnil) after SHDR, inside frames and before FIDX: a decoder skips them.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), post=_insert_unknown_chunks),
+    Feature("future-minor", "A stream labelled version 1.9 with an unknown ancillary chunk: a "
+            "1.0 decoder accepts any minor version of its major.",
+            lambda: _seq(2, voxel_size=1.0, gop_threshold=1.0), post=_future_minor),
+]
+
+
+def encode_feature(feature: Feature) -> bytes:
+    frames, kw = feature.make()
+    kw = {k: v for k, v in kw.items() if v is not None}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "s.spc"
+        pccodec.encode(frames, path, **kw)
+        data = path.read_bytes()
+    return feature.post(data) if feature.post else data
+
+
+def describe_valid(feature: Feature, data: bytes) -> dict:
+    dec = feature.decode
+    frames = conformance.decode_frames(data, dec["max_depth"], dec["frames"])
+    with pccodec.open(data) as r:
+        header = r.header
+        types = [r.frame_info(i)["type"] for i in range(len(r))] if r.index else []
+    return {"description": feature.description, "version": VERSION,
+            "stream": {"frame_count": header.frame_count, "grid_bits": header.grid_bits,
+                       "tools": header.tools, "frame_types": types, "bytes": len(data)},
+            "decode": dec, "frames": [conformance.frame_record(f) for f in frames]}
+
+
+def write_pair(spc: Path, data: bytes, desc: dict, force: bool) -> str:
+    if spc.exists() and not force:
+        return "kept (frozen)"
+    spc.parent.mkdir(parents=True, exist_ok=True)
+    spc.write_bytes(data)
+    spc.with_suffix(".json").write_text(json.dumps(desc, indent=2) + "\n", encoding="utf-8")
+    return "written"
+
+
+# --- the invalid streams ------------------------------------------------------------------
+def _patched(data: bytes, ctype: bytes, table: dict, name: str, value, nth: int = 0) -> bytes:
+    head, chunks = sm.split(data)
+    k = sm.find(chunks, ctype, nth)
+    chunks[k] = sm.patch(chunks[k], table, name, value)
+    return sm.join(head, chunks)
+
+
+def _chunk_offset(data: bytes, ctype: bytes, nth: int = 0) -> int:
+    head, chunks = sm.split(data)
+    return sm.offsets(head, chunks)[sm.find(chunks, ctype, nth)]
+
+
+def _payload_edit(data: bytes, ctype: bytes, edit: Callable[[bytes], bytes], nth: int = 0,
+                  fix_index: bool = False) -> bytes:
+    head, chunks = sm.split(data)
+    k = sm.find(chunks, ctype, nth)
+    chunks[k] = replace(chunks[k], payload=edit(chunks[k].payload))
+    return sm.join(head, chunks, fix_index=fix_index)
+
+
+def _chunks_edit(data: bytes, edit: Callable[[list], list], fix_index: bool = True) -> bytes:
+    head, chunks = sm.split(data)
+    return sm.join(head, edit(chunks), fix_index=fix_index)
+
+
+def _flip(b: bytes, at: int, mask: int = 0x01) -> bytes:
+    out = bytearray(b)
+    out[at] ^= mask
+    return bytes(out)
+
+
+def _swap_geom_colr(chunks):
+    g, c = sm.find(chunks, b"GEOM"), sm.find(chunks, b"COLR")
+    chunks[g], chunks[c] = chunks[c], chunks[g]
+    return chunks
+
+
+def _drop(ctype: bytes, nth: int = 0):
+    def edit(chunks):
+        del chunks[sm.find(chunks, ctype, nth)]
+        return chunks
+    return edit
+
+
+def _insert_before(ctype: bytes, new: sm.RawChunk, nth: int = 0):
+    def edit(chunks):
+        chunks.insert(sm.find(chunks, ctype, nth), new)
+        return chunks
+    return edit
+
+
+def _lying_length(data: bytes, ctype: bytes, length: int, nth: int = 0) -> bytes:
+    at = _chunk_offset(data, ctype, nth)
+    return data[:at + 4] + struct.pack("<I", length) + data[at + 8:]
+
+
+def _index_entry_edit(field_off: int, fmt: str, value, entry: int = 1):
+    def edit(p: bytes) -> bytes:
+        return sm.set_field(p, 4 + sm.ENTRY_SIZE * entry + field_off, fmt, value)
+    return edit
+
+
+# The base stream of each invalid stream, when it is not BASE_STREAM.
+BASE_STREAM = "predicted-skeleton"
+OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid"}
+
+
+def invalid_streams(base: bytes, intra: bytes, maxg: bytes
+                    ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) for every invalid stream; `base` has
+    colour, skeleton motion and predicted frames, `intra` is geometry-only key frames, `maxg`
+    the 21-bit grid."""
+    S, F = sm.SHDR, sm.FHDR
+    fidx = _chunk_offset(base, b"FIDX")
+    geom1 = _chunk_offset(base, b"GEOM", 1)
+    out = [
+        ("empty-file", "NotSpcError", "a zero-byte file", lambda: b""),
+        ("wrong-magic", "NotSpcError", "the magic's 'S' changed to 's'", lambda: base[:1] + b"s" + base[2:]),
+        ("text-file", "NotSpcError", "a PLY text header instead of a .spc stream",
+         lambda: b"ply\nformat ascii 1.0\nelement vertex 1\nend_header\n0 0 0\n"),
+        ("version-2", "UnsupportedVersionError", "file header says major version 2",
+         lambda: base[:8] + b"\x02" + base[9:]),
+        ("file-header-reserved", "CorruptStreamError", "file header reserved u16 = 1",
+         lambda: base[:10] + b"\x01\x00" + base[12:]),
+        ("truncated-file-header", "TruncatedStreamError", "only the first 10 bytes (magic + "
+         "major + minor)", lambda: base[:10]),
+        ("truncated-chunk-header", "TruncatedStreamError", "cut 5 bytes into the second "
+         "frame's GEOM chunk header", lambda: base[:geom1 + 5]),
+        ("truncated-payload", "TruncatedStreamError", "cut in the middle of the second frame's "
+         "GEOM payload", lambda: base[:geom1 + 8 + 10]),
+        ("truncated-shdr", "TruncatedStreamError", "cut inside the sequence header payload",
+         lambda: base[:12 + 8 + 20]),
+        ("truncated-crc", "TruncatedStreamError", "cut inside the CRC of the first frame's GEOM",
+         lambda: base[:_chunk_offset(base, b"COLR") - 2]),
+        ("truncated-after-frame", "TruncatedStreamError", "cut after the first frame's last "
+         "chunk: later frames missing", lambda: base[:_chunk_offset(base, b"FHDR", 1)]),
+        ("truncated-index", "TruncatedStreamError", "cut inside the frame index (FIDX) payload",
+         lambda: base[:fidx + 8 + 9]),
+        ("truncated-end", "TruncatedStreamError", "cut inside the SEND chunk", lambda: base[:-6]),
+        ("bad-crc", "CorruptStreamError", "the first GEOM chunk's CRC changed",
+         lambda: _flip(base, _chunk_offset(base, b"COLR") - 1)),
+        ("bad-crc-payload", "CorruptStreamError", "a byte of the first GEOM payload changed, "
+         "CRC not updated", lambda: _flip(base, _chunk_offset(base, b"GEOM") + 8 + 3, 0x40)),
+        ("bad-chunk-type", "CorruptStreamError", "a chunk type with a non-letter byte (G3OM)",
+         lambda: _chunks_edit(base, lambda cs: [replace(c, type=b"G3OM") if c.type == b"GEOM" else c
+                                        for c in cs], fix_index=False)),
+        ("unknown-critical-chunk", "CorruptStreamError", "an unknown critical chunk ZZZZ "
+         "(valid CRC) inside the first frame",
+         lambda: _chunks_edit(base, _insert_before(b"GEOM", sm.RawChunk(b"ZZZZ", b"must stop")))),
+        ("missing-shdr", "CorruptStreamError", "no sequence header: the first chunk is a FHDR",
+         lambda: _chunks_edit(base, _drop(b"SHDR"), fix_index=True)),
+        ("duplicate-shdr", "CorruptStreamError", "a second SHDR before the first frame",
+         lambda: _chunks_edit(base, lambda cs: cs[:1] + [cs[0]] + cs[1:])),
+        ("layout-colr-before-geom", "CorruptStreamError", "COLR before GEOM in the first frame",
+         lambda: _chunks_edit(base, _swap_geom_colr)),
+        ("layout-missing-geom", "CorruptStreamError", "the first frame has no GEOM chunk",
+         lambda: _chunks_edit(base, _drop(b"GEOM"))),
+        ("shdr-reserved", "CorruptStreamError", "sequence header reserved byte = 1",
+         lambda: _patched(base, b"SHDR", S, "reserved", 1)),
+        ("shdr-unknown-tool", "CorruptStreamError", "sequence header tools bit 7 set",
+         lambda: _patched(base, b"SHDR", S, "tools", 0x87)),
+        ("shdr-trailing-bytes", "CorruptStreamError", "a 49-byte sequence header",
+         lambda: _payload_edit(base, b"SHDR", lambda p: p + b"\0", fix_index=True)),
+        ("fhdr-reserved", "CorruptStreamError", "frame header reserved u8 = 1 (frame 1)",
+         lambda: _patched(base, b"FHDR", F, "reserved8", 1, nth=1)),
+        ("fhdr-reserved16", "CorruptStreamError", "frame header reserved u16 = 0x8000 (frame 0)",
+         lambda: _patched(base, b"FHDR", F, "reserved16", 0x8000)),
+        ("geom-reserved-flags", "CorruptStreamError", "geometry payload header byte with "
+         "reserved bits set", lambda: _payload_edit(base, b"GEOM", lambda p: bytes([p[0] | 0x80]) + p[1:])),
+        ("colour-format-2", "CorruptStreamError", "colour_format 2 (undefined)",
+         lambda: _patched(base, b"SHDR", S, "colour_format", 2)),
+        ("skeleton-model-9", "CorruptStreamError", "skeleton_model 9 (undefined)",
+         lambda: _patched(base, b"SHDR", S, "skeleton_model", 9)),
+        ("fps-den-zero", "CorruptStreamError", "frame rate denominator 0",
+         lambda: _patched(base, b"SHDR", S, "fps_den", 0)),
+        ("voxel-size-nan", "CorruptStreamError", "voxel_size NaN",
+         lambda: _patched(base, b"SHDR", S, "voxel_size", float("nan"))),
+        ("voxel-size-zero", "CorruptStreamError", "voxel_size 0",
+         lambda: _patched(base, b"SHDR", S, "voxel_size", 0.0)),
+        ("origin-infinite", "CorruptStreamError", "origin_x infinite",
+         lambda: _patched(base, b"SHDR", S, "origin_x", float("inf"))),
+        ("grid-bits-22", "LimitExceededError", "grid_bits 22, above the format's 21",
+         lambda: _patched(base, b"SHDR", S, "grid_bits", 22)),
+        ("frame-count-billions", "LimitExceededError", "frame_count 4 000 000 000",
+         lambda: _patched(base, b"SHDR", S, "frame_count", 4_000_000_000)),
+        ("frame-count-mismatch", "CorruptStreamError", "frame_count one more than the frames "
+         "and index entries present", lambda: _patched(base, b"SHDR", S, "frame_count", 5)),
+        ("frame-type-2", "CorruptStreamError", "frame_type 2 (undefined) in frame 1",
+         lambda: _patched(base, b"FHDR", F, "frame_type", 2, nth=1)),
+        ("frame-index-wrong", "CorruptStreamError", "frame 1's header says frame_index 7",
+         lambda: _patched(base, b"FHDR", F, "frame_index", 7, nth=1)),
+        ("key-ref-not-self", "CorruptStreamError", "a key frame whose ref_index is not itself",
+         lambda: _patched(base, b"FHDR", F, "ref_index", 1, nth=0)),
+        ("predicted-ref-forward", "CorruptStreamError", "predicted frame 1 refers to frame 2",
+         lambda: _patched(base, b"FHDR", F, "ref_index", 2, nth=1)),
+        ("num-points-billions", "LimitExceededError", "frame 0 claims 4 000 000 000 points",
+         lambda: _patched(base, b"FHDR", F, "num_points", 4_000_000_000)),
+        ("num-points-max", "CorruptStreamError", "a 21-bit grid, frame 0 claims 2^26 points (the "
+         "format's maximum) with a payload of a few kilobytes", lambda: _patched(maxg, b"FHDR", F, "num_points",
+                                                                1 << 26)),
+        ("num-points-plus-one", "CorruptStreamError", "frame 0 claims one point more than its "
+         "geometry holds", lambda: _patched_count(base, +1)),
+        ("num-points-over-grid", "CorruptStreamError", "a 1-bit grid (8 voxels) and a frame "
+         "claiming 9 points", lambda: _patched(_patched(intra, b"SHDR", S, "grid_bits", 1),
+                                       b"FHDR", F, "num_points", 9)),
+        ("chunk-length-huge", "LimitExceededError", "a GEOM chunk length of 0xFFFFFFF0, above "
+         "the 2^30 limit", lambda: _lying_length(base, b"GEOM", 0xFFFFFFF0)),
+        ("chunk-length-past-end", "TruncatedStreamError", "a GEOM chunk length of 2^30 (the "
+         "limit) in a small file", lambda: _lying_length(base, b"GEOM", 1 << 30)),
+        ("chunk-length-short", "CorruptStreamError", "a GEOM chunk length 4 bytes short: the "
+         "CRC is read from the payload", lambda: _lying_length(base, b"GEOM", _payload_len(base, b"GEOM") - 4)),
+        ("geom-payload-cut", "CorruptStreamError", "the first GEOM payload cut to 6 bytes (CRC "
+         "and index updated)", lambda: _payload_edit(base, b"GEOM", lambda p: p[:6], fix_index=True)),
+        ("geom-payload-empty", "CorruptStreamError", "an empty GEOM payload (CRC and index "
+         "updated)", lambda: _payload_edit(base, b"GEOM", lambda p: b"", fix_index=True)),
+        ("colr-payload-cut", "CorruptStreamError", "the first COLR payload cut to its 8-byte "
+         "header (CRC and index updated)", lambda: _payload_edit(base, b"COLR", lambda p: p[:8],
+                                                         fix_index=True)),
+        ("skel-payload-empty", "CorruptStreamError", "an empty SKEL payload",
+         lambda: _payload_edit(base, b"SKEL", lambda p: b"", fix_index=True)),
+        ("motn-payload-garbage", "CorruptStreamError", "a MOTN payload of 0xFF bytes",
+         lambda: _payload_edit(base, b"MOTN", lambda p: b"\xff" * len(p))),
+        ("index-count-mismatch", "CorruptStreamError", "FIDX entry_count one less than frames",
+         lambda: _payload_edit(base, b"FIDX", lambda p: sm.set_field(p, 0, "I",
+                                                             struct.unpack_from("<I", p)[0] - 1)
+                       [:-sm.ENTRY_SIZE])),
+        ("index-offset-wrong", "CorruptStreamError", "FIDX entry 1 points 3 bytes into its "
+         "frame header", lambda: _payload_edit(base, b"FIDX", _index_entry_edit(
+             0, "Q", _chunk_offset(base, b"FHDR", 1) + 3))),
+        ("index-offset-past-end", "CorruptStreamError", "FIDX entry 1 points past the end",
+         lambda: _payload_edit(base, b"FIDX", _index_entry_edit(0, "Q", 1 << 40))),
+        ("index-size-wrong", "CorruptStreamError", "FIDX entry 1's size one byte short",
+         lambda: _payload_edit(base, b"FIDX", _index_entry_edit(
+             8, "I", _index_size(base, 1) - 1))),
+        ("index-type-wrong", "CorruptStreamError", "FIDX entry 1 says key frame, the frame is "
+         "predicted", lambda: _payload_edit(base, b"FIDX", _index_entry_edit(12, "B", 0))),
+        ("end-points-outside", "CorruptStreamError", "SEND index_offset past the end",
+         lambda: _payload_edit(base, b"SEND", lambda p: struct.pack("<Q", 1 << 33))),
+        ("end-points-elsewhere", "CorruptStreamError", "SEND index_offset at the first frame "
+         "header instead of FIDX",
+         lambda: _payload_edit(base, b"SEND", lambda p: struct.pack("<Q", _chunk_offset(base, b"FHDR")))),
+        ("trailing-garbage", "CorruptStreamError", "16 bytes of garbage after SEND",
+         lambda: base + b"GARBAGE-GARBAGE!"),
+    ]
+    return out
+
+
+def _payload_len(data: bytes, ctype: bytes) -> int:
+    _, chunks = sm.split(data)
+    return len(chunks[sm.find(chunks, ctype)].payload)
+
+
+def _index_size(data: bytes, entry: int) -> int:
+    head, chunks = sm.split(data)
+    p = chunks[sm.find(chunks, b"FIDX")].payload
+    return struct.unpack_from("<I", p, 4 + sm.ENTRY_SIZE * entry + 8)[0]
+
+
+def _patched_count(data: bytes, delta: int) -> bytes:
+    head, chunks = sm.split(data)
+    k = sm.find(chunks, b"FHDR")
+    n = struct.unpack_from("<I", chunks[k].payload, 12)[0]
+    chunks[k] = sm.patch(chunks[k], sm.FHDR, "num_points", n + delta)
+    return sm.join(head, chunks)
+
+
+def write_invalid(out: Path, name: str, error: str, description: str, data: bytes,
+                  force: bool, found_by: str = "tools/make_conformance.py") -> str:
+    spc = out / f"{name}.spc"
+    desc = {"description": description, "error": error, "version": VERSION,
+            "found_by": found_by}
+    status = write_pair(spc, data, desc, force)
+    problem = conformance.check_invalid(spc, desc) if spc.exists() else None
+    return status + (f"; WARNING, the decoder disagrees: {problem}" if problem else "")
+
+
+# --- command line -------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description="Generate conformance/valid/ and conformance/invalid/: the valid streams "
+                    "from synthetic sequences through the current encoder, the invalid ones by "
+                    "mutating them. Existing streams are frozen and kept.",
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n")[-1])
+    p.add_argument("--dir", type=Path, default=conformance.DEFAULT_DIR,
+                   help="conformance directory (default: the repository's)")
+    p.add_argument("--only", action="append", default=[], metavar="NAME",
+                   help="generate only this feature / invalid stream (repeatable)")
+    p.add_argument("--force", action="store_true",
+                   help="rewrite existing streams (allowed only before the first release)")
+    p.add_argument("--list", action="store_true", help="list what would be generated")
+    p.add_argument("--quiet", action="store_true", help="print only problems")
+    p.add_argument("--add-invalid", type=Path, metavar="FILE",
+                   help="add FILE (e.g. a fuzzer crash) as invalid/NAME.spc; needs --name, "
+                        "--error, --description")
+    p.add_argument("--name")
+    p.add_argument("--error", help="expected pccodec.errors class, e.g. CorruptStreamError")
+    p.add_argument("--description")
+    args = p.parse_args(argv)
+    say = (lambda *a: None) if args.quiet else print
+    valid_dir, invalid_dir = args.dir / "valid", args.dir / "invalid"
+
+    if args.add_invalid:
+        if not (args.name and args.error and args.description):
+            p.error("--add-invalid needs --name, --error and --description")
+        status = write_invalid(invalid_dir, args.name, args.error, args.description,
+                               args.add_invalid.read_bytes(), args.force, "fuzzing")
+        print(f"invalid/{args.name}: {status}")
+        return 0
+
+    wanted = (lambda n: not args.only or n in args.only)
+    if args.list:
+        for f in FEATURES:
+            print(f"valid/{f.filename}: {f.description}")
+        return 0
+    failures = 0
+    for f in FEATURES:
+        if not wanted(f.name):
+            continue
+        spc = valid_dir / f.filename
+        if spc.exists() and not args.force:
+            say(f"valid/{f.filename}: kept (frozen)")
+            continue
+        try:
+            data = encode_feature(f)
+            desc = describe_valid(f, data)
+        except Exception as e:  # noqa: BLE001 - report and go on with the other features
+            failures += 1
+            print(f"valid/{f.filename}: NOT GENERATED: {type(e).__name__}: {e}")
+            continue
+        say(f"valid/{f.filename}: {write_pair(spc, data, desc, args.force)} "
+            f"({len(data)} bytes, frame types {desc['stream']['frame_types']})")
+
+    bases = {k: valid_dir / f"v{VERSION}-{k}.spc"
+             for k in (BASE_STREAM, *OTHER_BASES.values())}
+    missing = [k for k, path in bases.items() if not path.exists()]
+    if missing:
+        print(f"invalid/: NOT GENERATED: base streams missing: {', '.join(missing)}")
+        return 1
+    for name, error, description, make in invalid_streams(
+            *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid"))):
+        if not wanted(name):
+            continue
+        src = bases[OTHER_BASES.get(name, BASE_STREAM)]
+        try:
+            data = make()
+        except ValueError as e:           # the base stream lacks what this mutation needs
+            failures += 1
+            print(f"invalid/{name}: NOT GENERATED: {e}")
+            continue
+        status = write_invalid(invalid_dir, name, error, f"{description} (from valid/"
+                               f"{src.name})", data, args.force)
+        if "WARNING" in status:
+            failures += 1
+        if "WARNING" in status or not status.startswith("kept"):
+            say(f"invalid/{name}: {status}") if "WARNING" not in status else \
+                print(f"invalid/{name}: {status}")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
