@@ -27,10 +27,13 @@ class NoOverlapError(CurveError):
 
 @dataclass
 class BdResult:
-    bd_rate: float          # percent; negative = the test curve needs fewer bits
-    bd_psnr: float          # dB; positive = the test curve is better
-    quality_range: tuple[float, float]   # overlap used for BD-rate
-    rate_range: tuple[float, float]      # overlap used for BD-PSNR (in rate units)
+    """Both deltas; either is None where the curves do not overlap on that axis."""
+
+    bd_rate: float | None                        # percent; negative = test needs fewer bits
+    bd_psnr: float | None                        # dB; positive = test is better
+    quality_range: tuple[float, float] | None    # overlap used for BD-rate
+    rate_range: tuple[float, float] | None       # overlap used for BD-PSNR (rate units)
+    notes: list[str]
 
 
 def _curve(rates: Sequence[float], quality: Sequence[float], name: str
@@ -42,7 +45,8 @@ def _curve(rates: Sequence[float], quality: Sequence[float], name: str
     if r.size < 2:
         raise CurveError(f"{name}: needs at least 2 points, has {r.size} (4 are usual)")
     if not np.all(np.isfinite(q)):
-        raise CurveError(f"{name}: quality values must be finite (drop lossless points, PSNR = inf)")
+        raise CurveError(f"{name}: quality values must be finite "
+                         f"(leave out lossless points, PSNR = inf)")
     if not np.all(np.isfinite(r)) or np.any(r <= 0):
         raise CurveError(f"{name}: rates must be finite and positive")
     for what, v in (("quality", q), ("rate", r)):
@@ -58,12 +62,13 @@ def _mean_over(x: np.ndarray, y: np.ndarray, lo: float, hi: float) -> float:
     return float((f(hi) - f(lo)) / (hi - lo))
 
 
-def _overlap(a: np.ndarray, b: np.ndarray, what: str) -> tuple[float, float]:
+def _overlap(a: np.ndarray, b: np.ndarray, what: str, log: bool = False) -> tuple[float, float]:
     lo, hi = max(a.min(), b.min()), min(a.max(), b.max())
     if not hi > lo:
+        show = (lambda v: f"{10.0 ** v:.4g}") if log else (lambda v: f"{v:.4g}")
         raise NoOverlapError(
-            f"the curves do not overlap in {what}: anchor spans {a.min():.4g}..{a.max():.4g}, "
-            f"test spans {b.min():.4g}..{b.max():.4g}")
+            f"the curves do not overlap in {what}: anchor spans {show(a.min())}..{show(a.max())}, "
+            f"test spans {show(b.min())}..{show(b.max())}")
     return float(lo), float(hi)
 
 
@@ -80,19 +85,30 @@ def bd_psnr(anchor_rates, anchor_quality, test_rates, test_quality) -> float:
     """BD-PSNR of the test curve against the anchor, in dB (positive = better)."""
     la, qa = _curve(anchor_rates, anchor_quality, "anchor")
     lt, qt = _curve(test_rates, test_quality, "test")
-    lo, hi = _overlap(la, lt, "rate")
+    lo, hi = _overlap(la, lt, "rate", log=True)
     return _mean_over(lt, qt, lo, hi) - _mean_over(la, qa, lo, hi)
 
 
 def bjontegaard(anchor_rates, anchor_quality, test_rates, test_quality) -> BdResult:
-    """Both deltas with the ranges they were taken over."""
+    """Both deltas with the ranges they were taken over. Raises NoOverlapError only when the
+    curves overlap on neither axis; a delta that cannot be taken is None, with a note."""
     la, qa = _curve(anchor_rates, anchor_quality, "anchor")
     lt, qt = _curve(test_rates, test_quality, "test")
-    qlo, qhi = _overlap(qa, qt, "quality")
-    rlo, rhi = _overlap(la, lt, "rate")
-    return BdResult(bd_rate=bd_rate(anchor_rates, anchor_quality, test_rates, test_quality),
-                    bd_psnr=bd_psnr(anchor_rates, anchor_quality, test_rates, test_quality),
-                    quality_range=(qlo, qhi), rate_range=(10.0 ** rlo, 10.0 ** rhi))
+    out = BdResult(None, None, None, None, [])
+    try:
+        out.quality_range = _overlap(qa, qt, "quality")
+        out.bd_rate = bd_rate(anchor_rates, anchor_quality, test_rates, test_quality)
+    except NoOverlapError as e:
+        out.notes.append(f"no BD-rate: {e}")
+    try:
+        lo, hi = _overlap(la, lt, "rate", log=True)
+        out.rate_range = (10.0 ** lo, 10.0 ** hi)
+        out.bd_psnr = bd_psnr(anchor_rates, anchor_quality, test_rates, test_quality)
+    except NoOverlapError as e:
+        out.notes.append(f"no BD-PSNR: {e}")
+    if out.bd_rate is None and out.bd_psnr is None:
+        raise NoOverlapError("; ".join(out.notes))
+    return out
 
 
 __all__ = ["BdResult", "CurveError", "NoOverlapError", "bd_psnr", "bd_rate", "bjontegaard"]

@@ -31,7 +31,8 @@ class EncoderOptions:
     intra_only: bool = False
     motion: str = "skeleton"            # "skeleton" | "none"
     tolerance: int = 0                  # lossy predicted geometry: voxels kept within T
-    gop_threshold: float = 0.25         # key frame when the prediction misses this fraction
+    gop_threshold: float = 0.9          # key frame when a predicted frame costs more than this
+                                        # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
 
 
@@ -42,7 +43,8 @@ class FrameReport:
     points: int
     input_points: int
     bytes: dict[str, int] = field(default_factory=dict)
-    missed_fraction: float | None = None
+    missed_fraction: float | None = None    # target voxels the prediction does not contain
+    cost_ratio: float | None = None         # predicted-frame bytes / estimated key-frame bytes
 
     @property
     def total_bytes(self) -> int:
@@ -149,8 +151,6 @@ class SequenceEncoder:
                                      seq.grid_bits, skin=key.predictor.skin)
         pred_voxels, pred_colours = key.predictor.predict(motion)
         missed = _missed_fraction(target, pred_voxels)
-        if missed > self.opt.gop_threshold:
-            return None, None
         if self.opt.tolerance:
             target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance, colours)
         chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
@@ -169,8 +169,10 @@ class SequenceEncoder:
             FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
-        # A predicted frame that costs more than a key frame would is not worth it.
-        if report.total_bytes > key.bytes_per_point * len(target):
+        # The residual measure for the GOP decision: this frame's bytes over what a key frame
+        # would cost (the key frame's bytes per point times this frame's points).
+        report.cost_ratio = report.total_bytes / max(key.bytes_per_point * len(target), 1e-9)
+        if self.opt.gop_threshold < 1 and report.cost_ratio > self.opt.gop_threshold:
             return None, None
         key.prev_motion = motion
         key.gop_len += 1

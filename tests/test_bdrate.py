@@ -1,8 +1,11 @@
-"""Bjøntegaard deltas: properties that hold for any correct implementation."""
+"""Bjøntegaard deltas (properties any correct implementation has), result tables, RD tools."""
+import json
+
 import numpy as np
 import pytest
 
 from pccodec.bdrate import CurveError, NoOverlapError, bd_psnr, bd_rate, bjontegaard
+from pccodec.errors import InputError
 
 RATES = [0.103, 0.321, 0.752, 1.789]          # Draco's loot_0001 anchor points (bpp, D1 dB)
 PSNR = [47.07, 53.15, 59.19, 65.22]
@@ -71,3 +74,117 @@ def test_non_overlapping_curves_raise():
 def test_bad_curves_raise(rates, quality, match):
     with pytest.raises(CurveError, match=match):
         bd_rate(RATES, PSNR, rates, quality)
+
+
+def test_one_axis_overlap_gives_the_other_delta_none():
+    # Same quality range, rates 100× apart: BD-rate exists (+9900 %), BD-PSNR has no common rate.
+    res = bjontegaard(RATES, PSNR, [r * 100 for r in RATES], PSNR)
+    assert res.bd_rate == pytest.approx(9900.0, abs=1e-6)
+    assert res.bd_psnr is None and res.rate_range is None
+    assert any("no BD-PSNR" in n for n in res.notes)
+    with pytest.raises(NoOverlapError):
+        bjontegaard(RATES, PSNR, [r * 100 for r in RATES], [q + 30 for q in PSNR])
+
+
+# --- result tables -----------------------------------------------------------------------------
+
+def test_tables_round_trip_and_select(tmp_path):
+    from pccodec.metrics.rdtable import curve, read_table, select, write_csv
+    rows = [{"codec": "a", "setting": "q 1", "bpp": 0.5, "d1_psnr": 60.0},
+            {"codec": "a", "setting": "q 2", "bpp": 1.0, "d1_psnr": float("inf")},
+            {"codec": "b", "setting": "q 1", "bpp": 0.25, "d1_psnr": None}]
+    write_csv(tmp_path / "t.csv", rows)
+    back = read_table(tmp_path / "t.csv")
+    assert back[0] == rows[0] and back[1]["d1_psnr"] == float("inf") and back[2]["d1_psnr"] is None
+    assert [r["setting"] for r in select(back, "a")] == ["q 1", "q 2"]
+    assert [r["codec"] for r in select(back, "setting~1")] == ["a", "b"]
+    assert select(back, "codec=a,setting=q 2") == [back[1]]
+    rates, quality, dropped = curve(select(back, "a"), "bpp", "d1_psnr")
+    assert (rates, quality, dropped) == ([0.5], [60.0], 1)     # the lossless point is left out
+    (tmp_path / "t.json").write_text('{"rows": [{"codec": "x", "bpp": "0.1"}]}')
+    assert read_table(tmp_path / "t.json") == [{"codec": "x", "bpp": 0.1}]
+
+
+def test_bad_tables_raise(tmp_path):
+    from pccodec.errors import InputError
+    from pccodec.metrics.rdtable import read_table
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        read_table(tmp_path / "bad.json")
+    (tmp_path / "obj.json").write_text('{"rows": 3}')
+    with pytest.raises(InputError, match="list of row objects"):
+        read_table(tmp_path / "obj.json")
+    with pytest.raises(InputError, match="cannot read"):
+        read_table(tmp_path / "missing.csv")
+
+
+# --- tools/rd_sweep.py, tools/rd_plot.py, tools/bd_rate.py ------------------------------------
+
+def _tools():
+    import sys
+    from pathlib import Path
+    tools = str(Path(__file__).resolve().parent.parent / "tools")
+    if tools not in sys.path:
+        sys.path.insert(0, tools)
+    import bd_rate
+    import rd_sweep
+    return rd_sweep, bd_rate
+
+
+def test_sweep_on_a_ply_folder_with_draco(tmp_path, capsys):
+    pytest.importorskip("DracoPy")
+    pytest.importorskip("matplotlib")
+    from pccodec.ply import write_ply
+    rd_sweep, bd_rate = _tools()
+    rng = np.random.default_rng(0)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(2):
+        u = rng.normal(size=(3000, 3))
+        pos = np.round(u / np.linalg.norm(u, axis=1, keepdims=True) * 60 + 100 + i)
+        write_ply(frames / f"f{i}.ply", pos, rng.integers(0, 256, (3000, 3), dtype=np.uint8))
+    out = tmp_path / "out"
+    md = tmp_path / "res.md"
+    assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--draco-qp", "5,6,7,8",
+                          "--draco-voxel", "1,2,4,8", "--quiet", "--json",
+                          "--markdown", str(md)]) == 0
+    res = json.loads(capsys.readouterr().out)
+    rows = {r["setting"].split(" (")[0]: r for r in res["rows"]}
+    assert len(rows) == 8 and all(r["frames"] == 2 and r["input_points"] == 6000
+                                  for r in rows.values())
+    # Draco on the integer grid of voxel size 1 is lossless geometry; coarser grids are not.
+    assert rows["grid voxel_size=1"]["d1_psnr"] is None          # inf, null in strict JSON
+    assert rows["grid voxel_size=2"]["d1_psnr"] > rows["grid voxel_size=8"]["d1_psnr"] > 30
+    assert rows["-qp 8 -cl 7"]["bpp"] > rows["-qp 5 -cl 7"]["bpp"]
+    for name in ("rd_table.csv", "rd_table.json", "rd_frames.csv", "bd.json", "rd_d1.png",
+                 "rd_y.png"):
+        assert (out / name).stat().st_size > 0
+    assert "frame_bits.png" not in res and not (out / "frame_bits.png").exists()  # no spc rows
+    text = md.read_text()
+    assert "tools/rd_sweep.py" in text and "![rd_d1](out/rd_d1.png)" in text
+    # The table reads back, and tools/bd_rate.py compares its two Draco curves.
+    assert bd_rate.main([str(out / "rd_table.csv"), "--anchor", "curve=draco (-qp)", "--test",
+                         "curve=draco (-qp)", "--quality", "d1_psnr,d2_psnr", "--json"]) == 0
+    bd = json.loads(capsys.readouterr().out)["results"]
+    assert [r["bd_rate_percent"] for r in bd] == [0.0, 0.0]
+
+
+def test_sweep_errors_are_one_line(tmp_path, capsys):
+    rd_sweep, _ = _tools()
+    assert rd_sweep.main([str(tmp_path / "nothing"), "-o", str(tmp_path / "o"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rd_sweep: error:") and "no such file" in err
+    from pccodec.ply import write_ply
+    write_ply(tmp_path / "a.ply", np.zeros((4, 3)))
+    assert rd_sweep.main([str(tmp_path), "-o", str(tmp_path / "o"), "--points", "voxel_size"]) == 1
+    assert "is not KEY=VALUE" in capsys.readouterr().err
+
+
+def test_parse_points():
+    rd_sweep, _ = _tools()
+    pts = rd_sweep.parse_points("voxel_size=2,colour=lossy,colour_qp=24; intra_only=true,curve=x")
+    assert pts == [{"voxel_size": 2, "colour": "lossy", "colour_qp": 24},
+                   {"intra_only": True, "curve": "x"}]
+    assert rd_sweep.point_label(pts[1]) == "intra_only=True"
+    with pytest.raises(InputError, match="KEY=VALUE"):
+        rd_sweep.parse_points("voxel_size")

@@ -85,12 +85,12 @@ def test_reference_colours_shrink_the_payload_and_roundtrip():
     near = np.clip(col.astype(int) + rng.integers(-2, 3, size=col.shape), 0, 255).astype(np.uint8)
     intra = encode_colours(vox, col, 6)
     inter = encode_colours(vox, col, 6, reference=near)
-    assert inter[4] != cc.REF_NONE and len(inter) < len(intra)
+    assert cc.read_header(inter, len(vox))[3] != cc.REF_NONE and len(inter) < len(intra)
     assert np.array_equal(decode_colours(vox, inter, 6, reference=near), col)
     # a useless reference: the encoder falls back to intra coding
     junk = rng.integers(0, 256, size=col.shape).astype(np.uint8)
     fallback = encode_colours(vox, col, 6, reference=junk)
-    assert fallback[4] == cc.REF_NONE
+    assert cc.read_header(fallback, len(vox))[3] == cc.REF_NONE
     assert np.array_equal(decode_colours(vox, fallback, 6, reference=junk), col)
 
 

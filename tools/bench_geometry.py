@@ -70,13 +70,16 @@ def _decoder_memory(payload: bytes, depth: int, n: int) -> tuple[float, float]:
     return peak - base, peak
 
 
-def _time(fn, repeats: int) -> tuple[float, object]:
-    best, res = float("inf"), None
+def _time(fn, repeats: int) -> tuple[float, float, object]:
+    """Best wall and best CPU seconds of `repeats` runs (CPU time is what other jobs on a shared
+    machine disturb least), and the result."""
+    wall, cpu, res = float("inf"), float("inf"), None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, res
+        wall = min(wall, time.perf_counter() - t)
+        cpu = min(cpu, time.process_time() - c)
+    return wall, cpu, res
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,8 +107,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for i in tqdm(frames, disable=args.quiet or not sys.stderr.isatty(), unit="frame"):
             v = read_ply(loot_frame(i)).positions.astype(np.int64)
-            te, (payload, order) = _time(lambda: encode_geometry(v, args.depth), args.repeats)
-            td, out = _time(lambda: decode_geometry(payload, args.depth, len(v)), args.repeats)
+            te, ce, (payload, order) = _time(lambda: encode_geometry(v, args.depth),
+                                             args.repeats)
+            td, cd, out = _time(lambda: decode_geometry(payload, args.depth, len(v)),
+                                args.repeats)
             if not np.array_equal(out, v[order]):
                 print(f"bench_geometry: error: frame {i} does not round-trip", file=sys.stderr)
                 return 1
@@ -113,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             a = anchors.get(name, {})
             row = {"frame": name, "points": len(v), "bytes": len(payload),
                    "bpp": len(payload) * 8 / len(v), "enc_s": te, "dec_s": td,
+                   "enc_cpu_s": ce, "dec_cpu_s": cd,
                    "tmc13_bpp": float(a["bpp"]) if a else None,
                    "tmc13_enc_s": float(a["enc_s"]) if a and a["enc_s"] else None,
                    "tmc13_dec_s": float(a["dec_s"]) if a and a["dec_s"] else None}
@@ -123,24 +129,26 @@ def main(argv: list[str] | None = None) -> int:
     except PccodecError as e:
         print(f"bench_geometry: error: {e}", file=sys.stderr)
         return 1
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("bpp", "enc_s", "dec_s")}
+    mean = {k: float(np.mean([r[k] for r in rows]))
+            for k in ("bpp", "enc_s", "dec_s", "enc_cpu_s", "dec_cpu_s")}
     tm = [r["tmc13_bpp"] for r in rows if r["tmc13_bpp"] is not None]
     mean["tmc13_bpp"] = float(np.mean(tm)) if len(tm) == len(rows) else None
     if args.json:
         print(json.dumps({"frames": rows, "mean": mean}, indent=1))
         return 0
     f = lambda x, p=3: "-" if x is None else f"{x:.{p}f}"          # noqa: E731
-    print(f"{'frame':<10} {'points':>8} {'bytes':>8} {'bpp':>7} {'TMC13':>7} {'enc s':>6} "
-          f"{'TMC13':>6} {'dec s':>6} {'TMC13':>6} {'dec MiB':>8}")
+    print(f"{'frame':<10} {'points':>8} {'bytes':>7} {'bpp':>7} {'TMC13':>7} {'enc s':>6} "
+          f"{'cpu':>6} {'TMC13':>6} {'dec s':>6} {'cpu':>6} {'TMC13':>6} {'dec MiB':>8}")
     for r in rows:
-        print(f"{r['frame']:<10} {r['points']:>8} {r['bytes']:>8} {f(r['bpp'], 4):>7} "
-              f"{f(r['tmc13_bpp'], 4):>7} {f(r['enc_s']):>6} {f(r['tmc13_enc_s'], 2):>6} "
-              f"{f(r['dec_s']):>6} {f(r['tmc13_dec_s'], 2):>6} "
-              f"{f(r.get('dec_mem_mib'), 0):>8}")
-    print(f"{'mean':<10} {'':>8} {'':>8} {f(mean['bpp'], 4):>7} {f(mean['tmc13_bpp'], 4):>7} "
-          f"{f(mean['enc_s']):>6} {'':>6} {f(mean['dec_s']):>6}")
-    print("dec MiB: extra resident memory of a child process while it decodes (beyond its "
-          "imports).")
+        print(f"{r['frame']:<10} {r['points']:>8} {r['bytes']:>7} {f(r['bpp'], 4):>7} "
+              f"{f(r['tmc13_bpp'], 4):>7} {f(r['enc_s']):>6} {f(r['enc_cpu_s']):>6} "
+              f"{f(r['tmc13_enc_s'], 2):>6} {f(r['dec_s']):>6} {f(r['dec_cpu_s']):>6} "
+              f"{f(r['tmc13_dec_s'], 2):>6} {f(r.get('dec_mem_mib'), 0):>8}")
+    print(f"{'mean':<10} {'':>8} {'':>7} {f(mean['bpp'], 4):>7} {f(mean['tmc13_bpp'], 4):>7} "
+          f"{f(mean['enc_s']):>6} {f(mean['enc_cpu_s']):>6} {'':>6} {f(mean['dec_s']):>6} "
+          f"{f(mean['dec_cpu_s']):>6}")
+    print("s = wall seconds, cpu = CPU seconds of this process (best of --repeats); dec MiB = "
+          "extra resident memory of a child process while it decodes (beyond its imports).")
     return 0
 
 

@@ -55,9 +55,10 @@ def run_generated(path: Path, up: str | None, quiet: bool) -> dict:
     clouds = [read_ply(f).positions for f in files]
     if len(clouds) != len(gt):
         raise PccodecError(f"{path}: {len(clouds)} frames but {len(gt)} skeletons")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     st = extract_stages(clouds, up, progress=_progress(quiet, path.name))
     spf = (time.perf_counter() - t0) / len(clouds)
+    cpf = (time.process_time() - c0) / len(clouds)
     cm = 100.0 / gt.units_per_metre
     rows = {}
     for stage in ("initial", "matched", "adjusted"):
@@ -69,7 +70,7 @@ def run_generated(path: Path, up: str | None, quiet: bool) -> dict:
                        "per_joint_cm": dict(zip(JOINT_NAMES, np.round(err.mean(0), 2).tolist()))}
     return {"sequence": str(path), "frames": len(clouds), "points_per_frame":
             int(np.mean([len(c) for c in clouds])), "seconds_per_frame": spf,
-            "ground_truth_jitter_cm": metrics.jitter(gt.positions) * cm,
+            "cpu_seconds_per_frame": cpf, "ground_truth_jitter_cm": metrics.jitter(gt.positions) * cm,
             "warnings": st.warnings, "stages": rows}
 
 
@@ -82,12 +83,14 @@ def run_loot(frames: list[int], quiet: bool, png: Path | None) -> dict:
         t = time.perf_counter()
         clouds.append(read_ply(p).positions)
         read_s += time.perf_counter() - t
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     st = extract_stages(clouds, "y", progress=_progress(quiet, "loot"))
     spf = (time.perf_counter() - t0) / len(clouds)
+    cpf = (time.process_time() - c0) / len(clouds)
     cm = 100.0 / LOOT_UPM
     out = {"frames": len(frames), "points_per_frame": int(np.mean([len(c) for c in clouds])),
-           "seconds_per_frame": spf, "read_seconds_per_frame": read_s / len(clouds),
+           "seconds_per_frame": spf, "cpu_seconds_per_frame": cpf,
+           "read_seconds_per_frame": read_s / len(clouds),
            "warnings": st.warnings, "stages": {}}
     for stage in ("initial", "matched", "adjusted"):
         x = getattr(st, stage)
@@ -129,7 +132,8 @@ def units_sweep(seed: int = 0) -> list[dict]:
 
 def _print_generated(r: dict) -> None:
     print(f"\n{r['sequence']}: {r['frames']} frames, {r['points_per_frame']:,} points/frame, "
-          f"{r['seconds_per_frame']:.3f} s/frame, ground-truth jitter "
+          f"{r['seconds_per_frame']:.3f} s/frame ({r['cpu_seconds_per_frame']:.3f} CPU s), "
+          f"ground-truth jitter "
           f"{r['ground_truth_jitter_cm']:.2f} cm")
     print(f"  {'stage':9s} {'error cm':>9s} {'worst joint':>12s} {'jitter cm':>10s} {'L/R swaps':>10s}")
     for stage, s in r["stages"].items():
@@ -143,8 +147,8 @@ def _print_generated(r: dict) -> None:
 
 def _print_loot(r: dict) -> None:
     print(f"\nloot: {r['frames']} frames, {r['points_per_frame']:,} points/frame, "
-          f"{r['seconds_per_frame']:.3f} s/frame extraction (+{r['read_seconds_per_frame']:.3f} "
-          "s/frame reading the PLY)")
+          f"{r['seconds_per_frame']:.3f} s/frame extraction ({r['cpu_seconds_per_frame']:.3f} CPU s; "
+          f"+{r['read_seconds_per_frame']:.3f} s/frame reading the PLY)")
     print(f"  {'stage':9s} {'joints':>6s} {'max dist cm':>12s} {'>5 cm':>6s} "
           f"{'max spread':>11s} {'median spread':>14s} {'jitter cm':>10s}")
     for stage, s in r["stages"].items():

@@ -205,7 +205,7 @@ def _future_minor(stream: bytes) -> bytes:
     head, chunks = sm.split(stream)
     head = head[:9] + bytes([9]) + head[10:]
     at = sm.find(chunks, b"FIDX")
-    chunks.insert(at, sm.RawChunk(b"fut1", b"an ancillary chunk of a later minor version"))
+    chunks.insert(at, sm.RawChunk(b"futr", b"an ancillary chunk of a later minor version"))
     return sm.join(head, chunks, fix_index=True)
 
 
@@ -350,7 +350,8 @@ def _index_entry_edit(field_off: int, fmt: str, value, entry: int = 1):
 
 # The base stream of each invalid stream, when it is not BASE_STREAM.
 BASE_STREAM = "predicted-skeleton"
-OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid"}
+OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid",
+               "geom-zero-bomb": "max-grid"}
 
 
 def invalid_streams(base: bytes, intra: bytes, maxg: bytes
@@ -446,6 +447,11 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes
         ("num-points-max", "CorruptStreamError", "a 21-bit grid, frame 0 claims 2^26 points (the "
          "format's maximum) with a payload of a few kilobytes", lambda: _patched(maxg, b"FHDR", F, "num_points",
                                                                 1 << 26)),
+        ("geom-zero-bomb", "CorruptStreamError", "a 21-bit grid, frame 0 claims 2^26 points "
+         "and its GEOM payload is 1000 zero bytes, which decode as ever more occupied nodes "
+         "until the payload runs out (memory bomb: cost per payload byte)",
+         lambda: _payload_edit(_patched(maxg, b"FHDR", F, "num_points", 1 << 26), b"GEOM",
+                               lambda p: bytes(1001), fix_index=True)),
         ("num-points-plus-one", "CorruptStreamError", "frame 0 claims one point more than its "
          "geometry holds", lambda: _patched_count(base, +1)),
         ("num-points-over-grid", "CorruptStreamError", "a 1-bit grid (8 voxels) and a frame "

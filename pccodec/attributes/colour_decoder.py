@@ -60,11 +60,11 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
 
 
 @njit(cache=True, inline="always")
-def dec_coef(st, data, model, ctx, mctx, ch):
+def dec_coef(st, data, model, ctx, mctx, sctx, ch):
     """Inverse of the encoder's coefficient binarisation (§6.4); -1 << 40 marks corruption."""
     if not rc.dec_bit(st, data, model, cc.RCTX_ZERO + ctx):
         return np.int64(0)
-    neg = rc.dec_bypass(st, data, 1)
+    neg = rc.dec_bit(st, data, model, sctx)
     if not rc.dec_bit(st, data, model, cc.RCTX_ONE + ctx):
         return np.int64(-1) if neg else np.int64(1)
     m = 0
@@ -123,16 +123,18 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
             pp = par[s]
             x = 0
             for ch in range(3):
+                stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
+                hp = hpred[p - ps, ch]
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2)
-                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s), ch)
+                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp))
+                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp), ch)
                 a = v if v >= 0 else -v
-                dq = v * cc.coef_step(step_y if ch == 0 else step_c, ratio)
+                dq = v * stp
                 if a > cc.COEF_LIMIT or dq < -cc.COEF_LIMIT or dq > cc.COEF_LIMIT:
                     return mean, st[4], False
                 aq[p, ch] = a
                 x += a
-                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hpred[p - ps, ch] + dq)
+                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + dq)
             par[s] = p
             par[mid] = p
         m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)

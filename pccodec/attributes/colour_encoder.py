@@ -96,16 +96,43 @@ def raht_forward(sig, pairs):
     return h, dc
 
 
+@njit(cache=True, inline="always")
+def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
+    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb (§6.4)."""
+    if v == 0:
+        rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 0)
+        return
+    rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 1)
+    rc.enc_bit(st, buf, model, sctx, 1 if v < 0 else 0)
+    a = v if v > 0 else -v
+    rc.enc_bit(st, buf, model, cc.RCTX_ONE + ctx, 1 if a > 1 else 0)
+    if a == 1:
+        return
+    m = a - 2
+    for b in range(cc.COEF_UNARY):
+        more = 1 if m > b else 0
+        rc.enc_bit(st, buf, model, cc.RCTX_MAG + mctx + b, more)
+        if not more:
+            return
+    rc.enc_uint(st, buf, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
+                m - cc.COEF_UNARY)
+
+
 @njit(cache=True)
-def raht_quantise(h, dc, codes, pairs, level_start, step_y, step_c, rounding):
-    """Quantise the residuals h − prediction top-down, reconstructing as the decoder does (the
-    prediction uses decoded means). Deadzone: q = sign · floor(|residual| / step + rounding/64)."""
+def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, rounding, model, st,
+                       buf):
+    """Top-down, as the decoder: predict each level from decoded means, quantise the residual
+    h − prediction (deadzone: q = sign · floor(|r| / step + rounding/64)), code q, reconstruct.
+    Returns the bytes needed."""
     n = codes.shape[0]
     levels = level_start.shape[0] - 1
-    q = np.zeros(h.shape, dtype=np.int64)
+    for ch in range(3):
+        rc.enc_uint(st, buf, model, cc.RCTX_DC + ch * 24, 24, rc.zigzag(dc[ch]))
     mean = np.zeros((n, 3), dtype=np.int64)
     if n > 0:
         mean[0, :] = dc
+    par = np.full(n, -1, dtype=np.int64)
+    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
     nodes = np.zeros(n, dtype=np.int64)
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
@@ -124,64 +151,24 @@ def raht_quantise(h, dc, codes, pairs, level_start, step_y, step_c, rounding):
             w1 = mid - s
             w2 = e - mid
             ratio = cc.step_ratio(w1, w2)
+            pp = par[s]
+            x = 0
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
-                r = h[p, ch] - hpred[p - ps, ch]
+                hp = hpred[p - ps, ch]
+                r = h[p, ch] - hp
                 a = r if r >= 0 else -r
                 v = (a * 64 + rounding * stp) // (64 * stp)
-                v = v if r >= 0 else -v
-                q[p, ch] = v
-                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hpred[p - ps, ch] + v * stp)
+                pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
+                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp))
+                enc_coef(st, buf, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp),
+                         ch, v if r >= 0 else -v)
+                aq[p, ch] = v
+                x += v
+                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
+            par[s] = p
+            par[mid] = p
         m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
-    return q
-
-
-@njit(cache=True, inline="always")
-def enc_coef(st, buf, model, ctx, mctx, ch, v):
-    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb (§6.4)."""
-    if v == 0:
-        rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 0)
-        return
-    rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 1)
-    rc.enc_bypass(st, buf, 1 if v < 0 else 0, 1)
-    a = v if v > 0 else -v
-    rc.enc_bit(st, buf, model, cc.RCTX_ONE + ctx, 1 if a > 1 else 0)
-    if a == 1:
-        return
-    m = a - 2
-    for b in range(cc.COEF_UNARY):
-        more = 1 if m > b else 0
-        rc.enc_bit(st, buf, model, cc.RCTX_MAG + mctx + b, more)
-        if not more:
-            return
-    rc.enc_uint(st, buf, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
-                m - cc.COEF_UNARY)
-
-
-@njit(cache=True)
-def encode_raht_kernel(q, dc, pairs, order, model, st, buf):
-    """Code the DC and the quantised coefficients in top-down order; returns the bytes needed."""
-    n = pairs.shape[0] + 1
-    for ch in range(3):
-        rc.enc_uint(st, buf, model, cc.RCTX_DC + ch * 24, 24, rc.zigzag(dc[ch]))
-    par = np.full(n, -1, dtype=np.int64)
-    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
-    for k in range(order.shape[0]):
-        p = order[k]
-        s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
-        w = e - s
-        pp = par[s]
-        x = 0
-        for ch in range(3):
-            ps = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-            ctx = cc.coef_context(ch, w, ps, x if x < 2 else 2)
-            v = q[p, ch]
-            enc_coef(st, buf, model, ctx, cc.mag_context(ch, w), ch, v)
-            a = v if v >= 0 else -v
-            aq[p, ch] = a
-            x += a
-        par[s] = p
-        par[mid] = p
     return rc.enc_finish(st, buf)
 
 
@@ -189,10 +176,10 @@ RAHT_ROUNDING = 21                # deadzone: round |h|/step up from 1 − 21/64
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
-                 order: np.ndarray, step_y: int, step_c: int) -> bytes:
+                 step_y: int, step_c: int) -> bytes:
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
-    q = raht_quantise(h, dc, codes, pairs, level_start, step_y, step_c, RAHT_ROUNDING)
-    return _run_coder(encode_raht_kernel, q, dc, pairs, order, cc.N_MODEL_RAHT)
+    return _run_coder(encode_raht_kernel, h, dc, codes, pairs, level_start, step_y, step_c,
+                      RAHT_ROUNDING, cc.N_MODEL_RAHT)
 
 
 def merge_duplicate_colours(voxels: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -250,12 +237,10 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     else:
         qp_c = min(qp + chroma_qp_offset, cc.MAX_QP) if qp + chroma_qp_offset > 0 else 1
         pairs, level_start = cc.raht_pairs(codes, depth)
-        order_td = cc.raht_topdown(level_start)
         yuv = cc.rgb_to_yuv_fixed(c[order])
         modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT]
         for mode in modes:
             sig = yuv if mode == cc.REF_NONE else yuv - cc.rgb_to_yuv_fixed(ref[order])
-            body = _encode_raht(sig, codes, pairs, level_start, order_td, cc.qp_step(qp),
-                                cc.qp_step(qp_c))
+            body = _encode_raht(sig, codes, pairs, level_start, cc.qp_step(qp), cc.qp_step(qp_c))
             candidates.append(cc.write_header(cc.METHOD_RAHT, qp, qp_c, mode, n) + body)
     return min(candidates, key=len)

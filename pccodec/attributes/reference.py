@@ -2,6 +2,8 @@
 not speed. The tests run these and the numba kernels on the same small inputs and compare."""
 from __future__ import annotations
 
+import math
+
 from ..entropy.reference import RefDecoder, RefEncoder, RefModel
 from . import colour_common as cc
 
@@ -109,3 +111,181 @@ def decode_predictive(data: bytes, nbrs, use_nb: bool, default) -> list[list[int
             cross += abs(r)
         absres.append(absrow)
     return values
+
+
+# --- RAHT (lossy method) --------------------------------------------------------------------
+def raht_pairs(codes: list[int], depth: int) -> list[tuple[int, int, int, int]]:
+    """All merges (level, s, mid, e), bottom-up: at level b, neighbouring nodes whose codes agree
+    above bit b merge; a node is the range of leaves [s, e) it covers."""
+    nodes = [(s, s + 1) for s in range(len(codes))]
+    out = []
+    for b in range(3 * depth):
+        merged, i = [], 0
+        while i < len(nodes):
+            if i + 1 < len(nodes) and codes[nodes[i][0]] >> (b + 1) == codes[nodes[i + 1][0]] >> (b + 1):
+                out.append((b, nodes[i][0], nodes[i + 1][0], nodes[i + 1][1]))
+                merged.append((nodes[i][0], nodes[i + 1][1]))
+                i += 2
+            else:
+                merged.append(nodes[i])
+                i += 1
+        nodes = merged
+    return out
+
+
+def raht_forward(values, pairs):
+    """Bottom-up analysis: h = right mean − left mean, parent mean rounded (floor of + w/2)."""
+    mean = [list(v) for v in values]
+    h = []
+    for _, s, mid, e in pairs:
+        w1, w2, w = mid - s, e - mid, e - s
+        h.append([mean[mid][ch] - mean[s][ch] for ch in range(3)])
+        mean[s] = [(w1 * mean[s][ch] + w2 * mean[mid][ch] + w // 2) // w for ch in range(3)]
+    return h, (mean[0] if mean else [0, 0, 0])
+
+
+def _coef_step(step: int, w1: int, w2: int) -> int:
+    ratio = math.isqrt(((w1 + w2) << (2 * cc.RATIO_BITS)) // (w1 * w2))
+    return max(1, (step * ratio + (1 << (cc.RATIO_BITS - 1))) >> cc.RATIO_BITS)
+
+
+def _level_predictions(codes, depth, b, level_pairs, nodes, mean):
+    """Predicted h of each pair of level b from the level-(b+1) means of the nodes beside the
+    parent along the split axis: the neighbour's key is the parent's with the axis field ±1."""
+    shift = b + 1
+    nbits = 3 * depth - shift
+    by_key = {codes[s] >> shift: s for s in nodes}
+    out = []
+    for _, s, _, _ in level_pairs:
+        key = codes[s] >> shift
+        axis = [(key >> (2 + 3 * t)) & 1 for t in range((nbits + 0) // 3 + 1) if 2 + 3 * t < nbits]
+        a = sum(bit << t for t, bit in enumerate(axis))          # the axis coordinate
+
+        def with_axis(v):
+            k = key
+            for t in range(len(axis)):
+                k = (k & ~(1 << (2 + 3 * t))) | (((v >> t) & 1) << (2 + 3 * t))
+            return k
+        plus = by_key.get(with_axis(a + 1)) if a + 1 < (1 << len(axis)) else None
+        minus = by_key.get(with_axis(a - 1)) if a > 0 else None
+        row = []
+        for ch in range(3):
+            c = mean[s][ch]
+            if plus is not None and minus is not None:
+                row.append(((mean[plus][ch] - mean[minus][ch]) * cc.PRED_BOTH + 4) >> 3)
+            elif plus is not None:
+                row.append(((mean[plus][ch] - c) * cc.PRED_ONE + 4) >> 3)
+            elif minus is not None:
+                row.append(((c - mean[minus][ch]) * cc.PRED_ONE + 4) >> 3)
+            else:
+                row.append(0)
+        out.append(row)
+    return out
+
+
+def _context(ch, w, pstate, xstate, hp, step):
+    wc = min(w.bit_length() - 1, cc.N_WCLASS - 1)
+    pr = 0 if 2 * abs(hp) < step else (1 if abs(hp) < 2 * step else 2)
+    return (((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_XSTATE + xstate) \
+        * cc.N_PRSTATE + pr
+
+
+def _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef):
+    """The top-down process shared by the reference encoder and decoder: for each level, predict,
+    then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx) → q, and reconstruct."""
+    n = len(codes)
+    mean = [[0, 0, 0] for _ in range(n)]
+    if n:
+        mean[0] = list(dc)
+    nodes = [0] if n else []
+    parent = {}
+    absq = {}
+    for b in reversed(range(3 * depth)):
+        level = [(i, pr) for i, pr in enumerate(pairs) if pr[0] == b]
+        if not level:
+            continue
+        preds = _level_predictions(codes, depth, b, [pr for _, pr in level], nodes, mean)
+        for (p, (_, s, mid, e)), hrow in zip(level, preds):
+            w1, w2, w = mid - s, e - mid, e - s
+            pp = parent.get(s)
+            x = 0
+            for ch in range(3):
+                step = _coef_step(step_y if ch == 0 else step_c, w1, w2)
+                hp = hrow[ch]
+                pstate = 2 if pp is None else min(absq[pp][ch], 2)
+                ctx = _context(ch, w, pstate, min(x, 2), hp, step)
+                mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
+                sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
+                q = coef(p, ch, hp, step, ctx, mctx, sctx)
+                absq.setdefault(p, [0, 0, 0])[ch] = abs(q)
+                x += abs(q)
+                hh = hp + q * step
+                m1 = mean[s][ch] - (w2 * hh + w // 2) // w
+                mean[s][ch] = min(max(m1, -cc.MEAN_LIMIT), cc.MEAN_LIMIT)
+                mean[mid][ch] = min(max(m1 + hh, -cc.MEAN_LIMIT), cc.MEAN_LIMIT)
+            parent[s] = parent[mid] = p
+        splits = {s: mid for _, s, mid, _ in (pr for _, pr in level)}
+        nodes = [x for s in nodes for x in ((s, splits[s]) if s in splits else (s,))]
+    return mean
+
+
+def _encode_coef(enc, model, ctx, mctx, sctx, ch, v):
+    enc.bit(model, cc.RCTX_ZERO + ctx, int(v != 0))
+    if v == 0:
+        return
+    enc.bit(model, sctx, int(v < 0))
+    a = abs(v)
+    enc.bit(model, cc.RCTX_ONE + ctx, int(a > 1))
+    if a == 1:
+        return
+    m = a - 2
+    for b in range(cc.COEF_UNARY):
+        enc.bit(model, cc.RCTX_MAG + mctx + b, int(m > b))
+        if m <= b:
+            return
+    enc.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - cc.COEF_UNARY)
+
+
+def _decode_coef(dec, model, ctx, mctx, sctx, ch):
+    if not dec.bit(model, cc.RCTX_ZERO + ctx):
+        return 0
+    neg = dec.bit(model, sctx)
+    if not dec.bit(model, cc.RCTX_ONE + ctx):
+        return -1 if neg else 1
+    m = 0
+    while m < cc.COEF_UNARY and dec.bit(model, cc.RCTX_MAG + mctx + m):
+        m += 1
+    if m == cc.COEF_UNARY:
+        m += dec.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
+    return -(m + 2) if neg else m + 2
+
+
+def encode_raht(values, codes, depth, step_y, step_c, rounding) -> bytes:
+    """Range-coded body of the RAHT method for fixed-point values in decode order."""
+    pairs = raht_pairs(codes, depth)
+    h, dc = raht_forward(values, [pr for pr in pairs])
+    enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT)
+    for ch in range(3):
+        enc.uint(model, cc.RCTX_DC + ch * 24, 24, 2 * dc[ch] if dc[ch] >= 0 else -2 * dc[ch] - 1)
+
+    def coef(p, ch, hp, step, ctx, mctx, sctx):
+        r = h[p][ch] - hp
+        q = (abs(r) * 64 + rounding * step) // (64 * step)
+        q = q if r >= 0 else -q
+        _encode_coef(enc, model, ctx, mctx, sctx, ch, q)
+        return q
+    _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef)
+    return enc.finish()
+
+
+def decode_raht(data: bytes, codes, depth, step_y, step_c) -> list[list[int]]:
+    """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
+    dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT)
+    dc = []
+    for ch in range(3):
+        u = dec.uint(model, cc.RCTX_DC + ch * 24, 24)
+        dc.append(u >> 1 if u % 2 == 0 else -((u + 1) >> 1))
+    pairs = raht_pairs(codes, depth)
+    return _raht_walk(codes, depth, pairs, dc, step_y, step_c,
+                      lambda p, ch, hp, step, ctx, mctx, sctx:
+                      _decode_coef(dec, model, ctx, mctx, sctx, ch))

@@ -21,7 +21,7 @@ SQUASH_KNOTS = np.array([1, 2, 4, 6, 10, 17, 27, 45, 74, 120, 194, 311, 488, 747
 STRETCH_MAX = 2047
 W_SHIFT = 16              # weights are 16.16 fixed point
 W_INIT = 19661            # 0.3: a fresh mixer averages its inputs, slightly damped
-LR_SHIFT = 12             # weight step = (stretch * error) >> LR_SHIFT
+LR_SHIFT = 11             # weight step = (stretch * error) >> LR_SHIFT
 
 
 def _squash_py(d: int) -> int:
@@ -101,3 +101,38 @@ def to_p16(p12):
     if p > PROB_MAX:
         return PROB_MAX
     return p
+
+
+# --- adaptive probability map (secondary estimation) ---------------------------------------
+# A table per small context maps the mixed probability, at 33 knots of its stretched value,
+# to a refined one (16-bit); the output interpolates between the two nearest knots and the
+# nearer knot learns the coded bit.
+APM_RATE = 7
+
+
+@njit(cache=True)
+def new_apm_kernel(n_contexts):
+    t = np.empty((n_contexts, 33), dtype=np.int64)
+    for k in range(33):
+        t[:, k] = squash((k - 16) * 128) * 16
+    return t
+
+
+def new_apm(n_contexts: int) -> np.ndarray:
+    """APM tables, every knot at the identity map."""
+    return new_apm_kernel(n_contexts)
+
+
+@njit(cache=True, inline="always")
+def apm_refine(table, c, p12):
+    """Refined 16-bit probability and the knot that will learn (returned for apm_update)."""
+    s = STRETCH[p12] + 2048
+    lo = s >> 7
+    w = s & 127
+    p = (table[c, lo] * (128 - w) + table[c, lo + 1] * w) >> 7
+    return p, lo + (w >> 6)
+
+
+@njit(cache=True, inline="always")
+def apm_update(table, c, knot, bit):
+    table[c, knot] += ((bit << 16) - table[c, knot]) >> APM_RATE

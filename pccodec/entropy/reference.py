@@ -149,3 +149,20 @@ class RefMixer:
     @staticmethod
     def to_p16(p12: int) -> int:
         return min(max(p12 << 4, PROB_MIN), PROB_MAX)
+
+
+class RefApm:
+    """Plain-Python twin of the adaptive probability map in mixer.py."""
+
+    def __init__(self, n: int) -> None:
+        from .mixer import APM_RATE
+        self.rate = APM_RATE
+        self.t = [[_squash_py((k - 16) * 128) * 16 for k in range(33)] for _ in range(n)]
+
+    def refine(self, c: int, p12: int) -> tuple[int, int]:
+        s = int(STRETCH[p12]) + 2048
+        lo, w = s // 128, s % 128
+        return (self.t[c][lo] * (128 - w) + self.t[c][lo + 1] * w) // 128, lo + w // 64
+
+    def update(self, c: int, knot: int, bit: int) -> None:
+        self.t[c][knot] += ((bit << 16) - self.t[c][knot]) >> self.rate

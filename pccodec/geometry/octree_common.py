@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..entropy.mixer import mix, mix_update, stretch
+from ..entropy.mixer import apm_refine, mix, mix_update, stretch
+from ..entropy.model_common import PROB_MAX, PROB_MIN
 from ..entropy.rangecoder import model_p1, model_update
 from ..errors import InputError
 
@@ -91,9 +92,10 @@ RANK = np.array([[bin(v & ((1 << q) - 1)).count("1") for q in range(8)] for v in
 # --- contexts and mixing ------------------------------------------------------------------
 # Each coded child bit is predicted by several context models whose probabilities a logistic
 # mixer combines (pccodec.entropy.mixer). All models live in one model array, one region each:
-#   A  pattern of the 18 face + edge neighbour cells (ternary: empty / occupied / unknown), hashed
-#   B  pattern of all 26 neighbour cells, hashed
+#   A  exact ternary pattern of the 18 face + edge cells (empty / occupied / unknown), hashed
+#   B  binary pattern of the 26 cells, "maybe occupied" (occupied or unknown), hashed
 #   C  counts: known-occupied and unknown faces, known-occupied and unknown edges
+#   D  known-occupied pattern of the 26 cells and the unknown faces, hashed
 #   P  (with a prediction only) face counts and the predicted occupancy around the child
 # Cube bit of offset (a, b, c) in {-1, 0, 1}^3 is 9(a+1) + 3(b+1) + (c+1).
 def _cube_mask(keep) -> int:
@@ -107,7 +109,7 @@ MASK26 = _cube_mask(lambda d: d >= 1)
 MASK_FACES = _cube_mask(lambda d: d == 1)
 MASK_EDGES = _cube_mask(lambda d: d == 2)
 N_BANDS = 3                         # band = min(depth - 1 - level, 2): last, second-last, others
-HASH_BITS = 20                      # models A and B: 2^20 contexts each
+HASH_BITS = 20                      # models A, B and D: 2^20 contexts each
 HASH_MUL = 0x9E3779B97F4A7C15       # Fibonacci hashing: key * HASH_MUL mod 2^64, top bits
 SIZE_C = 8 * 7 * 7 * 13 * 13 * N_BANDS
 N_PRED_STATES = 70                  # 35 * predicted child + 5 * min(predicted faces, 6)
@@ -116,12 +118,17 @@ SIZE_P = 7 * 7 * N_BANDS * N_PRED_STATES
 BASE_A = 0
 BASE_B = BASE_A + (1 << HASH_BITS)
 BASE_C = BASE_B + (1 << HASH_BITS)
-BASE_P = BASE_C + SIZE_C
+BASE_D = BASE_C + SIZE_C
+BASE_P = BASE_D + (1 << HASH_BITS)
 N_CONTEXTS = BASE_P + SIZE_P
-N_INPUTS_INTRA = 3
-N_INPUTS_PRED = 4
-N_MIX_SETS = 32                     # mixer weight set: 4 min(kf, 3) + min(uf, 3) (+16 if the
-                                    # prediction says occupied)
+N_INPUTS_INTRA = 4
+N_INPUTS_PRED = 5
+# Mixer weight set: 4 min(kf, 3) + min(uf, 3), +16 if the prediction says occupied, plus
+# N_SEL_BASE * (confidence of model A's context: its use count 0 / 1-3 / 4-15 / 16+).
+N_SEL_BASE = 32
+N_MIX_SETS = 4 * N_SEL_BASE
+N_MIX_INPUTS = 2 * N_INPUTS_PRED + 1   # fast and slow estimate of each model, and a bias
+N_APM = SIZE_C // 3                      # APM context: (mixer set mod 32) * 8 + child
 
 
 def hash_index(key: int) -> int:
@@ -141,8 +148,10 @@ def contexts(k27: int, u27: int, child: int, band: int, pstate: int | None
     kf, uf = bin(k27 & MASK_FACES).count("1"), bin(u27 & MASK_FACES).count("1")
     ke, ue = bin(k27 & MASK_EDGES).count("1"), bin(u27 & MASK_EDGES).count("1")
     ctx = [BASE_A + hash_index((pattern(MASK18) * 8 + child) * N_BANDS + band),
-           BASE_B + hash_index((pattern(MASK26) * 8 + child) * N_BANDS + band),
-           BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band]
+           BASE_B + hash_index((((k27 | u27) & MASK26) * 8 + child) * N_BANDS + band),
+           BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band,
+           BASE_D + hash_index(((((k27 & MASK26) << 27) | (u27 & MASK_FACES)) * 8 + child)
+                               * N_BANDS + band)]
     sel = 4 * min(kf, 3) + min(uf, 3)
     if pstate is not None:
         ctx.append(BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate)
@@ -301,35 +310,59 @@ def child_contexts(k1, u, pm, child, band, use_pred, ctx):
     tail = np.uint64(8) * np.uint64(N_BANDS)
     low = np.uint64(child * N_BANDS + band)
     ctx[0] = BASE_A + _hash((((kc & m18) << np.uint64(27)) | (uc & m18)) * tail + low)
-    ctx[1] = BASE_B + _hash((((kc & m26) << np.uint64(27)) | (uc & m26)) * tail + low)
+    ctx[1] = BASE_B + _hash(((kc | uc) & m26) * tail + low)
     kf = popcount64(k1 & FACE[child])
     uf = popcount64(u & FACE[child])
     ke = popcount64(k1 & EDGE[child])
     ue = popcount64(u & EDGE[child])
     ctx[2] = BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band
+    ctx[3] = BASE_D + _hash((((kc & m26) << np.uint64(27)) | (uc & np.uint64(MASK_FACES))) * tail
+                            + low)
     sel = 4 * min(kf, 3) + min(uf, 3)
     if use_pred:
         pstate = min(popcount64(pm & FACE[child]), 6) * 5 + min(popcount64(pm & EDGE[child]), 4)
         if pm & OWN[child]:
             pstate += 35
             sel += 16
-        ctx[3] = BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate
+        ctx[4] = BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate
     return sel
 
 
 @njit(cache=True, inline="always")
 def predict(model, weights, ctx, sel, s, n):
-    """Mixed 16-bit probability that the child is occupied; fills s with the stretched inputs."""
+    """Mixed 12-bit probability that the child is occupied and the weight set used; fills s
+    with the stretched inputs."""
     for m in range(n):
-        s[m] = stretch(model_p1(model, ctx[m]))
-    return mix(weights, sel, s, n)
+        s[2 * m] = stretch(model[ctx[m], 0])
+        s[2 * m + 1] = stretch(model[ctx[m], 1])
+    s[2 * n] = 256
+    c = model[ctx[0], 2]
+    sel += N_SEL_BASE * (0 if c == 0 else 1 if c < 4 else 2 if c < 16 else 3)
+    return mix(weights, sel, s, 2 * n + 1), sel
+
+
+@njit(cache=True, inline="always")
+def apm_context(ctx):
+    return (ctx[2] - BASE_C) // N_BANDS
+
+
+@njit(cache=True, inline="always")
+def refine(apm, actx, p12):
+    """Final 16-bit probability: 1/4 mixer, 3/4 its APM refinement; and the APM knot."""
+    pa, knot = apm_refine(apm, actx, p12)
+    p = (p12 * 16 + 3 * pa) >> 2
+    if p < PROB_MIN:
+        p = PROB_MIN
+    elif p > PROB_MAX:
+        p = PROB_MAX
+    return p, knot
 
 
 @njit(cache=True, inline="always")
 def learn(model, weights, ctx, sel, s, n, p12, bit):
     for m in range(n):
         model_update(model, ctx[m], bit)
-    mix_update(weights, sel, s, n, p12, bit)
+    mix_update(weights, sel, s, 2 * n + 1, p12, bit)
 
 
 @njit(cache=True)

@@ -10,19 +10,21 @@ import numpy as np
 from numba import njit
 
 from ..entropy import rangecoder as rc
-from ..entropy.mixer import new_mixer, to_p16
+from ..entropy.mixer import apm_update, new_apm, new_mixer
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
-from .octree_common import (FLAG_PREDICTED, FLAGS_KNOWN, MAX_DEPTH, MAX_POINTS, N_CONTEXTS, OWN,
-                            ROOT_NEIGHBOURS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_SETS, child_contexts, learn, predict, expand_level, hash_build, node_window, popcount64, pred_window,
-                            prediction_levels)
+from .octree_common import (FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
+                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
+                            ROOT_NEIGHBOURS, child_contexts, expand_level, hash_build, learn,
+                            node_window, popcount64, pred_window, predict, prediction_levels,
+                            refine, apm_context)
 
 _E_TOO_MANY = -1
 _E_OVERRUN = -2
 
 
 @njit(cache=True, inline="always")
-def _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, use_pred, px, py, pz, pocc,
+def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred, px, py, pz, pocc,
                   limit):
     """Decode the occupancy bytes of one level's nodes. Returns (occ, children) or, on a
     hostile stream, (occ, _E_TOO_MANY / _E_OVERRUN), stopping at once."""
@@ -30,7 +32,7 @@ def _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, use_pred, px,
     occ = np.zeros(n, np.uint8)
     ptable = hash_build(px, py, pz)
     ctx = np.zeros(N_INPUTS_PRED, np.int64)
-    s = np.zeros(N_INPUTS_PRED, np.int64)
+    s = np.zeros(N_MIX_INPUTS, np.int64)
     n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
     children = 0
     pm = np.uint64(0)
@@ -44,8 +46,11 @@ def _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, use_pred, px,
                 bit = 1                       # a node has at least one child: inferred
             else:
                 sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
-                p12 = predict(model, weights, ctx, sel, s, n_in)
-                bit = rc.dec_bit_p(st, data, to_p16(p12))
+                p12, sel = predict(model, weights, ctx, sel, s, n_in)
+                actx = apm_context(ctx)
+                p16, knot = refine(apm, actx, p12)
+                bit = rc.dec_bit_p(st, data, p16)
+                apm_update(apm, actx, knot, bit)
                 learn(model, weights, ctx, sel, s, n_in, p12, bit)
             if bit:
                 o8 |= 1 << i
@@ -62,15 +67,16 @@ def _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, use_pred, px,
 
 # Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
 @njit(cache=True)
-def _decode_level_intra(st, data, model, weights, nbr, band, limit):
+def _decode_level_intra(st, data, model, weights, apm, nbr, band, limit):
     e = np.zeros(0, np.int64)
-    return _decode_level(st, data, model, weights, e, e, e, nbr, band, False, e, e, e,
+    return _decode_level(st, data, model, weights, apm, e, e, e, nbr, band, False, e, e, e,
                          np.zeros(0, np.uint8), limit)
 
 
 @njit(cache=True)
-def _decode_level_pred(st, data, model, weights, nx, ny, nz, nbr, band, px, py, pz, pocc, limit):
-    return _decode_level(st, data, model, weights, nx, ny, nz, nbr, band, True, px, py, pz,
+def _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band, px, py, pz, pocc,
+                       limit):
+    return _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True, px, py, pz,
                          pocc, limit)
 
 
@@ -96,7 +102,8 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
         raise CorruptStreamError("geometry payload is empty (no header byte)", offset=0)
     flags = int(data[0])
     if flags & ~FLAGS_KNOWN:
-        raise CorruptStreamError(f"geometry header has reserved bits set (0x{flags:02x})", offset=0)
+        raise CorruptStreamError(f"geometry header has reserved bits set (0x{flags:02x})",
+                                 offset=0)
     use_pred = bool(flags & FLAG_PREDICTED)
     if use_pred != (prediction is not None):
         raise CorruptStreamError("geometry payload was coded %s a prediction but the decoder "
@@ -111,13 +118,15 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
     plev = prediction_levels(prediction, depth) if use_pred else None
     st = rc.dec_init(data, 1, data.shape[0])
     model = rc.new_model(N_CONTEXTS)
-    weights = new_mixer(N_MIX_SETS, N_INPUTS_PRED)
+    weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
+    apm = new_apm(N_APM)
     for level in range(stop):
         band = min(depth - 1 - level, 2)
         if plev is None:
-            occ, count = _decode_level_intra(st, data, model, weights, nbr, band, num_points)
+            occ, count = _decode_level_intra(st, data, model, weights, apm, nbr, band,
+                                             num_points)
         else:
-            occ, count = _decode_level_pred(st, data, model, weights, nx, ny, nz, nbr, band,
+            occ, count = _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band,
                                             *plev[level], num_points)
         if count == _E_TOO_MANY:
             raise CorruptStreamError(f"geometry level {level + 1} holds more nodes than the "

@@ -5,31 +5,38 @@ import numpy as np
 from numba import njit
 
 from ..entropy import rangecoder as rc
-from ..entropy.mixer import new_mixer, to_p16
+from ..entropy.mixer import apm_update, new_apm, new_mixer
 from ..errors import InputError
-from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_CONTEXTS, OWN, ROOT_NEIGHBOURS,
-                            build_levels, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_SETS, child_contexts, learn, predict, expand_level, hash_build, morton_order, node_window, pred_window,
-                            prediction_levels)
+from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
+                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
+                            ROOT_NEIGHBOURS, build_levels, child_contexts, expand_level,
+                            hash_build, learn, morton_order, node_window, pred_window, predict,
+                            prediction_levels, refine, apm_context)
 
 
 @njit(cache=True, inline="always")
-def _encode_level(st, buf, model, weights, nx, ny, nz, nbr, occ, band, use_pred, px, py, pz, pocc):
+def _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, use_pred, px, py,
+                  pz, pocc):
+    """Code the occupancy bytes `occ` of one level's nodes (the mirror of _decode_level)."""
     ptable = hash_build(px, py, pz)
     ctx = np.zeros(N_INPUTS_PRED, np.int64)
-    s = np.zeros(N_INPUTS_PRED, np.int64)
+    s = np.zeros(N_MIX_INPUTS, np.int64)
     n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
     pm = np.uint64(0)
     for j in range(occ.shape[0]):
         k1, u = node_window(nbr, occ, j)
         if use_pred:
             pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
-        o8 = occ[j]
+        o8 = np.int64(occ[j])
         for i in range(8):
             bit = (o8 >> i) & 1
             if i != 7 or (o8 & 0x7F) != 0:   # child 7 of an otherwise empty node is inferred
                 sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
-                p12 = predict(model, weights, ctx, sel, s, n_in)
-                rc.enc_bit_p(st, buf, to_p16(p12), bit)
+                p12, sel = predict(model, weights, ctx, sel, s, n_in)
+                actx = apm_context(ctx)
+                p16, knot = refine(apm, actx, p12)
+                rc.enc_bit_p(st, buf, p16, bit)
+                apm_update(apm, actx, knot, bit)
                 learn(model, weights, ctx, sel, s, n_in, p12, bit)
             if bit:
                 k1 |= OWN[i]
@@ -38,15 +45,16 @@ def _encode_level(st, buf, model, weights, nx, ny, nz, nbr, occ, band, use_pred,
 
 # Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
 @njit(cache=True)
-def _encode_level_intra(st, buf, model, weights, nbr, occ, band):
+def _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band):
     e = np.zeros(0, np.int64)
-    _encode_level(st, buf, model, weights, e, e, e, nbr, occ, band, False, e, e, e,
+    _encode_level(st, buf, model, weights, apm, e, e, e, nbr, occ, band, False, e, e, e,
                   np.zeros(0, np.uint8))
 
 
 @njit(cache=True)
-def _encode_level_pred(st, buf, model, weights, nx, ny, nz, nbr, occ, band, px, py, pz, pocc):
-    _encode_level(st, buf, model, weights, nx, ny, nz, nbr, occ, band, True, px, py, pz, pocc)
+def _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, px, py, pz,
+                       pocc):
+    _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True, px, py, pz, pocc)
 
 
 def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
@@ -90,16 +98,17 @@ def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | Non
         buf = np.zeros(cap, dtype=np.uint8)
         st = rc.new_encoder_state()
         model = rc.new_model(N_CONTEXTS)
-        weights = new_mixer(N_MIX_SETS, N_INPUTS_PRED)
+        weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
+        apm = new_apm(N_APM)
         nx = ny = nz = np.zeros(1, dtype=np.int64)
         nbr = ROOT_NEIGHBOURS
         for level in range(depth):
             occ = levels[level][3]
             band = min(depth - 1 - level, 2)
             if plev is None:
-                _encode_level_intra(st, buf, model, weights, nbr, occ, band)
+                _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band)
             else:
-                _encode_level_pred(st, buf, model, weights, nx, ny, nz, nbr, occ, band,
+                _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band,
                                    *plev[level])
             if level + 1 < depth:
                 nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, True)

@@ -10,10 +10,10 @@ from collections import defaultdict
 
 import numpy as np
 
-from ..entropy.model_common import PROB_HALF
-from ..entropy.reference import RefDecoder, RefEncoder, RefMixer, RefModel
-from .octree_common import (FLAG_PREDICTED, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_SETS, contexts,
-                            pred_state)
+from ..entropy.model_common import PROB_HALF, PROB_MAX, PROB_MIN
+from ..entropy.reference import RefApm, RefDecoder, RefEncoder, RefMixer, RefModel
+from .octree_common import (BASE_C, N_BANDS, FLAG_PREDICTED, N_APM, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS,
+                            N_SEL_BASE, contexts, pred_state)
 
 Cell = tuple[int, int, int]
 CUBE = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
@@ -81,22 +81,31 @@ def _contexts(node: Cell, j: int, i: int, nodes_index: dict[Cell, int], occupied
 
 
 class _Predictor:
-    """The context models and the mixer, driven bit by bit."""
+    """The context models, the mixer and the APM, driven bit by bit (docs: "Probability")."""
 
     def __init__(self, predicted: bool) -> None:
         self.model = _sparse_model()
-        self.mixer = RefMixer(N_MIX_SETS, N_INPUTS_PRED)
-        self.n = N_INPUTS_PRED if predicted else N_INPUTS_INTRA
+        self.mixer = RefMixer(N_MIX_SETS, N_MIX_INPUTS)
+        self.apm = RefApm(N_APM)
 
-    def p16(self, ctx: list[int], sel: int) -> int:
-        self.s = [RefMixer.stretch(self.model.p1(c)) for c in ctx]
-        self.p12 = self.mixer.mix(sel, self.s + [0] * (N_INPUTS_PRED - self.n))
-        return RefMixer.to_p16(self.p12)
+    def p16(self, ctx: list[int], sel: int, child: int) -> int:
+        s = []
+        for c in ctx:
+            fast, slow, _ = self.model.ctx[c]
+            s += [RefMixer.stretch(fast), RefMixer.stretch(slow)]
+        s.append(256)                                   # bias input
+        uses = self.model.ctx[ctx[0]][2]
+        sel += N_SEL_BASE * (0 if uses == 0 else 1 if uses < 4 else 2 if uses < 16 else 3)
+        self.s, self.sel, self.actx = s, sel, (ctx[2] - BASE_C) // N_BANDS
+        self.p12 = self.mixer.mix(sel, s)
+        pa, self.knot = self.apm.refine(self.actx, self.p12)
+        return min(max((self.p12 * 16 + 3 * pa) >> 2, PROB_MIN), PROB_MAX)
 
-    def learn(self, ctx: list[int], sel: int, bit: int) -> None:
+    def learn(self, ctx: list[int], bit: int) -> None:
+        self.apm.update(self.actx, self.knot, bit)
         for c in ctx:
             self.model.update(c, bit)
-        self.mixer.update(sel, self.s + [0] * (N_INPUTS_PRED - self.n), self.p12, bit)
+        self.mixer.update(self.sel, self.s, self.p12, bit)
 
 
 def ref_encode(voxels, depth: int, prediction=None) -> bytes:
@@ -121,8 +130,8 @@ def ref_encode(voxels, depth: int, prediction=None) -> bytes:
                     continue                            # inferred occupied
                 ctx, sel = _contexts(node, j, i, index, children, band,
                                      pred[level + 1] if pred else None)
-                enc.bit_p(pr.p16(ctx, sel), bit)
-                pr.learn(ctx, sel, bit)
+                enc.bit_p(pr.p16(ctx, sel, i), bit)
+                pr.learn(ctx, bit)
                 any_child |= bool(bit)
     return header + enc.finish()
 
@@ -150,8 +159,8 @@ def ref_decode(payload: bytes, depth: int, num_points: int, max_depth: int | Non
                 else:
                     ctx, sel = _contexts(node, j, i, index, decoded, band,
                                          pred[level + 1] if pred else None)
-                    bit = dec.bit_p(pr.p16(ctx, sel))
-                    pr.learn(ctx, sel, bit)
+                    bit = dec.bit_p(pr.p16(ctx, sel, i))
+                    pr.learn(ctx, bit)
                 if bit:
                     decoded.add(_child(node, i))
                     out.append(_child(node, i))

@@ -20,6 +20,7 @@ def rgb_to_ycbcr_bt709(rgb: np.ndarray) -> np.ndarray:
     out = np.empty_like(rgb)
     for i in range(3):      # column by column: much faster than a matmul with a 3-wide inner axis
         row = BT709[i]
-        out[:, i] = rgb[:, 0] * row[0] + rgb[:, 1] * row[1] + rgb[:, 2] * row[2] + (_OFFSET[i] + 0.5)
+        out[:, i] = (rgb[:, 0] * row[0] + rgb[:, 1] * row[1] + rgb[:, 2] * row[2]
+                     + (_OFFSET[i] + 0.5))
     np.floor(out, out=out)
     return np.clip(out, 0.0, 255.0, out=out)

@@ -66,7 +66,8 @@ class Metrics:
 
     def colour_mse(self, channel: str) -> float | None:
         """Symmetric MSE of channel "y", "u" or "v": the worse direction, channel by channel."""
-        return _worse(getattr(self.a_to_b, f"{channel}_mse"), getattr(self.b_to_a, f"{channel}_mse"))
+        key = f"{channel}_mse"
+        return _worse(getattr(self.a_to_b, key), getattr(self.b_to_a, key))
 
     def colour_psnr(self, channel: str) -> float | None:
         mse = self.colour_mse(channel)

@@ -24,9 +24,9 @@ What differs from the published updates, and why:
   and the last threshold is 1/sqrt(6000) = 0.013 units. With the body height = 1 (the
   paper's "unit box") every real motion is far below both, and the model flattens each
   trajectory into a straight line (a synthetic walk: 7 cm error from 1.4 cm of noise). The
-  model is solved with the body height = `height_units` = 100 (one unit = 1.75 cm for a
-  1.75 m body), which keeps walking motion and removes centimetre jitter; the measurements
-  behind this choice are in docs/skeleton-extraction.md.
+  model is solved with the body height = `height_units` = 200 (one unit = 8.75 mm for a
+  1.75 m body), which keeps most walking motion and removes centimetre jitter; the
+  measurements behind this choice are in docs/skeleton-extraction.md.
 Every X-step shares one pentadiagonal matrix, solved banded in O(T) for all 60 columns.
 Input and output are normalised coordinates (1 = body height).
 """
@@ -49,7 +49,7 @@ class AdjustParams:
     lam_max: float = 6000.0
     iterations: int = 300
     # The body height in the units the model is solved in (see the module notes).
-    height_units: float = 100.0
+    height_units: float = 200.0
 
 
 def second_difference(x: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from ..motion.skeleton_model import JOINT_INDEX, NUM_JOINTS
 from . import segmentation as seg
@@ -53,8 +54,9 @@ class Params:
     wrist_from_tip: float = 0.095
     forearm: float = 0.135
     upper_arm: float = 0.15
+    max_off_surface: float = 0.035  # arm joints further than this from every point: a bad fit
     foot_from_tip: float = 0.012
-    ankle_height: float = 0.035
+    ankle_from_tip: float = 0.077
     shin: float = 0.235
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
@@ -219,17 +221,82 @@ def _clean_chain(pts: np.ndarray, s: np.ndarray, sizes: np.ndarray) -> int:
     return int(big[0]) if len(big) and big[0] >= 2 else len(sizes)
 
 
-def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
-    head = np.flatnonzero((td > 0.04) & (td < 0.16))
-    if len(head) == 0:
+def _subtree(tree: _Tree, node: int) -> np.ndarray:
+    """Mask of the patches at or below `node` in the tree."""
+    inside = np.zeros(len(tree.d), dtype=bool)
+    inside[node] = True
+    order = np.argsort(np.where(np.isfinite(tree.d), tree.d, np.inf))
+    for n in order:
+        par = tree.pred[n]
+        if par >= 0 and inside[par]:
+            inside[n] = True
+    return inside
+
+
+def _foot_direction(q: np.ndarray, tree: _Tree, leaf: int, stop: set[int], p: Params,
+                    ) -> tuple[np.ndarray, float] | None:
+    """Horizontal toe direction of one foot and how elongated the foot is.
+
+    The foot = the patches below the ankle; its long horizontal axis points forward, toward
+    the end further from the ankle (the heel sticks out less behind the ankle than the toes
+    in front). Which leaf the tree ends in (heel or toe) does not matter.
+    """
+    pg = tree.pg
+    path = tree.path(leaf)
+    fp, fs, _ = _limb_chain(tree, leaf, stop)
+    k = int(np.searchsorted(fs, 0.12))
+    if k >= len(fp):
         return None
-    i = int(head[np.argmax(radius[head])])
-    rmin = radius[i]
-    for k in range(i + 1, len(td)):
-        rmin = min(rmin, radius[k])
-        if td[k] > 0.4:
+    ankle_node = path[k]
+    mask = _subtree(tree, ankle_node)[pg.labels]
+    pts = q[mask]
+    if len(pts) < 10:
+        return None
+    h = pts[:, [0, 2]] - pg.centroid[ankle_node, [0, 2]]
+    c = h - h.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c)
+    axis = v[:, 1]
+    proj = h @ axis
+    if proj.max() < -proj.min():
+        axis = -axis
+    return np.array([axis[0], 0.0, axis[1]]), float(np.sqrt(w[1] / max(w[0], 1e-12)))
+
+
+def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> np.ndarray | None:
+    """Combine the feet's directions. With a previous frame, a body does not turn round
+    between two frames: feet pointing more than 90 degrees away from its facing are outvoted.
+    Without one, disagreeing feet are settled by the more elongated foot."""
+    if hint is not None:
+        votes = [v for v in votes if v[0] @ hint > 0]
+        if not votes:
+            return hint
+    elif len(votes) == 2 and votes[0][0] @ votes[1][0] < 0:
+        votes = [max(votes, key=lambda v: v[1])]
+    if not votes:
+        return None
+    f = np.sum([v[0] for v in votes], axis=0)
+    n = np.linalg.norm(f)
+    return f / n if n > 1e-9 else hint
+
+
+def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
+    """Geodesic depth of the base of the neck on the trunk: after the head's widest ring and
+    the narrowest ring below it, the first depth where the trunk is 1.3 × that narrow."""
+    # The head's widest ring: the first local maximum (over +-2 rings) from the top.
+    cand = [k for k in range(len(td)) if 0.03 < td[k] < 0.3 and
+            radius[k] >= radius[max(0, k - 2):k + 3].max()]
+    if not cand:
+        return None
+    i = cand[0]
+    neck = np.flatnonzero((td > td[i]) & (td < td[i] + 0.25))
+    if len(neck) == 0:
+        return None
+    k0 = int(neck[np.argmin(radius[neck])])
+    rmin = radius[k0]
+    for k in range(k0 + 1, len(td)):
+        if td[k] > td[k0] + 0.2:
             return None
-        if radius[k] >= 1.3 * rmin and k > 0:
+        if radius[k] >= 1.3 * rmin:
             r0, r1 = radius[k - 1], radius[k]
             f = (1.3 * rmin - r0) / (r1 - r0) if r1 > r0 else 1.0
             return float(td[k - 1] + f * (td[k] - td[k - 1]))
@@ -255,7 +322,6 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     pg = seg.level_set_patches(q, g, dist, p.level_width, root)
     tree = _Tree(pg)
     ext = tree.extremities(4, p.min_persistence)
-    fwd0 = forward_hint if forward_hint is not None else np.array([0.0, 0.0, 1.0])
     if len(ext) < 4:
         warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
                      "the missing ones come from the template")
@@ -280,24 +346,12 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     td = pg.dist[trunk]
 
     # Facing direction from the feet (toes point forward), for left/right.
-    fwd_votes = []
-    for f in feet:
-        fp, fs, _ = _limb_chain(tree, f, trunk_set)
-        ank = _chain_at(fp, fs, 0.12)
-        v = pg.centroid[f] - ank
-        v[1] = 0.0
-        if np.linalg.norm(v) > 0.02:
-            fwd_votes.append(v / np.linalg.norm(v))
-    if fwd_votes:
-        fwd = np.sum(fwd_votes, axis=0)
-        if len(fwd_votes) == 2 and fwd_votes[0] @ fwd_votes[1] < 0:
-            warns.append("feet point in opposite directions: facing direction uncertain")
-        if np.linalg.norm(fwd) < 1e-6:
-            fwd = fwd0
-    else:
-        fwd = fwd0
-        warns.append("no foot direction: facing direction taken from the previous frame")
-    fwd = fwd / np.linalg.norm(fwd)
+    votes = [v for v in (_foot_direction(q, tree, f, trunk_set, p) for f in feet)
+             if v is not None]
+    fwd = _facing(votes, forward_hint)
+    if fwd is None:
+        fwd = np.array([0.0, 0.0, 1.0])
+        warns.append("no foot direction and no previous frame: facing +z assumed")
     left = np.cross([0.0, 1.0, 0.0], fwd)
 
     out = template(fwd, p)
@@ -343,11 +397,9 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         hip = out[J["Waist"]] + left * lat
         hip[1] -= p.hip_below_waist
         foot = _chain_at(fp, fs, p.foot_from_tip)
-        # Ankle: where the chain, walking up from the toes, reaches ankle height.
-        k = np.flatnonzero(fp[:, 1] - fp[0, 1] >= p.ankle_height)
-        rise = np.maximum.accumulate(fp[: k[0] + 1, 1]) if len(k) else fp[:, 1]
-        s_ank = float(np.interp(fp[0, 1] + p.ankle_height, rise, fs[: len(rise)])) \
-            if len(k) and k[0] > 0 else float(fs[-1])
+        # Ankle: a foot's length up the chain from the toes (arc length does not change when
+        # the foot tilts, as a height above the toes would).
+        s_ank = p.ankle_from_tip
         ankle = _chain_at(fp, fs, s_ank)
         s_knee = s_ank + p.shin
         knee = _chain_at(fp, fs, s_knee)
@@ -369,6 +421,13 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             # side of the bend but put the elbow at arm's length from shoulder and wrist.
             elbow = _two_bone(out[J[side + "Shoulder"]], wrist, p.upper_arm,
                               p.forearm, elbow)
+        # An arm whose hand lies on the body has no leaf of its own; the branch found instead
+        # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
+        reach = np.linalg.norm(wrist - out[J[side + "Shoulder"]])
+        off = np.max(cKDTree(q).query(np.stack([hand, wrist, elbow]))[0])
+        if off > p.max_off_surface or reach > 1.15 * (p.upper_arm + p.forearm):
+            warns.append(f"{side} arm not found clearly (on the body?): carried over")
+            continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
         found.add(side + "Arm")
     return FrameSkeleton(out, fwd, warns, found)

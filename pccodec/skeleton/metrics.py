@@ -43,3 +43,16 @@ def bone_spread(x: np.ndarray) -> np.ndarray:
 def distance_to_points(joints: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Distance from each joint (20×3) to its nearest point of the cloud."""
     return cKDTree(points).query(joints)[0]
+
+
+def inside_slice(joint: np.ndarray, points: np.ndarray, up: int = 1, half: float = 0.02,
+                 reach: float = 0.25) -> bool:
+    """Whether a joint lies within the body's cross-section at its height: points within
+    `reach` of it (horizontally) in the slice |height - joint's| < `half` surround it on
+    both sides along both horizontal axes. Units are the points' units."""
+    sl = points[np.abs(points[:, up] - joint[up]) < half]
+    hor = [a for a in range(3) if a != up]
+    near = sl[np.linalg.norm(sl[:, hor] - joint[hor], axis=1) < reach]
+    if len(near) == 0:
+        return False
+    return all(near[:, a].min() <= joint[a] <= near[:, a].max() for a in hor)

@@ -52,8 +52,9 @@ def up_vector(points: np.ndarray, up_axis: str | None) -> np.ndarray:
 
     `up_axis` is "x", "y", "z", optionally signed ("-z"). None detects it: the principal axis
     of largest spread (a standing person is taller than wide), pointing to the end whose
-    extreme slice is narrower (a head is narrower than two feet apart). Poses that are wider
-    than tall, or feet close together, can fool the sign: pass `up_axis` when it is known.
+    extreme slice is narrower (a head is narrower than two feet apart), snapped to the
+    nearest coordinate axis when within 20 degrees of it. Poses that are wider than tall, or
+    feet close together, can fool the sign: pass `up_axis` when it is known.
     """
     if up_axis is not None:
         s = up_axis.strip().lower()
@@ -75,7 +76,13 @@ def up_vector(points: np.ndarray, up_axis: str | None) -> np.ndarray:
         q = sub[mask] - np.outer(h[mask], u)
         return float(np.sqrt(np.sum(np.var(q, axis=0)))) if mask.sum() > 3 else 0.0
 
-    return u if spread(h >= hi) <= spread(h <= lo) else -u
+    u = u if spread(h >= hi) <= spread(h <= lo) else -u
+    # Captures are nearly always axis-aligned: snap to the nearest axis within 20 degrees,
+    # so that noise in the principal axis does not tilt every frame differently.
+    k = int(np.argmax(np.abs(u)))
+    if abs(u[k]) >= np.cos(np.radians(20)):
+        u = np.sign(u[k]) * np.eye(3)[k]
+    return u
 
 
 def make_normalisation(points: np.ndarray, up: np.ndarray, scale: float | None = None,

@@ -160,25 +160,32 @@ def read_bvh(path: str | Path) -> BvhClip:
                    tuple(channels), motion, frame_time)
 
 
-def _local_rotations(clip: BvhClip, frame_idx: np.ndarray) -> tuple[Rotation, np.ndarray]:
-    """Local rotations (flattened F×J Rotation) and root translations (F×3) at integer frames."""
+def _root_translation(clip: BvhClip, frame_idx: np.ndarray) -> np.ndarray:
+    """Root position channels (F×3) at integer frames; zero where the file has none."""
+    out = np.zeros((len(frame_idx), 3))
+    col = 0
+    for j, chans in enumerate(clip.channels):
+        for k, c in enumerate(chans):
+            if c.endswith("position") and clip.parents[j] < 0:
+                out[:, "XYZ".index(c[0])] = clip.motion[frame_idx, col + k]
+        col += len(chans)
+    return out
+
+
+def _local_rotations(clip: BvhClip, frame_idx: np.ndarray) -> Rotation:
+    """Local joint rotations at integer frames, as one flattened (F·J) Rotation."""
     m = clip.motion[frame_idx]
-    nf, nj = len(frame_idx), len(clip.names)
-    quats = np.zeros((nf, nj, 4))
+    quats = np.zeros((len(frame_idx), len(clip.names), 4))
     quats[..., 3] = 1.0
-    root_t = np.zeros((nf, 3))
     col = 0
     for j, chans in enumerate(clip.channels):
         rot_axes = "".join(c[0] for c in chans if c.endswith("rotation"))
         rot_cols = [col + k for k, c in enumerate(chans) if c.endswith("rotation")]
-        for k, c in enumerate(chans):
-            if c.endswith("position") and clip.parents[j] < 0:
-                root_t[:, "XYZ".index(c[0])] = m[:, col + k]
         if rot_axes:
             quats[:, j] = Rotation.from_euler(rot_axes.upper(), m[:, rot_cols],
                                               degrees=True).as_quat()
         col += len(chans)
-    return Rotation.from_quat(quats.reshape(-1, 4)), root_t
+    return Rotation.from_quat(quats.reshape(-1, 4))
 
 
 def sample_clip(clip: BvhClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -197,8 +204,8 @@ def sample_clip(clip: BvhClip, times: np.ndarray) -> tuple[np.ndarray, np.ndarra
     f1 = np.minimum(f0 + 1, nf - 1)
     a = np.clip(f - f0, 0.0, 1.0)
     nj = len(clip.names)
-    r0, t0 = _local_rotations(clip, f0)
-    r1, t1 = _local_rotations(clip, f1)
+    r0, r1 = _local_rotations(clip, f0), _local_rotations(clip, f1)
+    t0, t1 = _root_translation(clip, f0), _root_translation(clip, f1)
     aj = np.repeat(a, nj)
     local = r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * aj[:, None])
     local_m = local.as_matrix().reshape(len(times), nj, 3, 3)
@@ -221,7 +228,7 @@ def busiest_start(clip: BvhClip, length_s: float) -> float:
     if length_s > clip.duration + 1e-9:
         raise InputError(f"BVH clip lasts {clip.duration:.3f} s, shorter than the "
                          f"{length_s:.3f} s asked for")
-    _, root_t = _local_rotations(clip, np.arange(clip.motion.shape[0]))
+    root_t = _root_translation(clip, np.arange(clip.motion.shape[0]))
     n = int(np.floor(length_s / clip.frame_time + 1e-9))
     step = root_t[n:, [0, 2]] - root_t[: len(root_t) - n, [0, 2]]
     # Candidate starts must leave room for the whole window, rounding included.

@@ -20,29 +20,34 @@ _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 51
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _MAX_ACCESSOR = 50_000_000
 
-# CesiumMan's joints for the 20-joint model: (node, carrier, f). With no carrier the joint is
-# the node's origin. Otherwise it is the point a fraction f of the way from the node's rest
-# origin to the rest centroid of the vertices the node drives most, carried rigidly by the
-# carrier node: this rig has no hand or head-centre joint. CShoulder, Spine and Waist are the
-# pivots of the torso chain, so every 20-joint bone is rigid (constant length). The head is
-# big: its centroid is ~12 cm from the skin, so Head sits 30 % of the way up (~6 cm inside).
-CESIUMMAN_JOINTS: dict[str, tuple[str, str | None, float]] = {
-    "CShoulder": ("Skeleton_neck_joint_1", None, 0.0),
-    "Head": ("Skeleton_neck_joint_2", "Skeleton_neck_joint_1", 0.3),
-    "Spine": ("torso_joint_3", None, 0.0),
-    "Waist": ("Skeleton_torso_joint_2", None, 0.0),
-    "LShoulder": ("Skeleton_arm_joint_L__4_", None, 0.0),
-    "LElbow": ("Skeleton_arm_joint_L__3_", None, 0.0),
-    "LWrist": ("Skeleton_arm_joint_L__2_", None, 0.0),
-    "LHand": ("Skeleton_arm_joint_L__2_", "Skeleton_arm_joint_L__2_", 1.0),
-    "RShoulder": ("Skeleton_arm_joint_R", None, 0.0),
-    "RElbow": ("Skeleton_arm_joint_R__2_", None, 0.0),
-    "RWrist": ("Skeleton_arm_joint_R__3_", None, 0.0),
-    "RHand": ("Skeleton_arm_joint_R__3_", "Skeleton_arm_joint_R__3_", 1.0),
-    "LHip": ("leg_joint_L_1", None, 0.0), "LKnee": ("leg_joint_L_2", None, 0.0),
-    "LAnkle": ("leg_joint_L_3", None, 0.0), "LFoot": ("leg_joint_L_5", None, 0.0),
-    "RHip": ("leg_joint_R_1", None, 0.0), "RKnee": ("leg_joint_R_2", None, 0.0),
-    "RAnkle": ("leg_joint_R_3", None, 0.0), "RFoot": ("leg_joint_R_5", None, 0.0),
+# CesiumMan's joints for the 20-joint model: (carrier node, rest point). The joint is a point
+# carried rigidly by the carrier; None means the carrier's origin, otherwise a weighted sum
+# of rest-pose anchors: node origins, or "centroid:NODE", the rest centroid of the vertices
+# that NODE drives most. This rig has no hand or head-centre joint. CShoulder and Waist are
+# pivots of the torso chain, so their bones stay rigid; Spine sits half way between the two
+# lower torso joints (the upper one is at shoulder height, ~8 cm from the skin), which lets
+# Spine-CShoulder vary by ~0.3 %. The head is big: its centroid is ~12 cm from the skin, so
+# Head sits 30 % of the way up from the skull base (~6 cm inside).
+_Anchors = tuple[tuple[float, str], ...]
+CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
+    "CShoulder": ("Skeleton_neck_joint_1", None),
+    "Head": ("Skeleton_neck_joint_1", ((0.7, "Skeleton_neck_joint_2"),
+                                       (0.3, "centroid:Skeleton_neck_joint_2"))),
+    "Spine": ("Skeleton_torso_joint_2", ((0.5, "Skeleton_torso_joint_2"),
+                                         (0.5, "torso_joint_3"))),
+    "Waist": ("Skeleton_torso_joint_2", None),
+    "LShoulder": ("Skeleton_arm_joint_L__4_", None),
+    "LElbow": ("Skeleton_arm_joint_L__3_", None),
+    "LWrist": ("Skeleton_arm_joint_L__2_", None),
+    "LHand": ("Skeleton_arm_joint_L__2_", ((1.0, "centroid:Skeleton_arm_joint_L__2_"),)),
+    "RShoulder": ("Skeleton_arm_joint_R", None),
+    "RElbow": ("Skeleton_arm_joint_R__2_", None),
+    "RWrist": ("Skeleton_arm_joint_R__3_", None),
+    "RHand": ("Skeleton_arm_joint_R__3_", ((1.0, "centroid:Skeleton_arm_joint_R__3_"),)),
+    "LHip": ("leg_joint_L_1", None), "LKnee": ("leg_joint_L_2", None),
+    "LAnkle": ("leg_joint_L_3", None), "LFoot": ("leg_joint_L_5", None),
+    "RHip": ("leg_joint_R_1", None), "RKnee": ("leg_joint_R_2", None),
+    "RAnkle": ("leg_joint_R_3", None), "RFoot": ("leg_joint_R_5", None),
 }
 
 
@@ -73,7 +78,7 @@ class GltfCharacter:
     node_matrix: dict[int, np.ndarray]   # nodes given by a fixed matrix instead of TRS
     channels: list[_Channel]
     duration: float
-    _rest_points: dict[tuple[str, str, float], np.ndarray] = field(default_factory=dict)
+    _rest_points: dict[tuple, np.ndarray] = field(default_factory=dict)
 
     def node(self, name: str) -> int:
         try:
@@ -110,24 +115,25 @@ class GltfCharacter:
         return np.einsum("vij,vj->vi", blended[:, :3, :3], self.vertices) + blended[:, :3, 3]
 
     def joints20(self, glob: np.ndarray,
-                 spec: dict[str, tuple[str, str | None, float]] = CESIUMMAN_JOINTS
+                 spec: dict[str, tuple[str, _Anchors | None]] = CESIUMMAN_JOINTS
                  ) -> np.ndarray:
         """The 20 ground-truth joints (20×3) for node matrices `glob`."""
         out = np.empty((len(JOINT_NAMES), 3))
         for k, name in enumerate(JOINT_NAMES):
-            node, carrier, frac = spec[name]
-            n = self.node(node)
-            if carrier is None:
-                out[k] = glob[n][:3, 3]
+            carrier, anchors = spec[name]
+            c = self.node(carrier)
+            if anchors is None:
+                out[k] = glob[c][:3, 3]
                 continue
-            key = (node, carrier, frac)
-            if key not in self._rest_points:
+            if (carrier, anchors) not in self._rest_points:
                 # The point in the carrier's local frame, from the rest pose (computed once).
                 rest = self.global_matrices_rest()
-                point = (1 - frac) * rest[n][:3, 3] + frac * self._rest_centroid(n, rest)
-                self._rest_points[key] = np.linalg.solve(rest[self.node(carrier)],
-                                                         np.append(point, 1.0))
-            out[k] = (glob[self.node(carrier)] @ self._rest_points[key])[:3]
+                point = sum(w * (self._rest_centroid(self.node(a[9:]), rest)
+                                 if a.startswith("centroid:") else rest[self.node(a)][:3, 3])
+                            for w, a in anchors)
+                self._rest_points[(carrier, anchors)] = np.linalg.solve(rest[c],
+                                                                        np.append(point, 1.0))
+            out[k] = (glob[c] @ self._rest_points[(carrier, anchors)])[:3]
         return out
 
     def _rest_centroid(self, node: int, rest: np.ndarray) -> np.ndarray:

@@ -60,7 +60,7 @@ JOINT_POINTS: dict[str, str] = {
     "RFoot": "toe3-1.R:head",
 }
 
-# Colour regions by each vertex's dominant bone (first matching prefix wins).
+# Colour regions by each vertex's dominant bone name; bones matching no prefix are skin.
 REGION_NAMES = ("skin", "shirt", "trousers", "shoes")
 _REGION_PREFIXES = (
     (("foot", "toe"), 3),

@@ -114,7 +114,8 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
     source: "makehuman" (driven by `bvh`, default the bundled CMU 131_01 clip) or "gltf"
     (`glb`, default the bundled CesiumMan). start: seconds into the clip; None picks the
     window where the BVH root travels furthest (0 for glTF). density: surface samples per
-    square voxel before voxelisation (3 gives a closed surface). noise_mm: Gaussian position
+    square voxel before voxelisation (3 fills ~77 % of the voxels a dense sampling would,
+    and looks closed; see docs/ground-truth-sequences.md). noise_mm: Gaussian position
     noise (σ, mm). fixed_sampling: one surface sampling for all frames (points move with the
     skin) instead of new random samples every frame. png: True for `out_dir/preview.png`,
     a path, or False. progress: called once per frame written.
@@ -131,6 +132,8 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
         raise InputError(f"density must be in (0, 1000] samples per square voxel, got {density}")
     if not 0 <= noise_mm <= 100:
         raise InputError(f"noise must be 0..100 mm, got {noise_mm}")
+    if not 0 <= seed < 2**63:
+        raise InputError(f"seed must be 0..2^63-1, got {seed}")
     if start is not None and start < 0:
         raise InputError(f"start must be >= 0 s, got {start}")
     out = Path(out_dir)

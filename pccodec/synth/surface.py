@@ -5,7 +5,7 @@ import numpy as np
 
 from ..errors import InputError
 
-MAX_SAMPLES = 50_000_000
+MAX_SAMPLES = 20_000_000      # ~2 GB of working arrays per frame
 
 
 def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -18,7 +18,8 @@ def sample_triangles(rng: np.random.Generator, areas: np.ndarray, n: int
                      ) -> tuple[np.ndarray, np.ndarray]:
     """n uniform surface samples: triangle indices (n) and barycentric weights (n×3)."""
     if not 0 < n <= MAX_SAMPLES:
-        raise InputError(f"asked for {n} surface samples (1..{MAX_SAMPLES})")
+        raise InputError(f"asked for {n} surface samples per frame (1..{MAX_SAMPLES}); "
+                         f"lower the density or the grid bits")
     counts = rng.multinomial(n, areas / areas.sum())
     tri = np.repeat(np.arange(len(areas)), counts)
     # Fold the unit square onto the triangle: uniform over its area.

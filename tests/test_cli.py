@@ -1,0 +1,92 @@
+"""spc-encode / spc-decode / spc-info as a user runs them: help, output, errors, exit codes."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pccodec.cli import spc_decode, spc_encode, spc_info
+from pccodec.ply import read_ply, write_ply
+
+
+def _run(module, *args):
+    return subprocess.run([sys.executable, "-m", f"pccodec.cli.{module}", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+@pytest.fixture
+def plydir(tmp_path, rng):
+    d = tmp_path / "in"
+    d.mkdir()
+    for i in range(3):
+        pos = np.unique(np.round(rng.normal(50, 8, size=(1500, 3))) + i, axis=0)
+        write_ply(d / f"cap_{i:04d}.ply", pos, rng.integers(0, 256, pos.shape, dtype=np.uint8))
+    return d
+
+
+@pytest.mark.parametrize("main", [spc_encode.main, spc_decode.main, spc_info.main])
+def test_help(main, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage:" in out and len(out) > 300
+
+
+def test_encode_info_decode(plydir, tmp_path, capsys):
+    spc = tmp_path / "s.spc"
+    assert spc_encode.main([str(plydir), "-o", str(spc), "--intra-only", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == 3 and summary["gop"] == ["K", "K", "K"]
+    assert summary["bits_per_point"] > 0 and "integers" in summary["grid"]["reason"]
+
+    assert spc_info.main([str(spc), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["frames"] == 3 and info["colour"] == "rgb8"
+    assert all(f["geometry_bytes"] > 0 and f["colour_bytes"] > 0 for f in info["frames_detail"])
+    assert spc_info.main([str(spc)]) == 0
+    text = capsys.readouterr().out
+    assert "GOP structure: KKK" in text and "geometry" in text
+
+    out = tmp_path / "out"
+    assert spc_decode.main([str(spc), "-o", str(out), "--quiet"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["cap_0000.ply", "cap_0001.ply", "cap_0002.ply"]
+    for n in names:
+        a, b = read_ply(plydir / n), read_ply(out / n)
+        oa, ob = np.lexsort(a.positions.T), np.lexsort(b.positions.T)
+        assert np.array_equal(a.positions[oa], b.positions[ob])
+        assert np.array_equal(a.colours[oa], b.colours[ob])
+
+
+def test_decode_range_and_lod(plydir, tmp_path, capsys):
+    spc = tmp_path / "s.spc"
+    assert spc_encode.main([str(plydir / "cap_%04d.ply"), "--first", "1", "--count", "2",
+                            "-o", str(spc), "-q"]) == 0
+    out = tmp_path / "o"
+    assert spc_decode.main([str(spc), "-o", str(out), "--frames", "1:2", "--max-depth", "3",
+                            "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["files"] == ["cap_0002.ply"]
+    assert len(read_ply(out / "cap_0002.ply")) <= 8 ** 3
+
+
+@pytest.mark.parametrize("module, args, needle", [
+    ("spc_encode", ["{tmp}/nothing", "-o", "{tmp}/x.spc"], "no such file"),
+    ("spc_encode", ["{tmp}/bad.ply", "-o", "{tmp}/x.spc"], "not a PLY"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--bits", "0"], "--bits"),
+    ("spc_decode", ["{tmp}/bad.ply", "-o", "{tmp}/o"], "wrong magic"),
+    ("spc_decode", ["{tmp}/missing.spc", "-o", "{tmp}/o"], "cannot open"),
+    ("spc_info", ["{tmp}/trunc.spc"], "truncated"),
+])
+def test_errors_are_one_line(plydir, tmp_path, module, args, needle):
+    (tmp_path / "bad.ply").write_bytes(b"hello, world\n")
+    spc = tmp_path / "good.spc"
+    assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--intra-only"]) == 0
+    (tmp_path / "trunc.spc").write_bytes(spc.read_bytes()[:40])
+    r = _run(module, *[a.format(tmp=tmp_path) for a in args])
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{module.replace('_', '-')}: error:")
+    assert needle in lines[0] and "Traceback" not in r.stderr

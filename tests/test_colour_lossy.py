@@ -1,0 +1,97 @@
+"""Lossy colour coding (fixed-point RAHT): kernels bit-exact against the reference, and the
+rate/quality behaviour that the qp promises."""
+import numpy as np
+import pytest
+
+from pccodec.attributes import colour_common as cc
+from pccodec.attributes import reference as ref
+from pccodec.attributes.colour_decoder import decode_colours, decode_raht_kernel
+from pccodec.attributes.colour_encoder import (RAHT_ROUNDING, _encode_raht, encode_colours,
+                                               raht_forward)
+from pccodec.entropy import rangecoder as rc
+from pccodec.metrics.colour import rgb_to_ycbcr_bt709
+
+from colour_helpers import shell_cloud
+
+
+def _y_psnr(a, b):
+    mse = np.mean((rgb_to_ycbcr_bt709(a)[:, 0] - rgb_to_ycbcr_bt709(b)[:, 0]) ** 2)
+    return np.inf if mse == 0 else 10 * np.log10(255 ** 2 / mse)
+
+
+def test_qp_step_doubles_every_six():
+    assert cc.qp_step(4) == 64
+    for qp in range(1, cc.MAX_QP - 6):
+        assert cc.qp_step(qp + 6) == 2 * cc.qp_step(qp)
+        assert cc.qp_step(qp + 1) > cc.qp_step(qp)
+
+
+def test_fixed_point_colour_matrices_roundtrip_closely():
+    rgb = np.random.default_rng(0).integers(0, 256, size=(5000, 3)).astype(np.uint8)
+    back = cc.yuv_fixed_to_rgb(cc.rgb_to_yuv_fixed(rgb))
+    assert np.abs(back.astype(int) - rgb).max() <= 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_raht_kernels_match_reference(seed):
+    depth = 5
+    vox, col = shell_cloud(seed, 200, depth=depth, noise=10.0)
+    order, codes = cc.decode_order(vox, depth)
+    values = cc.rgb_to_yuv_fixed(col[order])
+    pairs, level_start = cc.raht_pairs(codes, depth)
+    ref_pairs = ref.raht_pairs(codes.tolist(), depth)
+    levels = np.repeat(np.arange(3 * depth), np.diff(level_start))
+    assert [(int(b), *map(int, p)) for b, p in zip(levels, pairs)] == ref_pairs
+    h, dc = raht_forward(values, pairs)
+    rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
+    assert h.tolist() == rh and dc.tolist() == rdc
+    for qp, qpc in ((10, 16), (28, 34), (40, 40)):
+        sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
+        body = _encode_raht(values, codes, pairs, level_start, sy, sc)
+        assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
+                                       RAHT_ROUNDING)
+        out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
+                                              level_start, sy, sc, rc.new_model(cc.N_MODEL_RAHT))
+        assert ok and overrun <= 8
+        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc)
+
+
+def test_quality_and_size_are_monotone_in_qp():
+    vox, col = shell_cloud(3, 2000, depth=7, noise=8.0)
+    sizes, psnrs = [], []
+    for qp in (4, 16, 28, 40, 52):
+        payload = encode_colours(vox, col, 7, qp=qp)
+        sizes.append(len(payload))
+        psnrs.append(_y_psnr(col, decode_colours(vox, payload, 7)))
+    assert all(a > b for a, b in zip(sizes, sizes[1:])), sizes
+    assert all(a > b for a, b in zip(psnrs, psnrs[1:])), psnrs
+    assert psnrs[0] > 40
+
+
+def test_lossy_reference_mode_helps_when_the_reference_is_close():
+    vox, col = shell_cloud(4, 1500, depth=7, noise=30.0)
+    rng = np.random.default_rng(4)
+    near = np.clip(col.astype(int) + rng.integers(-1, 2, size=col.shape), 0, 255).astype(np.uint8)
+    intra = encode_colours(vox, col, 7, qp=22)
+    inter = encode_colours(vox, col, 7, qp=22, reference=near)
+    assert cc.read_header(inter, len(vox))[3] == cc.REF_DIRECT
+    assert len(inter) < len(intra)
+    assert _y_psnr(col, decode_colours(vox, inter, 7, reference=near)) > 38
+
+
+def _psnrs(a, b):
+    err = rgb_to_ycbcr_bt709(a) - rgb_to_ycbcr_bt709(b)
+    return 10 * np.log10(255 ** 2 / np.mean(err ** 2, axis=0))
+
+
+def test_chroma_offset_trades_chroma_bits():
+    vox, col = shell_cloud(5, 1500, depth=7, noise=8.0)
+    plain = encode_colours(vox, col, 7, qp=28)
+    coarse = encode_colours(vox, col, 7, qp=28, chroma_qp_offset=12)
+    assert cc.read_header(coarse, len(vox))[2] == 40
+    assert len(coarse) < len(plain)
+    p_plain = _psnrs(col, decode_colours(vox, plain, 7))
+    p_coarse = _psnrs(col, decode_colours(vox, coarse, 7))
+    assert (p_coarse[1:] < p_plain[1:] - 1).all()
+    # luma is coded alike; only RGB clipping of the coarser chroma moves its PSNR a little
+    assert abs(p_coarse[0] - p_plain[0]) < 1.0

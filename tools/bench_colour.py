@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""Colour benchmark on the real loot frames: the colour payload alone, on the frames' own voxels.
+
+For each frame: lossless colour (bits per point, exactness, encode/decode seconds) and lossy
+colour at a list of qps (bits per point, Y/U/V PSNR with BT.709, peak 255, point by point against
+the input). Beside them: DracoPy's colour attribute on the same points (bytes with colour minus
+bytes without) and the TMC13 v23 anchors from ../shared/anchors/anchors.csv. For TMC13's lossy
+points the table also gives pccodec's colour bytes at the same Y-PSNR (log-linear interpolation
+between our qps) and the ratio to TMC13's; their geometry was coarser, so this compares colour
+bytes at equal luma quality, not equal point sets (docs/colour-coding.md, "Results").
+
+Needs ../shared (the loot frames). Example: tools/bench_colour.py --frames 1:4 --json out.json
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from benchlib import anchors, dump_json, parse_frames, print_table
+
+from pccodec.attributes.colour_decoder import decode_colours
+from pccodec.attributes.colour_encoder import encode_colours, merge_duplicate_colours
+from pccodec.datasets import loot_frame
+from pccodec.errors import PccodecError
+from pccodec.metrics.colour import rgb_to_ycbcr_bt709
+from pccodec.ply import read_ply
+
+DEPTH = 10
+DEFAULT_QPS = "16,22,28,34,40,46"
+
+
+def yuv_psnr(a: np.ndarray, b: np.ndarray) -> list[float]:
+    err = rgb_to_ycbcr_bt709(a) - rgb_to_ycbcr_bt709(b)
+    mse = np.mean(err ** 2, axis=0)
+    return [float("inf") if m == 0 else float(10 * np.log10(255 ** 2 / m)) for m in mse]
+
+
+def _timed(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
+
+
+def bench_frame(i: int, qps: list[int], chroma_offset: int, draco: bool) -> list[dict]:
+    pc = read_ply(loot_frame(i))
+    vox, col = merge_duplicate_colours(np.rint(pc.positions).astype(np.int64), pc.colours)
+    n = vox.shape[0]
+    frame = f"loot_{i:04d}"
+    rows = []
+    for qp in [0] + qps:
+        payload, enc = _timed(encode_colours, vox, col, DEPTH, qp=qp,
+                              chroma_qp_offset=chroma_offset)
+        out, dec = _timed(decode_colours, vox, payload, DEPTH)
+        y, u, v = yuv_psnr(col, out)
+        rows.append({"frame": frame, "codec": "pccodec",
+                     "setting": "lossless" if qp == 0 else f"qp {qp}",
+                     "qp": qp, "points": n, "colour_bytes": len(payload),
+                     "colour_bpp": 8 * len(payload) / n, "y_psnr": y, "u_psnr": u, "v_psnr": v,
+                     "enc_s": enc, "dec_s": dec,
+                     "exact": bool(np.array_equal(out, col)) if qp == 0 else None})
+    if draco:
+        rows.append(draco_row(frame, vox, col))
+    return rows
+
+
+def draco_row(frame: str, vox: np.ndarray, col: np.ndarray) -> dict:
+    import DracoPy
+    lo = vox.min(axis=0)
+    bits = max(int(np.ceil(np.log2(float((vox.max(axis=0) - lo).max()) + 1))), 1)
+    kw = dict(quantization_bits=bits, compression_level=7,
+              quantization_range=float((1 << bits) - 1), quantization_origin=lo.tolist())
+    pts = vox.astype(np.float32)
+    geo = len(DracoPy.encode(pts, **kw))
+    both, enc = _timed(DracoPy.encode, pts, colors=col, **kw)
+    return {"frame": frame, "codec": "draco (DracoPy)", "setting": f"{bits}-bit grid, cl 7",
+            "qp": None, "points": len(vox), "colour_bytes": len(both) - geo,
+            "colour_bpp": 8 * (len(both) - geo) / len(vox), "y_psnr": float("inf"),
+            "enc_s": enc, "exact": None}
+
+
+def tmc13_rows(frames: list[str], ours: list[dict]) -> list[dict]:
+    """The TMC13 colour anchors of these frames, with our bytes at the same Y-PSNR."""
+    rows = []
+    for a in anchors():
+        if a["frame"] not in frames or not a["codec"].startswith("tmc13") or not a["colour_bytes"]:
+            continue
+        n = int(a["points"])
+        y = float(a["y_psnr"]) if a["y_psnr"] else None
+        r = {"frame": a["frame"], "codec": "tmc13-v23 (anchor)", "setting": a["setting"],
+             "points": n, "colour_bytes": int(a["colour_bytes"]),
+             "colour_bpp": 8 * int(a["colour_bytes"]) / n, "y_psnr": y}
+        mine = sorted((o["y_psnr"], o["colour_bytes"]) for o in ours
+                      if o["frame"] == a["frame"] and o["codec"] == "pccodec" and o["qp"])
+        if y is not None and np.isfinite(y) and len(mine) >= 2 and mine[0][0] <= y <= mine[-1][0]:
+            ps = np.array([m[0] for m in mine])
+            lb = np.log(np.array([m[1] for m in mine], dtype=float))
+            at = float(np.exp(np.interp(y, ps, lb)))
+            r["pccodec_bytes_at_y"] = at
+            r["ratio"] = at / r["colour_bytes"]
+        rows.append(r)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench_colour", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", default="1:4", help="loot frames, e.g. 1:4 (1..3) or 1,5,9")
+    ap.add_argument("--qps", default=DEFAULT_QPS,
+                    help=f"comma-separated lossy qps (default {DEFAULT_QPS}); '' for none")
+    ap.add_argument("--chroma-qp-offset", type=int, default=0,
+                    help="chroma qp minus luma qp for the lossy runs (default 0)")
+    ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
+    ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    a = ap.parse_args(argv)
+    try:
+        frames = parse_frames(a.frames)
+        qps = [int(q) for q in a.qps.split(",") if q.strip()]
+    except ValueError as e:
+        print(f"bench_colour: error: bad --frames or --qps ({e})", file=sys.stderr)
+        return 2
+    if loot_frame(frames[0]) is None:
+        print("bench_colour: error: the shared loot frames are not available", file=sys.stderr)
+        return 2
+    try:
+        # warm-up: compile or load every kernel once, so the timings measure coding
+        pc = read_ply(loot_frame(frames[0]))
+        small = np.rint(pc.positions[:3000]).astype(np.int64)
+        for qp in (0, 30):
+            decode_colours(small, encode_colours(small, pc.colours[:3000], DEPTH, qp=qp), DEPTH)
+        rows = []
+        for i in tqdm(frames, desc="frames", disable=a.quiet or not sys.stderr.isatty()):
+            rows += bench_frame(i, qps, a.chroma_qp_offset, not a.no_draco)
+    except PccodecError as e:
+        print(f"bench_colour: error: {e}", file=sys.stderr)
+        return 1
+    names = sorted({r["frame"] for r in rows})
+    rows += tmc13_rows(names, rows)
+    print_table(rows, [("frame", "frame", "s"), ("codec", "codec", "s"), ("setting", "setting", "s"),
+                       ("colour_bytes", "colour B", "d"), ("colour_bpp", "colour bpp", ".4f"),
+                       ("y_psnr", "Y dB", ".2f"), ("u_psnr", "U dB", ".2f"),
+                       ("v_psnr", "V dB", ".2f"), ("enc_s", "enc s", ".2f"),
+                       ("dec_s", "dec s", ".2f"), ("exact", "exact", ""),
+                       ("pccodec_bytes_at_y", "ours B @Y", ".0f"), ("ratio", "ours/TMC13", ".2f")])
+    dump_json(rows, a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
