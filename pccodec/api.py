@@ -10,7 +10,7 @@ from typing import Callable, Sequence, Union
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, PccodecError
 from .ply import PointCloud, read_ply
 from .sequence_decoder import SpcReader
 
@@ -150,8 +150,13 @@ def _skeleton_joints(skeleton, clouds, grid, notes):
     from .motion.skeleton_io import SkeletonSequence, read_skeleton_json
     if skeleton is None:
         from .skeleton import extract_skeletons
-        seq, warns = extract_skeletons([c.positions for c in clouds])
-        notes.extend(warns)
+        try:
+            seq, warns = extract_skeletons([c.positions for c in clouds])
+        except PccodecError as e:
+            notes.append(f"no skeleton could be extracted ({e}): predicted frames use the key "
+                         "frame without deformation")
+            return None
+        notes.extend(str(w) for w in warns)
     elif isinstance(skeleton, SkeletonSequence):
         seq = skeleton
     else:

@@ -54,7 +54,7 @@ def choose_grid(frames: list[np.ndarray], voxel_size: float | None = None,
             raise InputError("--voxel-size must be a positive number")
         origin = np.floor(lo / voxel_size) * voxel_size
         extent = int(np.floor((hi - origin).max() / voxel_size + 0.5)) if nonempty else 0
-        need = max(int(extent).bit_length(), 0)
+        need = max(int(extent).bit_length(), 1)      # a 1-voxel sequence still gets a 2³ grid
         if need > MAX_GRID_BITS:
             raise InputError(f"the sequence spans {extent + 1} voxels of size {voxel_size:g}: more "
                              f"than the format's 2^{MAX_GRID_BITS} grid; use a larger --voxel-size")

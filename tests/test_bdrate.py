@@ -188,3 +188,33 @@ def test_parse_points():
     assert rd_sweep.point_label(pts[1]) == "intra_only=True"
     with pytest.raises(InputError, match="KEY=VALUE"):
         rd_sweep.parse_points("voxel_size")
+
+
+def test_sweep_survives_a_failing_point_and_reports_a_missing_codec(tmp_path, capsys,
+                                                                     monkeypatch):
+    pytest.importorskip("DracoPy")
+    from pccodec.errors import CorruptStreamError
+    from pccodec.ply import write_ply
+    rd_sweep, _ = _tools()
+    rng = np.random.default_rng(1)
+    write_ply(tmp_path / "f.ply", rng.integers(0, 64, (500, 3)).astype(float))
+    monkeypatch.setattr(rd_sweep, "_api", lambda: (None, None))
+
+    def broken(*args, **kwargs):
+        raise CorruptStreamError("geometry payload ends early", frame=0)
+    monkeypatch.setattr(rd_sweep, "run_spc", broken)
+    out = tmp_path / "o"
+    assert rd_sweep.main([str(tmp_path / "f.ply"), "-o", str(out), "--points", "voxel_size=2",
+                          "--draco-qp", "6,7", "--no-d2", "--quiet"]) == 1
+    cap = capsys.readouterr()
+    assert "warning: operating point 'voxel_size=2' failed: geometry payload" in cap.err
+    assert "1 of 1 operating points failed" in cap.err
+    assert (out / "rd_table.csv").read_text().count("dracopy") == 3      # 2 qp + 1 grid rows
+
+    def missing():
+        raise rd_sweep.CodecUnavailable("pccodec.api cannot be imported (test); run with "
+                                        "--no-spc to measure Draco and the anchors only")
+    monkeypatch.setattr(rd_sweep, "_api", missing)
+    assert rd_sweep.main([str(tmp_path / "f.ply"), "-o", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rd_sweep: error: pccodec.api cannot be imported") and "\n" not in err

@@ -101,6 +101,7 @@ def run_loot(frames: list[int], quiet: bool, png: Path | None) -> dict:
             "max_distance_to_surface_cm": float(dist.max()),
             "joints_over_5cm": int((dist > 5).sum()),
             "max_bone_spread": float(spread.max()), "median_bone_spread": float(np.median(spread)),
+            "bone_spread": dict(zip(JOINT_NAMES[1:], np.round(spread, 3).tolist())),
             "jitter_cm": metrics.jitter(x) * cm}
     if png:
         from pccodec.skeleton.render import save_strip
@@ -155,6 +156,9 @@ def _print_loot(r: dict) -> None:
         print(f"  {stage:9s} {s['joints_per_frame']:6d} {s['max_distance_to_surface_cm']:12.2f} "
               f"{s['joints_over_5cm']:6d} {s['max_bone_spread']:11.3f} "
               f"{s['median_bone_spread']:14.3f} {s['jitter_cm']:10.2f}")
+    worst = sorted(r["stages"]["adjusted"]["bone_spread"].items(), key=lambda kv: -kv[1])[:4]
+    print("  adjusted, widest bone-length spreads (bone named by its child joint): "
+          + ", ".join(f"{k} {v:.3f}" for k, v in worst))
     for w in r["warnings"]:
         print(f"  warning: {w}")
 

@@ -505,10 +505,19 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         from tqdm import tqdm
         bar = tqdm(total=runs * len(paths), unit="frame", desc="sweep", leave=False)
     tick = (lambda: bar.update(1)) if bar else (lambda: None)
-    rows, frames = [], []
+    rows, frames, failed = [], [], []
     with tempfile.TemporaryDirectory(prefix="rd_sweep") as tmp:
         for opts in points:
-            row, fr = run_spc(ref, opts, a.peak, Path(tmp), tick)
+            try:
+                row, fr = run_spc(ref, opts, a.peak, Path(tmp), tick)
+            except CodecUnavailable:
+                raise
+            except PccodecError as e:
+                # One broken operating point (e.g. a stream our decoder rejects) should not
+                # cost the whole sweep: it is reported, left out, and the exit status says so.
+                failed.append(f"operating point {point_label(opts)!r} failed: {e}")
+                print(f"{NAME}: warning: {failed[-1]}", file=sys.stderr)
+                continue
             rows.append(row)
             frames += fr
             log(_row_line(row))
@@ -527,7 +536,7 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
 
     names = [p.name.split(".")[0] for p in paths]
     anchors, note = anchor_rows(names) if a.loot else ([], "not loot frames: no anchor curves")
-    notes = [f"geometry PSNR peak {a.peak:g} (--peak)"] + ([note] if note else [])
+    notes = [f"geometry PSNR peak {a.peak:g} (--peak)"] + ([note] if note else []) + failed
     bd = bd_comparisons(rows, anchors)
     write_csv(a.out / "rd_table.csv", rows, TABLE_COLUMNS)
     (a.out / "rd_table.json").write_text(json.dumps(json_safe({"input": label, "rows": rows}),
@@ -539,10 +548,11 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         cmd = "tools/rd_sweep.py " + " ".join(shlex.quote(x) for x in
                                               (argv if argv is not None else sys.argv[1:]))
         markdown(a.markdown, cmd, label, rows, bd, plots, notes)
+    status = 1 if failed else 0
     if a.json:
         print(json.dumps(json_safe({"input": label, "rows": rows, "bd": bd, "notes": notes}),
                          indent=2))
-        return 0
+        return status
     for n in notes:
         print(f"note: {n}")
     for b in bd:
@@ -555,7 +565,10 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
     print(f"wrote {a.out}/rd_table.csv, rd_table.json, rd_frames.csv, bd.json, "
           + ", ".join(p.name for p in plots)
           + (f" and {a.markdown}" if a.markdown else ""))
-    return 0
+    if failed:
+        print(f"{NAME}: error: {len(failed)} of {len(points)} operating points failed "
+              f"(see the notes above)", file=sys.stderr)
+    return status
 
 
 def _row_line(r: dict) -> str:

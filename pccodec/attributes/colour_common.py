@@ -371,7 +371,8 @@ N_WCLASS = 16
 N_PSTATE = 3
 N_XSTATE = 3
 N_PRSTATE = 3
-N_CTX_COEF = 3 * N_WCLASS * N_PSTATE * N_XSTATE * N_PRSTATE
+N_NSTATE = 4
+N_CTX_COEF = 3 * N_WCLASS * N_PSTATE * N_XSTATE * N_PRSTATE * N_NSTATE
 COEF_UNARY = 6
 N_MAG_CTX = 3 * N_WCLASS
 RCTX_ZERO = 0
@@ -466,12 +467,15 @@ def coef_step(step, ratio):
 
 
 @njit(cache=True, inline="always")
-def coef_context(ch, w, pstate, xstate, prstate):
+def coef_context(ch, w, pstate, xstate, prstate, nstate):
     """Zero-flag context from channel, node weight class, the parent's |q| (0, 1, 2+; 2 at the
     root), the earlier channels' |q| of this pair (0, 1, 2+) and the prediction state."""
     c = _bitlen(w) - 1
     wc = c if c < N_WCLASS else N_WCLASS - 1
-    return (((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_XSTATE + xstate) * N_PRSTATE + prstate
+    nstate = 0
+    pstate = 0
+    return ((((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_XSTATE + xstate) * N_PRSTATE
+            + prstate) * N_NSTATE + nstate
 
 
 @njit(cache=True, inline="always")
@@ -500,7 +504,6 @@ def mag_context(ch, w):
 # slope of a linear fit: both neighbours (m+ − m−)·PRED_BOTH/8, one neighbour (m± − m)·PRED_ONE/8.
 PRED_BOTH = 2
 PRED_ONE = 2
-PRED_CENTRE = 6
 _AXIS_MASK = 0x4924924924924924   # key bits 2, 5, 8, ...: the split axis in parent-level keys
 
 
@@ -520,79 +523,36 @@ def _find_node(ncodes, m, shift, key):
     return -1
 
 
-@njit(cache=True, inline="always")
-def _step_field(key, mask, unit, delta, nbits):
-    """key with the coordinate in `mask` moved by delta (±1), or -1 off the grid."""
-    if delta > 0:
-        k = (key | (((np.int64(1) << nbits) - 1) & ~mask)) + unit
-        if (k >> nbits) != 0:
-            return np.int64(-1)
-        return (k & mask) | (key & ~mask)
-    if (key & mask) == 0:
-        return np.int64(-1)
-    return (((key & mask) - unit) & mask) | (key & ~mask)
-
-
 @njit(cache=True)
-def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
+def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred, nbm):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
     along the axis of Morton bit b, from the means of that level (before any is split)."""
     shift = b + 1
     nbits = levels - shift
     full = (np.int64(1) << nbits) - 1
     amask = _AXIS_MASK & full
-    m1 = (_AXIS_MASK >> 1) & full
-    m2 = (_AXIS_MASK >> 2) & full
-    rows = np.empty(5, dtype=np.int64)
+    other = full & ~amask
     for p in range(ps, pe):
         s = pairs[p, 0]
         key = codes[s] >> shift
-        rows[0] = key
-        rows[1] = _step_field(key, m1, 2, 1, nbits)
-        rows[2] = _step_field(key, m1, 2, -1, nbits)
-        rows[3] = _step_field(key, m2, 1, 1, nbits)
-        rows[4] = _step_field(key, m2, 1, -1, nbits)
-        num0 = np.int64(0)
-        num1 = np.int64(0)
-        num2 = np.int64(0)
-        wsum = 0
-        for r in range(5):
-            rk = rows[r]
-            if rk < 0:
-                continue
-            ic = _find_node(ncodes, m, shift, rk) if r > 0 else -2
-            if ic == -1:
-                continue
-            kp = _step_field(rk, amask, 4, 1, nbits)
-            km = _step_field(rk, amask, 4, -1, nbits)
-            ip = _find_node(ncodes, m, shift, kp) if kp >= 0 else -1
-            im = _find_node(ncodes, m, shift, km) if km >= 0 else -1
-            if ip < 0 and im < 0:
-                continue
-            sc = s if r == 0 else nodes[ic]
-            wt = PRED_CENTRE if r == 0 else 1
-            for ch in range(3):
-                if ip >= 0 and im >= 0:
-                    d = (mean[nodes[ip], ch] - mean[nodes[im], ch]) * PRED_BOTH
-                elif ip >= 0:
-                    d = (mean[nodes[ip], ch] - mean[sc, ch]) * PRED_ONE
-                else:
-                    d = (mean[sc, ch] - mean[nodes[im], ch]) * PRED_ONE
-                if ch == 0:
-                    num0 += wt * d
-                elif ch == 1:
-                    num1 += wt * d
-                else:
-                    num2 += wt * d
-            wsum += wt
-        if wsum == 0:
-            hpred[p - ps, 0] = 0
-            hpred[p - ps, 1] = 0
-            hpred[p - ps, 2] = 0
-        else:
-            hpred[p - ps, 0] = (num0 + 4 * wsum) // (8 * wsum)
-            hpred[p - ps, 1] = (num1 + 4 * wsum) // (8 * wsum)
-            hpred[p - ps, 2] = (num2 + 4 * wsum) // (8 * wsum)
+        kp = (key | other) + 4
+        ip = -1
+        if (kp >> nbits) == 0:
+            ip = _find_node(ncodes, m, shift, (kp & amask) | (key & other))
+        im = -1
+        if (key & amask) != 0:
+            im = _find_node(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other))
+        nbm[p - ps] = nodes[im] if im >= 0 else -1
+        for ch in range(3):
+            c = mean[s, ch]
+            if ip >= 0 and im >= 0:
+                hpred[p - ps, ch] = ((mean[nodes[ip], ch] - mean[nodes[im], ch]) * PRED_BOTH + 4) >> 3
+            elif ip >= 0:
+                hpred[p - ps, ch] = ((mean[nodes[ip], ch] - c) * PRED_ONE + 4) >> 3
+            elif im >= 0:
+                hpred[p - ps, ch] = ((c - mean[nodes[im], ch]) * PRED_ONE + 4) >> 3
+            else:
+                hpred[p - ps, ch] = 0
 
 
 @njit(cache=True)

@@ -137,6 +137,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
     hpred = np.zeros((n, 3), dtype=np.int64)
+    nbm = np.zeros(n, dtype=np.int64)
     m = 1 if n > 0 else 0
     if n > 0:
         ncodes[0] = codes[0]
@@ -145,13 +146,17 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
+                              nbm)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
             w2 = e - mid
             ratio = cc.step_ratio(w1, w2)
             pp = par[s]
+            pn = par[nbm[p - ps]] if nbm[p - ps] >= 0 else -1
+            if pn < ps or pn >= pe:
+                pn = -1                       # the neighbour is not split at this level
             x = 0
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
@@ -160,7 +165,9 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
                 a = r if r >= 0 else -r
                 v = (a * 64 + rounding * stp) // (64 * stp)
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp))
+                nst = 3 if pn < 0 else (aq[pn, ch] if aq[pn, ch] < 2 else 2)
+                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp),
+                                      nst)
                 enc_coef(st, buf, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp),
                          ch, v if r >= 0 else -v)
                 aq[p, ch] = v

@@ -101,7 +101,7 @@ class ChunkReader:
                 raise LimitExceededError(f"chunk length {length} exceeds {ids.MAX_CHUNK_SIZE}",
                                          offset=off, chunk=name)
             if self._size is not None and off + ids.CHUNK_OVERHEAD + length > self._size:
-                raise TruncatedStreamError(f"chunk length {length} points past the end of file",
+                raise TruncatedStreamError(f"truncated stream: chunk length {length} points past the end",
                                            offset=off, chunk=name)
             self.pos = off + 8
             payload = self._read_exact(length, f"chunk {name}")

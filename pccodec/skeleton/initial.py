@@ -56,6 +56,7 @@ class Params:
     upper_arm: float = 0.15
     max_off_surface: float = 0.035  # arm joints further than this from every point: a bad fit
     foot_from_tip: float = 0.012
+    toe_depth: float = 0.06
     ankle_from_tip: float = 0.077
     shin: float = 0.235
     hip_below_waist: float = 0.018
@@ -262,6 +263,22 @@ def _foot_direction(q: np.ndarray, tree: _Tree, leaf: int, stop: set[int], p: Pa
     return np.array([axis[0], 0.0, axis[1]]), float(np.sqrt(w[1] / max(w[0], 1e-12)))
 
 
+def _toe_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.ndarray,
+                  ankle: np.ndarray, p: Params) -> np.ndarray:
+    """The Foot joint: centroid of the foot's front end (its last `toe_depth` toward the
+    toes). A mean over many points moves less from frame to frame than one chain point."""
+    path = tree.path(leaf)
+    k = min(int(np.searchsorted(fs, p.ankle_from_tip)), len(fp) - 1)
+    pts = q[_subtree(tree, path[k])[tree.pg.labels]]
+    axis = fp[0] - ankle
+    n = np.linalg.norm(axis)
+    if len(pts) < 5 or n < 1e-9:
+        return _chain_at(fp, fs, p.foot_from_tip)
+    proj = (pts - ankle) @ (axis / n)
+    toe = pts[proj >= proj.max() - p.toe_depth]
+    return toe.mean(axis=0) if len(toe) >= 3 else _chain_at(fp, fs, p.foot_from_tip)
+
+
 def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> np.ndarray | None:
     """Combine the feet's directions. With a previous frame, a body does not turn round
     between two frames: feet pointing more than 90 degrees away from its facing are outvoted.
@@ -396,11 +413,11 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         lat = (fp[-1] - out[J["Waist"]]) @ left
         hip = out[J["Waist"]] + left * lat
         hip[1] -= p.hip_below_waist
-        foot = _chain_at(fp, fs, p.foot_from_tip)
         # Ankle: a foot's length up the chain from the toes (arc length does not change when
         # the foot tilts, as a height above the toes would).
         s_ank = p.ankle_from_tip
         ankle = _chain_at(fp, fs, s_ank)
+        foot = _toe_centroid(q, tree, f, fp, fs, ankle, p)
         s_knee = s_ank + p.shin
         knee = _chain_at(fp, fs, s_knee)
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee

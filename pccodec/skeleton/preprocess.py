@@ -26,10 +26,17 @@ class Normalisation:
     scale: float           # input units per normalised unit (the body height)
 
     def forward(self, p: np.ndarray) -> np.ndarray:
-        return (np.asarray(p, dtype=np.float64) @ self.rotation.T - self.offset) / self.scale
+        return (rotate(p, self.rotation) - self.offset) / self.scale
 
     def inverse(self, q: np.ndarray) -> np.ndarray:
-        return (np.asarray(q, dtype=np.float64) * self.scale + self.offset) @ self.rotation
+        return rotate(np.asarray(q, dtype=np.float64) * self.scale + self.offset, self.rotation.T)
+
+
+def rotate(p: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """p @ rot.T for any ...×3 array, without BLAS: a 780k×3 product through a threaded BLAS
+    is slow when the cores are busy, three scaled column sums are not."""
+    p = np.asarray(p, dtype=np.float64)
+    return p[..., 0:1] * rot[:, 0] + p[..., 1:2] * rot[:, 1] + p[..., 2:3] * rot[:, 2]
 
 
 def check_points(points: np.ndarray, what: str = "frame") -> np.ndarray:
@@ -96,7 +103,7 @@ def make_normalisation(points: np.ndarray, up: np.ndarray, scale: float | None =
     ex /= np.linalg.norm(ex)
     ez = np.cross(ex, up)
     rot = np.stack([ex, up, ez])
-    r = points @ rot.T
+    r = rotate(points, rot)
     height = float(r[:, 1].max() - r[:, 1].min())
     if scale is None:
         if height <= 0:

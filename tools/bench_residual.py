@@ -1,0 +1,206 @@
+"""Residual study for skeleton-driven prediction (issue 5, must-show 2).
+
+For each predicted frame: the residual |target XOR prediction| in voxels when the key frame is
+used as it is (`--motion none`), deformed by the bone transforms guessed from the skeletons
+(initial), and after the encoder's refinement (refined); the ratios none/refined; and timings
+(the encoder's motion estimation, the decoder's weights once per key frame and its prediction).
+
+Sources:
+  --sequence DIR      a sequence written by tools/make_sequence.py (frames + skeleton.json)
+  --generate          write the MakeHuman + CMU 131_01 walk (30 fps, 10-bit) twice into a
+                      temporary folder, with fixed sampling and with per-frame resampling
+  --loot A:B          shared loot frames A..B-1, skeletons from pccodec.skeleton
+
+Examples:
+  .venv/bin/python tools/bench_residual.py --generate --frames 11 --key-interval 10
+  .venv/bin/python tools/bench_residual.py --sequence out/ --reference previous --json r.json
+  .venv/bin/python tools/bench_residual.py --loot 1:5
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from pccodec.datasets import loot_frame  # noqa: E402
+from pccodec.errors import PccodecError  # noqa: E402
+from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
+                                              residual_count, target_codes)
+from pccodec.motion.predict import key_frame_skin, predict_frame  # noqa: E402
+from pccodec.motion.skeleton_io import read_skeleton_json  # noqa: E402
+from pccodec.ply import read_ply  # noqa: E402
+
+NAME = "bench_residual"
+
+
+def _voxels(positions: np.ndarray) -> np.ndarray:
+    return np.floor(np.asarray(positions) + 0.5).astype(np.int64)
+
+
+def _depth_of(vox_list: list[np.ndarray], declared: int | None) -> int:
+    if declared:
+        return int(declared)
+    top = max(int(v.max()) for v in vox_list)
+    return max(1, top.bit_length())
+
+
+def load_sequence(folder: Path) -> tuple[list[np.ndarray], np.ndarray, int]:
+    """Frames (int voxels) and skeletons of a make_sequence folder."""
+    seq = read_skeleton_json(folder / "skeleton.json")
+    names = seq.extra.get("frames") or sorted(p.name for p in folder.glob("frame_*.ply"))
+    frames = [_voxels(read_ply(folder / n).positions) for n in names]
+    if len(frames) != len(seq):
+        raise PccodecError(f"{folder}: {len(frames)} frames but {len(seq)} skeletons")
+    return frames, seq.positions, _depth_of(frames, seq.extra.get("bits"))
+
+
+def load_loot(spec: str, progress: bool) -> tuple[list[np.ndarray], np.ndarray, int]:
+    from pccodec.skeleton.extract import extract_skeletons
+    a, _, b = spec.partition(":")
+    ids = list(range(int(a), int(b))) if b else [int(a)]
+    paths = [loot_frame(i) for i in ids]
+    if not ids or any(p is None for p in paths):
+        raise PccodecError("shared loot frames not available (or empty --loot range)")
+    frames = [_voxels(read_ply(p).positions) for p in paths]
+    seq, _ = extract_skeletons(frames, progress=(tqdm if progress else None))
+    return frames, seq.positions, 10
+
+
+def generate(out: Path, frames: int, quiet: bool) -> list[tuple[str, Path]]:
+    from pccodec.synth.sequence import make_sequence
+    made = []
+    for label, fixed in (("fixed sampling", True), ("resampled", False)):
+        folder = out / label.replace(" ", "_")
+        if not quiet:
+            print(f"{NAME}: generating {frames} frames ({label}) in {folder}", file=sys.stderr)
+        make_sequence("makehuman", out_dir=folder, frames=frames, fps=30.0, bits=10,
+                      fixed_sampling=fixed, png=False)
+        made.append((label, folder))
+    return made
+
+
+def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
+          key_interval: int, reference: str, progress: bool) -> dict:
+    """Residuals of every predicted frame of one sequence."""
+    rows = []
+    n = len(frames)
+    pairs = []
+    for f in range(n):
+        key = f - 1 if reference == "previous" else (f // key_interval) * key_interval
+        if key != f and key >= 0:
+            pairs.append((key, f))
+    skins: dict[int, tuple] = {}
+    bar = tqdm(pairs, desc=label, disable=not progress, file=sys.stderr)
+    for key, f in bar:
+        kv = frames[key]
+        if key not in skins:
+            skins.clear()
+            kq = quantise_key_skeleton(joints[key], depth)
+            t0 = time.perf_counter()
+            skins[key] = (kq, key_frame_skin(kv, kq, depth), time.perf_counter() - t0)
+        kq, skin, weights_s = skins[key]
+        tv = frames[f]
+        codes = target_codes(tv, depth)
+        none = residual_count(predict_frame(kv, None, kq, None, depth)[0], codes)
+        stats: dict = {}
+        t0 = time.perf_counter()
+        tq = estimate_motion(kv, joints[key], tv, joints[f], depth, refine=True, skin=skin,
+                             stats=stats)
+        est_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pred, _ = predict_frame(kv, None, kq, tq, depth, skin)
+        predict_s = time.perf_counter() - t0
+        refined = residual_count(pred, codes)
+        rows.append({"frame": f, "key": key, "distance": f - key, "points": int(len(tv)),
+                     "none": none, "initial": stats["initial"], "refined": refined,
+                     "ratio_initial": none / max(1, stats["initial"]),
+                     "ratio_refined": none / max(1, refined),
+                     "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s})
+    tot = {k: int(sum(r[k] for r in rows)) for k in ("none", "initial", "refined")}
+    return {"sequence": label, "depth": depth, "frames": n, "reference": reference,
+            "key_interval": key_interval, "rows": rows, "total": tot,
+            "ratio_initial": tot["none"] / max(1, tot["initial"]),
+            "ratio_refined": tot["none"] / max(1, tot["refined"]),
+            "estimate_fps": len(rows) / max(1e-9, sum(r["estimate_s"] for r in rows))}
+
+
+def _print(res: dict) -> None:
+    print(f"\n{res['sequence']}: depth {res['depth']}, reference "
+          f"{'previous frame' if res['reference'] == 'previous' else 'key every %d' % res['key_interval']}")
+    print(f"{'frame':>5} {'key':>4} {'points':>7} {'none':>8} {'initial':>8} {'refined':>8} "
+          f"{'ratio':>6} {'est s':>6} {'pred s':>6}")
+    for r in res["rows"]:
+        print(f"{r['frame']:5d} {r['key']:4d} {r['points']:7d} {r['none']:8d} {r['initial']:8d} "
+              f"{r['refined']:8d} {r['ratio_refined']:6.2f} {r['estimate_s']:6.2f} "
+              f"{r['predict_s']:6.3f}")
+    t = res["total"]
+    print(f"total: none {t['none']}, initial {t['initial']} (x{res['ratio_initial']:.2f}), "
+          f"refined {t['refined']} (x{res['ratio_refined']:.2f}); "
+          f"estimation {res['estimate_fps']:.2f} frames/s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog=NAME, description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sequence", action="append", type=Path, default=[], metavar="DIR",
+                    help="a tools/make_sequence.py output folder (repeatable)")
+    ap.add_argument("--generate", action="store_true",
+                    help="generate the MakeHuman + 131_01 walk, fixed and resampled")
+    ap.add_argument("--frames", type=int, default=11, help="frames to generate (default 11)")
+    ap.add_argument("--loot", metavar="A:B", help="shared loot frames A..B-1 (1-based)")
+    ap.add_argument("--key-interval", type=int, default=10,
+                    help="a key frame every N frames; the others are predicted from it "
+                         "(default 10)")
+    ap.add_argument("--reference", choices=("key", "previous"), default="key",
+                    help="predict from the GOP's key frame, or from the previous frame")
+    ap.add_argument("--json", metavar="FILE", nargs="?", const="-",
+                    help="write the results as JSON to FILE (or stdout)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars or tables")
+    args = ap.parse_args(argv)
+    progress = not args.quiet and sys.stderr.isatty()
+    if args.key_interval < 2:
+        ap.error("--key-interval must be at least 2")
+    if not (args.sequence or args.generate or args.loot):
+        ap.error("give --sequence DIR, --generate or --loot A:B")
+    try:
+        results = []
+        with tempfile.TemporaryDirectory(prefix="bench_residual_") as tmp:
+            sources = [(str(p), p) for p in args.sequence]
+            if args.generate:
+                sources += generate(Path(tmp), args.frames, args.quiet)
+            for label, folder in sources:
+                frames, joints, depth = load_sequence(folder)
+                results.append(study(label, frames, joints, depth, args.key_interval,
+                                     args.reference, progress))
+            if args.loot:
+                frames, joints, depth = load_loot(args.loot, progress)
+                results.append(study(f"loot {args.loot}", frames, joints, depth,
+                                     args.key_interval, args.reference, progress))
+    except PccodecError as e:
+        print(f"{NAME}: error: {e}", file=sys.stderr)
+        return 1
+    if not args.quiet and args.json != "-":
+        for r in results:
+            _print(r)
+    if args.json:
+        text = json.dumps(results, indent=1)
+        if args.json == "-":
+            print(text)
+        else:
+            Path(args.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
