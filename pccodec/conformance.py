@@ -193,7 +193,7 @@ def run(root: Path, on_result=None) -> list[Result]:
 # --- command line -------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=PROG,
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Decode every frozen .spc stream of a conformance directory: each valid "
                     "stream must decode to the MD5s in its .json description, each stream "
                     "under invalid/ must be rejected with the error class its .json names.",
@@ -213,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
 
     def show(r: Result) -> None:
+        if (args.max_seconds is not None and r.kind == "invalid" and r.ok
+                and r.seconds > args.max_seconds):
+            r.ok, r.message = False, f"rejection took {r.seconds:.2f} s > {args.max_seconds} s"
         if args.json or (args.quiet and r.ok):
             return
         status = "PASS" if r.ok else "FAIL"
@@ -224,11 +227,6 @@ def main(argv: list[str] | None = None) -> int:
     except PccodecError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 1
-    if args.max_seconds is not None:
-        for r in results:
-            if r.kind == "invalid" and r.ok and r.seconds > args.max_seconds:
-                r.ok, r.message = False, f"rejection took {r.seconds:.2f} s > {args.max_seconds} s"
-                show(r)
     failed = [r for r in results if not r.ok]
     slowest = max((r.seconds for r in results if r.kind == "invalid"), default=0.0)
     if args.json:

@@ -6,7 +6,7 @@ import pytest
 from pccodec.attributes import colour_common as cc
 from pccodec.attributes import reference as ref
 from pccodec.attributes.colour_decoder import decode_colours, decode_raht_kernel
-from pccodec.attributes.colour_encoder import (RAHT_ROUNDING, _encode_raht, encode_colours,
+from pccodec.attributes.colour_encoder import (RDO_LAMBDA, _encode_raht, encode_colours,
                                                raht_forward)
 from pccodec.entropy import rangecoder as rc
 from pccodec.metrics.colour import rgb_to_ycbcr_bt709
@@ -49,7 +49,7 @@ def test_raht_kernels_match_reference(seed):
         sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
         body = _encode_raht(values, codes, pairs, level_start, sy, sc)
         assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
-                                       RAHT_ROUNDING)
+                                       RDO_LAMBDA)
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
                                               level_start, sy, sc, rc.new_model(cc.N_MODEL_RAHT))
         assert ok and overrun <= 8

@@ -25,7 +25,7 @@ import spc_mutate as sm  # noqa: E402
 
 ROOT = conformance.DEFAULT_DIR
 SEEDS = {name: (ROOT / "valid" / f"v1.0-{name}.spc").read_bytes()
-         for name in ("predicted-skeleton", "several-gops", "unknown-chunks", "lod-intra")}
+         for name in ("predicted-short", "unknown-chunks", "lod-intra", "geometry-coarse-voxel")}
 INVALID = sorted((ROOT / "invalid").glob("*.spc"))
 HANG_SECONDS = 120
 SETTINGS = settings(max_examples=800, deadline=None, derandomize=True, database=None,
@@ -96,8 +96,9 @@ def test_mutations_past_the_crc_reach_the_payload_decoders_safely(data, max_dept
 @settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(st.binary(max_size=300))
 def test_random_bytes_after_a_valid_header(tail):
-    _decode(SEEDS["predicted-skeleton"][:12] + tail)
-    _decode(sm.fix_crcs(SEEDS["predicted-skeleton"][:76] + tail))
+    seed = SEEDS["predicted-short"]
+    _decode(seed[:12] + tail)                                   # garbage after the file header
+    _decode(sm.fix_crcs(seed[:_chunk_starts(seed)[1]] + tail))  # ... after the sequence header
 
 
 def test_the_mutator_keeps_crcs_that_the_decoder_accepts():
@@ -166,7 +167,7 @@ print(json.dumps({"base": base, "peak": max(worst.values()), "worst": max(worst,
 
 def test_invalid_streams_peak_rss_below_200_mib_above_a_warm_decoder():
     # The whole process, numba's own allocations included, measured by the kernel (getrusage).
-    warm = ROOT / "valid" / "v1.0-predicted-skeleton.spc"
+    warm = ROOT / "valid" / "v1.0-predicted-short.spc"
     out = subprocess.run([sys.executable, "-c", RSS_SCRIPT, str(warm), *map(str, BOUNDED)],
                          capture_output=True, text=True, timeout=300, check=True)
     r = json.loads(out.stdout)

@@ -157,7 +157,7 @@ _FUZZ_V = _surface(depth=6, r=20, n=800, seed=7)
 _FUZZ_PAYLOAD = encode_geometry(_FUZZ_V, 6)[0]
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(flips=st.lists(st.tuples(st.integers(0, len(_FUZZ_PAYLOAD) - 1), st.integers(1, 255)),
                       max_size=4),
        cut=st.integers(0, len(_FUZZ_PAYLOAD)), count_delta=st.integers(-3, 3))

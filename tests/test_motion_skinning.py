@@ -171,3 +171,10 @@ def test_decoder_side_imports_no_encoder_libraries():
             "print(','.join(sorted(new)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_empty_key_frame_predicts_empty():
+    joints = np.zeros((20, 3), dtype=np.int64)
+    v, c = predict_frame(np.zeros((0, 3), np.int64), np.zeros((0, 3), np.uint8), joints,
+                         sc.identity_transforms(), 10)
+    assert v.shape == (0, 3) and c.shape == (0, 3)

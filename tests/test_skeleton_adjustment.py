@@ -55,6 +55,15 @@ def test_affine_motion_is_kept():
     assert np.allclose(adjust(x), intra_targets(x, 0.02), atol=1e-9)
 
 
+def test_single_frame_outlier_is_removed():
+    t = np.arange(15.0)[:, None, None]
+    x = np.zeros((15, 20, 3)) + t * 0.01
+    x[7, 4] += 0.1   # one hand, one frame, 17 cm off for a 1.75 m body
+    out = adjust(x)
+    assert np.abs(out[7, 4] - intra_targets(x, 0.02)[7, 4] + [0.1, 0.1, 0.1]).max() < 0.01
+    assert np.abs(adjust(x, AdjustParams(median_prefilter=False))[7, 4] - x[7, 4]).max() < 0.01
+
+
 def test_short_sequences_and_no_nan():
     x = np.random.default_rng(3).normal(size=(2, 20, 3))
     assert np.allclose(adjust(x), intra_targets(x, 0.02))

@@ -23,14 +23,15 @@ from tqdm import tqdm
 from benchlib import anchors, dump_json, parse_frames, print_table
 
 from pccodec.attributes.colour_decoder import decode_colours
-from pccodec.attributes.colour_encoder import encode_colours, merge_duplicate_colours
+from pccodec.attributes.colour_encoder import (DEFAULT_CHROMA_QP_OFFSET, encode_colours,
+                                               merge_duplicate_colours)
 from pccodec.datasets import loot_frame
 from pccodec.errors import PccodecError
 from pccodec.metrics.colour import rgb_to_ycbcr_bt709
 from pccodec.ply import read_ply
 
 DEPTH = 10
-DEFAULT_QPS = "16,22,28,34,40,46"
+DEFAULT_QPS = "16,22,28,34,40,46,52"
 
 
 def yuv_psnr(a: np.ndarray, b: np.ndarray) -> list[float]:
@@ -40,9 +41,11 @@ def yuv_psnr(a: np.ndarray, b: np.ndarray) -> list[float]:
 
 
 def _timed(fn, *args, **kw):
-    t0 = time.perf_counter()
+    """(result, wall seconds, CPU seconds of this process): the kernels run on one thread, so the
+    CPU time is what the wall time would be on an idle machine."""
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fn(*args, **kw)
-    return out, time.perf_counter() - t0
+    return out, time.perf_counter() - t0, time.process_time() - c0
 
 
 def bench_frame(i: int, qps: list[int], chroma_offset: int, draco: bool) -> list[dict]:
@@ -52,15 +55,15 @@ def bench_frame(i: int, qps: list[int], chroma_offset: int, draco: bool) -> list
     frame = f"loot_{i:04d}"
     rows = []
     for qp in [0] + qps:
-        payload, enc = _timed(encode_colours, vox, col, DEPTH, qp=qp,
-                              chroma_qp_offset=chroma_offset)
-        out, dec = _timed(decode_colours, vox, payload, DEPTH)
+        payload, enc, enc_cpu = _timed(encode_colours, vox, col, DEPTH, qp=qp,
+                                       chroma_qp_offset=chroma_offset)
+        out, dec, dec_cpu = _timed(decode_colours, vox, payload, DEPTH)
         y, u, v = yuv_psnr(col, out)
         rows.append({"frame": frame, "codec": "pccodec",
                      "setting": "lossless" if qp == 0 else f"qp {qp}",
                      "qp": qp, "points": n, "colour_bytes": len(payload),
                      "colour_bpp": 8 * len(payload) / n, "y_psnr": y, "u_psnr": u, "v_psnr": v,
-                     "enc_s": enc, "dec_s": dec,
+                     "enc_s": enc, "dec_s": dec, "enc_cpu_s": enc_cpu, "dec_cpu_s": dec_cpu,
                      "exact": bool(np.array_equal(out, col)) if qp == 0 else None})
     if draco:
         rows.append(draco_row(frame, vox, col))
@@ -75,11 +78,11 @@ def draco_row(frame: str, vox: np.ndarray, col: np.ndarray) -> dict:
               quantization_range=float((1 << bits) - 1), quantization_origin=lo.tolist())
     pts = vox.astype(np.float32)
     geo = len(DracoPy.encode(pts, **kw))
-    both, enc = _timed(DracoPy.encode, pts, colors=col, **kw)
+    both, enc, enc_cpu = _timed(DracoPy.encode, pts, colors=col, **kw)
     return {"frame": frame, "codec": "draco (DracoPy)", "setting": f"{bits}-bit grid, cl 7",
             "qp": None, "points": len(vox), "colour_bytes": len(both) - geo,
             "colour_bpp": 8 * (len(both) - geo) / len(vox), "y_psnr": float("inf"),
-            "enc_s": enc, "exact": None}
+            "enc_s": enc, "enc_cpu_s": enc_cpu, "exact": None}
 
 
 def tmc13_rows(frames: list[str], ours: list[dict]) -> list[dict]:
@@ -111,8 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", default="1:4", help="loot frames, e.g. 1:4 (1..3) or 1,5,9")
     ap.add_argument("--qps", default=DEFAULT_QPS,
                     help=f"comma-separated lossy qps (default {DEFAULT_QPS}); '' for none")
-    ap.add_argument("--chroma-qp-offset", type=int, default=0,
-                    help="chroma qp minus luma qp for the lossy runs (default 0)")
+    ap.add_argument("--chroma-qp-offset", type=int, default=DEFAULT_CHROMA_QP_OFFSET,
+                    help="chroma qp minus luma qp for the lossy runs (default "
+                         f"{DEFAULT_CHROMA_QP_OFFSET}, the encoder's)")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -143,8 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     print_table(rows, [("frame", "frame", "s"), ("codec", "codec", "s"), ("setting", "setting", "s"),
                        ("colour_bytes", "colour B", "d"), ("colour_bpp", "colour bpp", ".4f"),
                        ("y_psnr", "Y dB", ".2f"), ("u_psnr", "U dB", ".2f"),
-                       ("v_psnr", "V dB", ".2f"), ("enc_s", "enc s", ".2f"),
-                       ("dec_s", "dec s", ".2f"), ("exact", "exact", ""),
+                       ("v_psnr", "V dB", ".2f"), ("enc_cpu_s", "enc cpu s", ".2f"),
+                       ("dec_cpu_s", "dec cpu s", ".2f"), ("exact", "exact", ""),
                        ("pccodec_bytes_at_y", "ours B @Y", ".0f"), ("ratio", "ours/TMC13", ".2f")])
     dump_json(rows, a.json)
     return 0

@@ -38,13 +38,16 @@ from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skel
                                               residual_count, target_codes)
 from pccodec.motion.predict import key_frame_skin, predict_frame  # noqa: E402
 from pccodec.motion.skeleton_io import read_skeleton_json  # noqa: E402
+from pccodec.motion.voxelise import voxelise  # noqa: E402
 from pccodec.ply import read_ply  # noqa: E402
 
 NAME = "bench_residual"
 
 
 def _voxels(positions: np.ndarray) -> np.ndarray:
-    return np.floor(np.asarray(positions) + 0.5).astype(np.int64)
+    """Unique voxels in Morton order, as a decoder holds a decoded frame."""
+    v = np.floor(np.asarray(positions) + 0.5).astype(np.int64)
+    return voxelise(v, None, max(1, int(v.max()).bit_length()))[0]
 
 
 def _depth_of(vox_list: list[np.ndarray], declared: int | None) -> int:
@@ -100,6 +103,11 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
         if key != f and key >= 0:
             pairs.append((key, f))
     skins: dict[int, tuple] = {}
+    if pairs:   # load the numba kernels before anything is timed
+        k, f = pairs[0]
+        kq = quantise_key_skeleton(joints[k], depth)
+        estimate_motion(frames[k][:3000], joints[k], frames[f][:3000], joints[f], depth)
+        predict_frame(frames[k][:3000], None, kq, None, depth)
     bar = tqdm(pairs, desc=label, disable=not progress, file=sys.stderr)
     for key, f in bar:
         kv = frames[key]
@@ -135,8 +143,9 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
 
 
 def _print(res: dict) -> None:
-    print(f"\n{res['sequence']}: depth {res['depth']}, reference "
-          f"{'previous frame' if res['reference'] == 'previous' else 'key every %d' % res['key_interval']}")
+    ref = ("previous frame" if res["reference"] == "previous"
+           else f"key frame every {res['key_interval']}")
+    print(f"\n{res['sequence']}: depth {res['depth']}, reference {ref}")
     print(f"{'frame':>5} {'key':>4} {'points':>7} {'none':>8} {'initial':>8} {'refined':>8} "
           f"{'ratio':>6} {'est s':>6} {'pred s':>6}")
     for r in res["rows"]:

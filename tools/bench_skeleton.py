@@ -64,13 +64,15 @@ def run_generated(path: Path, up: str | None, quiet: bool) -> dict:
     for stage in ("initial", "matched", "adjusted"):
         x = getattr(st, stage)
         err = metrics.joint_error(x, gt.positions) * cm
-        rows[stage] = {"error_cm": float(err.mean()), "max_joint_error_cm": float(err.mean(0).max()),
+        rows[stage] = {"error_cm": float(err.mean()),
+                       "max_joint_error_cm": float(err.mean(0).max()),
                        "jitter_cm": metrics.jitter(x) * cm,
                        "lr_swaps": metrics.lr_swaps(x, gt.positions),
                        "per_joint_cm": dict(zip(JOINT_NAMES, np.round(err.mean(0), 2).tolist()))}
     return {"sequence": str(path), "frames": len(clouds), "points_per_frame":
             int(np.mean([len(c) for c in clouds])), "seconds_per_frame": spf,
-            "cpu_seconds_per_frame": cpf, "ground_truth_jitter_cm": metrics.jitter(gt.positions) * cm,
+            "cpu_seconds_per_frame": cpf,
+            "ground_truth_jitter_cm": metrics.jitter(gt.positions) * cm,
             "warnings": st.warnings, "stages": rows}
 
 
@@ -100,6 +102,7 @@ def run_loot(frames: list[int], quiet: bool, png: Path | None) -> dict:
             "joints_per_frame": int(x.shape[1]), "finite": bool(np.all(np.isfinite(x))),
             "max_distance_to_surface_cm": float(dist.max()),
             "joints_over_5cm": int((dist > 5).sum()),
+            "max_distance_per_joint_cm": dict(zip(JOINT_NAMES, np.round(dist.max(0), 1).tolist())),
             "max_bone_spread": float(spread.max()), "median_bone_spread": float(np.median(spread)),
             "bone_spread": dict(zip(JOINT_NAMES[1:], np.round(spread, 3).tolist())),
             "jitter_cm": metrics.jitter(x) * cm}
@@ -136,7 +139,8 @@ def _print_generated(r: dict) -> None:
           f"{r['seconds_per_frame']:.3f} s/frame ({r['cpu_seconds_per_frame']:.3f} CPU s), "
           f"ground-truth jitter "
           f"{r['ground_truth_jitter_cm']:.2f} cm")
-    print(f"  {'stage':9s} {'error cm':>9s} {'worst joint':>12s} {'jitter cm':>10s} {'L/R swaps':>10s}")
+    print(f"  {'stage':9s} {'error cm':>9s} {'worst joint':>12s} {'jitter cm':>10s} "
+          f"{'L/R swaps':>10s}")
     for stage, s in r["stages"].items():
         print(f"  {stage:9s} {s['error_cm']:9.2f} {s['max_joint_error_cm']:12.2f} "
               f"{s['jitter_cm']:10.2f} {s['lr_swaps']:10d}")
@@ -148,7 +152,8 @@ def _print_generated(r: dict) -> None:
 
 def _print_loot(r: dict) -> None:
     print(f"\nloot: {r['frames']} frames, {r['points_per_frame']:,} points/frame, "
-          f"{r['seconds_per_frame']:.3f} s/frame extraction ({r['cpu_seconds_per_frame']:.3f} CPU s; "
+          f"{r['seconds_per_frame']:.3f} s/frame extraction "
+          f"({r['cpu_seconds_per_frame']:.3f} CPU s; "
           f"+{r['read_seconds_per_frame']:.3f} s/frame reading the PLY)")
     print(f"  {'stage':9s} {'joints':>6s} {'max dist cm':>12s} {'>5 cm':>6s} "
           f"{'max spread':>11s} {'median spread':>14s} {'jitter cm':>10s}")
@@ -156,6 +161,9 @@ def _print_loot(r: dict) -> None:
         print(f"  {stage:9s} {s['joints_per_frame']:6d} {s['max_distance_to_surface_cm']:12.2f} "
               f"{s['joints_over_5cm']:6d} {s['max_bone_spread']:11.3f} "
               f"{s['median_bone_spread']:14.3f} {s['jitter_cm']:10.2f}")
+    far = {k: v for k, v in r["stages"]["adjusted"]["max_distance_per_joint_cm"].items() if v > 5}
+    print("  adjusted, joints ever over 5 cm from the nearest point (max cm): "
+          + (", ".join(f"{k} {v:.1f}" for k, v in far.items()) or "none"))
     worst = sorted(r["stages"]["adjusted"]["bone_spread"].items(), key=lambda kv: -kv[1])[:4]
     print("  adjusted, widest bone-length spreads (bone named by its child joint): "
           + ", ".join(f"{k} {v:.3f}" for k, v in worst))
@@ -164,7 +172,7 @@ def _print_loot(r: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=NAME, description=__doc__.split("\n\n")[1],
+    ap = argparse.ArgumentParser(prog=NAME, description="\n\n".join(__doc__.split("\n\n")[:2]),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[2:]))
     ap.add_argument("--seq", type=Path, action="append", default=[], metavar="DIR",

@@ -138,8 +138,8 @@ class Feature:
         return f"v{VERSION}-{self.name}.spc"
 
 
-def _seq(frames, **kw):
-    clouds, skel = body_sequence(frames)
+def _seq(frames, n=2500, **kw):
+    clouds, skel = body_sequence(frames, n)
     return clouds, {"skeleton": skel, **kw}
 
 
@@ -227,6 +227,9 @@ FEATURES = [
     Feature("predicted-skeleton", "One GOP: a key frame and predicted frames with skeleton "
             "motion (SKEL, MOTN), lossless geometry and colour.",
             lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0)),
+    Feature("predicted-short", "A key frame and one predicted frame with skeleton motion and "
+            "lossless colour, 800 points: the base of most invalid streams (quick to decode).",
+            lambda: _seq(2, n=800, voxel_size=1.0, gop_threshold=1.0)),
     Feature("predicted-tolerance", "Predicted frames with skeleton motion and geometry "
             "tolerance 1 (lossy predicted geometry).",
             lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, tolerance=1)),
@@ -349,16 +352,16 @@ def _index_entry_edit(field_off: int, fmt: str, value, entry: int = 1):
 
 
 # The base stream of each invalid stream, when it is not BASE_STREAM.
-BASE_STREAM = "predicted-skeleton"
+BASE_STREAM = "predicted-short"
 OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid",
-               "geom-zero-bomb": "max-grid"}
+               "geom-zero-bomb": "max-grid", "predicted-frame-without-tool": "predicted-no-motion"}
 
 
-def invalid_streams(base: bytes, intra: bytes, maxg: bytes
+def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
                     ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
     """(name, error class, description, () -> stream) for every invalid stream; `base` has
     colour, skeleton motion and predicted frames, `intra` is geometry-only key frames, `maxg`
-    the 21-bit grid."""
+    the 21-bit grid, `nomo` predicted frames without motion."""
     S, F = sm.SHDR, sm.FHDR
     fidx = _chunk_offset(base, b"FIDX")
     geom1 = _chunk_offset(base, b"GEOM", 1)
@@ -428,12 +431,21 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes
          lambda: _patched(base, b"SHDR", S, "voxel_size", 0.0)),
         ("origin-infinite", "CorruptStreamError", "origin_x infinite",
          lambda: _patched(base, b"SHDR", S, "origin_x", float("inf"))),
+        ("tools-colour-mismatch", "CorruptStreamError", "tools bit 0 (colour) clear while "
+         "colour_format is 1", lambda: _patched(base, b"SHDR", S, "tools",
+                                               _tools(base) & ~1)),
+        ("tools-skeleton-mismatch", "CorruptStreamError", "skeleton_model 0 while tools bit 2 "
+         "(skeleton motion) is set", lambda: _patched(base, b"SHDR", S, "skeleton_model", 0)),
+        ("predicted-frame-without-tool", "CorruptStreamError", "tools bit 1 (predicted frames) "
+         "clear, but frame 1 is a predicted frame",
+         lambda: _patched(nomo, b"SHDR", S, "tools", _tools(nomo) & ~2)),
         ("grid-bits-22", "LimitExceededError", "grid_bits 22, above the format's 21",
          lambda: _patched(base, b"SHDR", S, "grid_bits", 22)),
         ("frame-count-billions", "LimitExceededError", "frame_count 4 000 000 000",
          lambda: _patched(base, b"SHDR", S, "frame_count", 4_000_000_000)),
         ("frame-count-mismatch", "CorruptStreamError", "frame_count one more than the frames "
-         "and index entries present", lambda: _patched(base, b"SHDR", S, "frame_count", 5)),
+         "and index entries present", lambda: _patched(base, b"SHDR", S, "frame_count",
+                                                       _frame_count(base) + 1)),
         ("frame-type-2", "CorruptStreamError", "frame_type 2 (undefined) in frame 1",
          lambda: _patched(base, b"FHDR", F, "frame_type", 2, nth=1)),
         ("frame-index-wrong", "CorruptStreamError", "frame 1's header says frame_index 7",
@@ -497,6 +509,16 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes
          lambda: base + b"GARBAGE-GARBAGE!"),
     ]
     return out
+
+
+def _tools(data: bytes) -> int:
+    _, chunks = sm.split(data)
+    return struct.unpack_from("<I", chunks[sm.find(chunks, b"SHDR")].payload, 16)[0]
+
+
+def _frame_count(data: bytes) -> int:
+    _, chunks = sm.split(data)
+    return struct.unpack_from("<I", chunks[sm.find(chunks, b"SHDR")].payload, 0)[0]
 
 
 def _payload_len(data: bytes, ctype: bytes) -> int:
@@ -591,7 +613,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"invalid/: NOT GENERATED: base streams missing: {', '.join(missing)}")
         return 1
     for name, error, description, make in invalid_streams(
-            *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid"))):
+            *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid",
+                                              "predicted-no-motion"))):
         if not wanted(name):
             continue
         src = bases[OTHER_BASES.get(name, BASE_STREAM)]

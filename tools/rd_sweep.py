@@ -456,6 +456,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--draco-voxel", default="auto", metavar="LIST",
                     help="voxel sizes for Draco on our grid (default: those of --points; "
                          "'' for none)")
+    ap.add_argument("--include", action="append", default=[], metavar="TABLE",
+                    help="add the Draco rows of an earlier rd_table.csv/.json of the same frames "
+                         "to the tables, plots and BD-rates instead of re-measuring them "
+                         "(repeatable; combine with --no-draco)")
     ap.add_argument("--no-spc", action="store_true", help="skip our codec")
     ap.add_argument("--no-draco", action="store_true", help="skip Draco")
     ap.add_argument("--geometry-only", action="store_true",
@@ -533,10 +537,21 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         log(_row_line(row))
     if bar:
         bar.close()
+    included = []
+    for t in a.include:
+        got = [r for r in read_table(t) if r.get("codec") == "dracopy"]
+        if not got:
+            raise InputError(f"{t}: no Draco rows to include")
+        if any(r.get("input_points") != ref.points for r in got):
+            raise InputError(f"{t}: its rows are of other frames ({got[0].get('input_points')} "
+                             f"input points, these frames have {ref.points})")
+        included.append(f"{len(got)} Draco rows taken from {t}, not re-measured")
+        rows += got
 
     names = [p.name.split(".")[0] for p in paths]
     anchors, note = anchor_rows(names) if a.loot else ([], "not loot frames: no anchor curves")
-    notes = [f"geometry PSNR peak {a.peak:g} (--peak)"] + ([note] if note else []) + failed
+    notes = ([f"geometry PSNR peak {a.peak:g} (--peak)"] + ([note] if note else []) + included
+             + failed)
     bd = bd_comparisons(rows, anchors)
     write_csv(a.out / "rd_table.csv", rows, TABLE_COLUMNS)
     (a.out / "rd_table.json").write_text(json.dumps(json_safe({"input": label, "rows": rows}),

@@ -366,13 +366,11 @@ RATIO_BITS = 16                   # precision of sqrt(w / (w1 w2)) in the per-co
 MEAN_LIMIT = 2048 << FRAC_BITS    # decoded means are clamped to ±this (legal streams stay inside)
 COEF_LIMIT = 4096 << FRAC_BITS    # a dequantised coefficient beyond this marks the stream corrupt
 MAX_COEF_BITS = 24                # Exp-Golomb prefix limit of a coefficient magnitude
-# Coefficient contexts: channel × weight class × parent state × cross-channel state.
+# Coefficient contexts: channel × weight class × parent state × prediction state.
 N_WCLASS = 16
 N_PSTATE = 3
-N_XSTATE = 3
 N_PRSTATE = 3
-N_NSTATE = 4
-N_CTX_COEF = 3 * N_WCLASS * N_PSTATE * N_XSTATE * N_PRSTATE * N_NSTATE
+N_CTX_COEF = 3 * N_WCLASS * N_PSTATE * N_PRSTATE
 COEF_UNARY = 6
 N_MAG_CTX = 3 * N_WCLASS
 RCTX_ZERO = 0
@@ -467,15 +465,12 @@ def coef_step(step, ratio):
 
 
 @njit(cache=True, inline="always")
-def coef_context(ch, w, pstate, xstate, prstate, nstate):
-    """Zero-flag context from channel, node weight class, the parent's |q| (0, 1, 2+; 2 at the
-    root), the earlier channels' |q| of this pair (0, 1, 2+) and the prediction state."""
+def coef_context(ch, w, pstate, prstate):
+    """Zero-flag context from the channel, the node's weight class, the parent's |q| (0, 1, 2+;
+    2 at the root) and the prediction state."""
     c = _bitlen(w) - 1
     wc = c if c < N_WCLASS else N_WCLASS - 1
-    nstate = 0
-    pstate = 0
-    return ((((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_XSTATE + xstate) * N_PRSTATE
-            + prstate) * N_NSTATE + nstate
+    return ((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_PRSTATE + prstate
 
 
 @njit(cache=True, inline="always")
@@ -524,7 +519,7 @@ def _find_node(ncodes, m, shift, key):
 
 
 @njit(cache=True)
-def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred, nbm):
+def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
     along the axis of Morton bit b, from the means of that level (before any is split)."""
     shift = b + 1
@@ -542,7 +537,6 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
         im = -1
         if (key & amask) != 0:
             im = _find_node(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other))
-        nbm[p - ps] = nodes[im] if im >= 0 else -1
         for ch in range(3):
             c = mean[s, ch]
             if ip >= 0 and im >= 0:

@@ -106,7 +106,6 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
     hpred = np.zeros((n, 3), dtype=np.int64)
-    nbm = np.zeros(n, dtype=np.int64)
     m = 1 if n > 0 else 0
     if n > 0:
         ncodes[0] = codes[0]
@@ -115,32 +114,24 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
-                              nbm)
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
             w2 = e - mid
             ratio = cc.step_ratio(w1, w2)
             pp = par[s]
-            pn = par[nbm[p - ps]] if nbm[p - ps] >= 0 else -1
-            if pn < ps or pn >= pe:
-                pn = -1                       # the neighbour is not split at this level
-            x = 0
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                nst = 3 if pn < 0 else (aq[pn, ch] if aq[pn, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp),
-                                      nst)
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
                 v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp), ch)
                 a = v if v >= 0 else -v
                 dq = v * stp
                 if a > cc.COEF_LIMIT or dq < -cc.COEF_LIMIT or dq > cc.COEF_LIMIT:
                     return mean, st[4], False
                 aq[p, ch] = a
-                x += a
                 cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + dq)
             par[s] = p
             par[mid] = p

@@ -118,12 +118,39 @@ def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
                 m - cc.COEF_UNARY)
 
 
+@njit(cache=True, inline="always")
+def _bit_cost(model, ctx, bit):
+    p = rc.model_p1(model, ctx) / 65536.0
+    return -np.log2(p if bit else 1.0 - p)
+
+
 @njit(cache=True)
-def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, rounding, model, st,
-                       buf):
+def _coef_cost(model, ctx, mctx, sctx, a):
+    """Estimated bits of coding magnitude a (> 0 includes the sign) with the current model."""
+    if a == 0:
+        return _bit_cost(model, cc.RCTX_ZERO + ctx, 0)
+    bits = _bit_cost(model, cc.RCTX_ZERO + ctx, 1) + 1.0 + _bit_cost(model, cc.RCTX_ONE + ctx,
+                                                                       1 if a > 1 else 0)
+    if a > 1:
+        m = a - 2
+        for b in range(cc.COEF_UNARY):
+            bits += _bit_cost(model, cc.RCTX_MAG + mctx + b, 1 if m > b else 0)
+            if m <= b:
+                break
+        if m >= cc.COEF_UNARY:
+            bits += 2.0 * np.log2(m - cc.COEF_UNARY + 1.0) + 1.0
+    return bits
+
+
+@njit(cache=True)
+def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, model, st, buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
-    h − prediction (deadzone: q = sign · floor(|r| / step + rounding/64)), code q, reconstruct.
-    Returns the bytes needed."""
+    h − prediction, code q, reconstruct. Returns the bytes needed.
+
+    The quantiser picks, among round-to-nearest and the two levels below it, the q with least
+    (r/step − q)² + lam · bits, the bits estimated from the live context model (an RDO-quantiser:
+    the distortion is in step² units, which weigh every coefficient alike, as RAHT is orthonormal
+    once each coefficient is scaled by its step)."""
     n = codes.shape[0]
     levels = level_start.shape[0] - 1
     for ch in range(3):
@@ -137,7 +164,6 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
     hpred = np.zeros((n, 3), dtype=np.int64)
-    nbm = np.zeros(n, dtype=np.int64)
     m = 1 if n > 0 else 0
     if n > 0:
         ncodes[0] = codes[0]
@@ -146,32 +172,36 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
-                              nbm)
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
             w2 = e - mid
             ratio = cc.step_ratio(w1, w2)
             pp = par[s]
-            pn = par[nbm[p - ps]] if nbm[p - ps] >= 0 else -1
-            if pn < ps or pn >= pe:
-                pn = -1                       # the neighbour is not split at this level
-            x = 0
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
-                v = (a * 64 + rounding * stp) // (64 * stp)
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                nst = 3 if pn < 0 else (aq[pn, ch] if aq[pn, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, x if x < 2 else 2, cc.pred_state(hp, stp),
-                                      nst)
-                enc_coef(st, buf, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp),
-                         ch, v if r >= 0 else -v)
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
+                mctx = cc.mag_context(ch, e - s)
+                sctx = cc.sign_context(ch, hp)
+                x = a / stp
+                v = (2 * a + stp) // (2 * stp)
+                best = v
+                bestj = 1e300
+                for cand in range(v, v - 3, -1):
+                    if cand < 0:
+                        break
+                    j = (x - cand) ** 2 + lam * _coef_cost(model, ctx, mctx, sctx, cand)
+                    if j < bestj:
+                        bestj = j
+                        best = cand
+                v = best
+                enc_coef(st, buf, model, ctx, mctx, sctx, ch, v if r >= 0 else -v)
                 aq[p, ch] = v
-                x += v
                 cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
             par[s] = p
             par[mid] = p
@@ -179,14 +209,18 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, roundin
     return rc.enc_finish(st, buf)
 
 
-RAHT_ROUNDING = 21                # deadzone: round |h|/step up from 1 − 21/64 ≈ 0.67
+# Chroma qp = luma qp + 6 by default: the loot chroma is smooth (it went through JPEG's chroma
+# subsampling), so this halves the chroma step for a few % of colour bytes at ~3 dB of U/V PSNR
+# that stay well above Y's (docs/colour-coding.md, "Results").
+DEFAULT_CHROMA_QP_OFFSET = 6
+RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's choice (measured)
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
                  step_y: int, step_c: int) -> bytes:
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
     return _run_coder(encode_raht_kernel, h, dc, codes, pairs, level_start, step_y, step_c,
-                      RAHT_ROUNDING, cc.N_MODEL_RAHT)
+                      RDO_LAMBDA, cc.N_MODEL_RAHT)
 
 
 def merge_duplicate_colours(voxels: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -216,7 +250,8 @@ def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
 
 
 def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
-                   reference: np.ndarray | None = None, chroma_qp_offset: int = 0) -> bytes:
+                   reference: np.ndarray | None = None,
+                   chroma_qp_offset: int = DEFAULT_CHROMA_QP_OFFSET) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
     qp 0 is lossless; 1..63 is lossy (step doubles every 8 qp, §6). `reference`, N×3 uint8, is

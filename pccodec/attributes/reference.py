@@ -183,11 +183,10 @@ def _level_predictions(codes, depth, b, level_pairs, nodes, mean):
     return out
 
 
-def _context(ch, w, pstate, xstate, hp, step):
+def _coef_context(ch, w, pstate, hp, step):
     wc = min(w.bit_length() - 1, cc.N_WCLASS - 1)
     pr = 0 if 2 * abs(hp) < step else (1 if abs(hp) < 2 * step else 2)
-    return (((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_XSTATE + xstate) \
-        * cc.N_PRSTATE + pr
+    return ((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_PRSTATE + pr
 
 
 def _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef):
@@ -208,17 +207,15 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef):
         for (p, (_, s, mid, e)), hrow in zip(level, preds):
             w1, w2, w = mid - s, e - mid, e - s
             pp = parent.get(s)
-            x = 0
             for ch in range(3):
                 step = _coef_step(step_y if ch == 0 else step_c, w1, w2)
                 hp = hrow[ch]
                 pstate = 2 if pp is None else min(absq[pp][ch], 2)
-                ctx = _context(ch, w, pstate, min(x, 2), hp, step)
+                ctx = _coef_context(ch, w, pstate, hp, step)
                 mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
                 sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
                 q = coef(p, ch, hp, step, ctx, mctx, sctx)
                 absq.setdefault(p, [0, 0, 0])[ch] = abs(q)
-                x += abs(q)
                 hh = hp + q * step
                 m1 = mean[s][ch] - (w2 * hh + w // 2) // w
                 mean[s][ch] = min(max(m1, -cc.MEAN_LIMIT), cc.MEAN_LIMIT)
@@ -260,8 +257,31 @@ def _decode_coef(dec, model, ctx, mctx, sctx, ch):
     return -(m + 2) if neg else m + 2
 
 
-def encode_raht(values, codes, depth, step_y, step_c, rounding) -> bytes:
-    """Range-coded body of the RAHT method for fixed-point values in decode order."""
+def _bit_cost(model, ctx, bit):
+    p = model.p1(ctx) / 65536.0
+    return -math.log2(p if bit else 1.0 - p)
+
+
+def _coef_cost(model, ctx, mctx, a):
+    """The encoder's estimate of the bits of magnitude a (sign included)."""
+    if a == 0:
+        return _bit_cost(model, cc.RCTX_ZERO + ctx, 0)
+    bits = _bit_cost(model, cc.RCTX_ZERO + ctx, 1) + 1.0 + _bit_cost(model, cc.RCTX_ONE + ctx,
+                                                                       int(a > 1))
+    if a > 1:
+        m = a - 2
+        for b in range(cc.COEF_UNARY):
+            bits += _bit_cost(model, cc.RCTX_MAG + mctx + b, int(m > b))
+            if m <= b:
+                break
+        if m >= cc.COEF_UNARY:
+            bits += 2.0 * math.log2(m - cc.COEF_UNARY + 1.0) + 1.0
+    return bits
+
+
+def encode_raht(values, codes, depth, step_y, step_c, lam) -> bytes:
+    """Range-coded body of the RAHT method for fixed-point values in decode order, with the
+    encoder's rate-distortion choice of each level (round to nearest or up to two below)."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
     enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT)
@@ -270,7 +290,10 @@ def encode_raht(values, codes, depth, step_y, step_c, rounding) -> bytes:
 
     def coef(p, ch, hp, step, ctx, mctx, sctx):
         r = h[p][ch] - hp
-        q = (abs(r) * 64 + rounding * step) // (64 * step)
+        nearest = (2 * abs(r) + step) // (2 * step)
+        costs = [((abs(r) / step - c) ** 2 + lam * _coef_cost(model, ctx, mctx, c), -c)
+                 for c in range(nearest, max(nearest - 3, -1), -1)]
+        q = -min(costs)[1]
         q = q if r >= 0 else -q
         _encode_coef(enc, model, ctx, mctx, sctx, ch, q)
         return q

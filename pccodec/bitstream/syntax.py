@@ -96,6 +96,14 @@ def read_sequence_header(payload: bytes, offset: int = 0) -> SequenceHeader:
         raise CorruptStreamError(f"unknown colour_format {colour_format}", **where)
     if skeleton_model not in (ids.SKELETON_NONE, ids.SKELETON_STC20):
         raise CorruptStreamError(f"unknown skeleton_model {skeleton_model}", **where)
+    # The tools bits must agree with the fields they summarise, so that no two decoders can
+    # disagree on which chunks a frame carries.
+    if (bool(tools & ids.TOOL_COLOUR) != (colour_format != ids.COLOUR_NONE)
+            or bool(tools & ids.TOOL_SKELETON_MOTION) != (skeleton_model != ids.SKELETON_NONE)
+            or (tools & (ids.TOOL_SKELETON_MOTION | ids.TOOL_GEOMETRY_TOLERANCE)
+                and not tools & ids.TOOL_PREDICTED_FRAMES)):
+        raise CorruptStreamError(f"sequence header tools 0x{tools:x} disagree with colour_format "
+                                 f"{colour_format} / skeleton_model {skeleton_model}", **where)
     if not all(math.isfinite(c) for c in origin) or not (math.isfinite(voxel_size)
                                                          and voxel_size > 0):
         raise CorruptStreamError("origin and voxel_size must be finite, voxel_size > 0", **where)

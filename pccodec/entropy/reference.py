@@ -2,7 +2,7 @@
 rangecoder.py). Written for clarity, not speed: tests compare its bytes with the kernels'."""
 from __future__ import annotations
 
-from .mixer import LR_SHIFT, STRETCH, STRETCH_MAX, W_INIT, W_SHIFT, _squash_py
+from .mixer import APM_RATE, LR_SHIFT, STRETCH, STRETCH_MAX, W_INIT, W_SHIFT, _squash_py
 from .model_common import (COUNT_MAX, FAST_SHIFT, PROB_BITS, PROB_HALF, PROB_MAX, PROB_MIN,
                            RANGE_INIT, RANGE_TOP, SLOW_SHIFT)
 
@@ -152,17 +152,26 @@ class RefMixer:
 
 
 class RefApm:
-    """Plain-Python twin of the adaptive probability map in mixer.py."""
+    """Plain-Python twin of the adaptive probability map in mixer.py (tables made on first use,
+    so that a large, mostly unused APM stays cheap)."""
 
     def __init__(self, n: int) -> None:
-        from .mixer import APM_RATE
         self.rate = APM_RATE
-        self.t = [[_squash_py((k - 16) * 128) * 16 for k in range(33)] for _ in range(n)]
+        self.n = n
+        self.fresh = [_squash_py((k - 16) * 128) * 16 for k in range(33)]
+        self.t: dict[int, list[int]] = {}
+
+    def _row(self, c: int) -> list[int]:
+        if not 0 <= c < self.n:
+            raise IndexError(c)
+        return self.t.setdefault(c, list(self.fresh))
 
     def refine(self, c: int, p12: int) -> tuple[int, int]:
+        row = self._row(c)
         s = int(STRETCH[p12]) + 2048
         lo, w = s // 128, s % 128
-        return (self.t[c][lo] * (128 - w) + self.t[c][lo + 1] * w) // 128, lo + w // 64
+        return (row[lo] * (128 - w) + row[lo + 1] * w) // 128, lo + w // 64
 
     def update(self, c: int, knot: int, bit: int) -> None:
-        self.t[c][knot] += ((bit << 16) - self.t[c][knot]) >> self.rate
+        row = self._row(c)
+        row[knot] += ((bit << 16) - row[knot]) >> self.rate

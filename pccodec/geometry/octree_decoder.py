@@ -3,6 +3,8 @@
 Limits: depth in [0, MAX_DEPTH = 24]; num_points <= MAX_POINTS = 2^26. No level may hold more
 nodes than num_points, the range decoder may not read more than OVERRUN_SLACK bytes past the
 payload, and the last level must hold exactly num_points voxels; otherwise CorruptStreamError.
+Memory: ~60 MiB of model tables plus ~140 bytes per node of the widest level decoded, so a
+caller that accepts num_points from a stream should cap it at what it is prepared to allocate.
 """
 from __future__ import annotations
 
@@ -15,9 +17,9 @@ from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
 from .octree_common import (FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
                             N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
-                            ROOT_NEIGHBOURS, child_contexts, expand_level, hash_build, learn,
-                            node_window, popcount64, pred_window, predict, prediction_levels,
-                            refine, apm_context)
+                            ROOT_NEIGHBOURS, apm_context, child_contexts, expand_level, hash_build,
+                            learn, node_window, popcount64, pred_window, predict,
+                            prediction_levels, refine)
 
 _E_TOO_MANY = -1
 _E_OVERRUN = -2

@@ -9,9 +9,9 @@ from ..entropy.mixer import apm_update, new_apm, new_mixer
 from ..errors import InputError
 from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
                             N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
-                            ROOT_NEIGHBOURS, build_levels, child_contexts, expand_level,
-                            hash_build, learn, morton_order, node_window, pred_window, predict,
-                            prediction_levels, refine, apm_context)
+                            ROOT_NEIGHBOURS, apm_context, build_levels, child_contexts,
+                            expand_level, hash_build, learn, morton_order, node_window,
+                            pred_window, predict, prediction_levels, refine)
 
 
 @njit(cache=True, inline="always")

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..entropy.model_common import PROB_HALF, PROB_MAX, PROB_MIN
 from ..entropy.reference import RefApm, RefDecoder, RefEncoder, RefMixer, RefModel
-from .octree_common import (BASE_C, N_BANDS, FLAG_PREDICTED, N_APM, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS,
+from .octree_common import (BASE_C, FLAG_PREDICTED, N_APM, N_BANDS, N_MIX_INPUTS, N_MIX_SETS,
                             N_SEL_BASE, contexts, pred_state)
 
 Cell = tuple[int, int, int]
@@ -88,7 +88,7 @@ class _Predictor:
         self.mixer = RefMixer(N_MIX_SETS, N_MIX_INPUTS)
         self.apm = RefApm(N_APM)
 
-    def p16(self, ctx: list[int], sel: int, child: int) -> int:
+    def p16(self, ctx: list[int], sel: int) -> int:
         s = []
         for c in ctx:
             fast, slow, _ = self.model.ctx[c]
@@ -130,7 +130,7 @@ def ref_encode(voxels, depth: int, prediction=None) -> bytes:
                     continue                            # inferred occupied
                 ctx, sel = _contexts(node, j, i, index, children, band,
                                      pred[level + 1] if pred else None)
-                enc.bit_p(pr.p16(ctx, sel, i), bit)
+                enc.bit_p(pr.p16(ctx, sel), bit)
                 pr.learn(ctx, bit)
                 any_child |= bool(bit)
     return header + enc.finish()
@@ -159,7 +159,7 @@ def ref_decode(payload: bytes, depth: int, num_points: int, max_depth: int | Non
                 else:
                     ctx, sel = _contexts(node, j, i, index, decoded, band,
                                          pred[level + 1] if pred else None)
-                    bit = dec.bit_p(pr.p16(ctx, sel, i))
+                    bit = dec.bit_p(pr.p16(ctx, sel))
                     pr.learn(ctx, bit)
                 if bit:
                     decoded.add(_child(node, i))

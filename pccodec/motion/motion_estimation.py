@@ -5,11 +5,16 @@ target voxels the way a video encoder searches motion vectors (scipy allowed: en
    other bone by the smallest rotation taking its key direction (after its parent's rotation) to
    its target direction — axis from the cross product, angle from atan2 — about its parent
    joint, and the parent joint's displacement as translation.
-2. Refinement: per bone, a few trimmed ICP iterations (key voxels the bone dominates → nearest
-   target voxels → weighted Kabsch). The refined bones of one body part are kept only when the
-   decoder's own fixed-point prediction then leaves fewer residual voxels.
+2. Refinement, per bone: a few trimmed ICP iterations (key voxels the bone dominates → nearest
+   target voxels → weighted Kabsch); then, from the guess or the ICP fit, whichever the
+   decoder's fixed-point skinning scores better on that bone's voxels (motion_search), a
+   pattern search over the bone's 6 rigid parameters down to 1/4 voxel, like a video encoder's
+   motion-vector search. The refined set is kept only when the decoder's own predict_frame
+   then leaves fewer residual voxels than the guess.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -32,7 +37,7 @@ ICP_TRIM_FACTOR = 2.5                 # drop pairs farther than this × the medi
 ICP_TRIM_MIN = 2.0                    # ... but never trim below this many voxels
 SEARCH_STEPS = (1.0, 0.5, 0.25)       # pattern-search steps, voxels (rotations: at the radius)
 SEARCH_MOVES = 3                      # improving moves per step size
-SEARCH_SAMPLES = 10000                # key voxels per bone scored in the search (a subsample)
+SEARCH_SAMPLES = 6000                 # key voxels per bone scored in the search (a subsample)
 SEARCH_MIN_WEIGHT = WEIGHT_ONE // 16  # voxels a bone moves less than this are left out
 SEARCH_MARGIN = 4                     # target voxels this far around the bone's cells are looked up
 
@@ -55,27 +60,26 @@ def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def _matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method, stable everywhere)."""
-    tr = np.trace(m)
-    k = int(np.argmax([tr, m[0, 0], m[1, 1], m[2, 2]]))
+    """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method, stable everywhere).
+    Plain floats: the search calls this thousands of times per frame."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    tr = a + e + i
+    k = max(range(4), key=[tr, a, e, i].__getitem__)
     if k == 0:
-        s = np.sqrt(1.0 + tr) * 2
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s,
-                      (m[1, 0] - m[0, 1]) / s])
+        r = math.sqrt(1.0 + tr) * 2
+        q = (0.25 * r, (h - f) / r, (c - g) / r, (d - b) / r)
     elif k == 1:
-        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s,
-                      (m[0, 2] + m[2, 0]) / s])
+        r = math.sqrt(1.0 + a - e - i) * 2
+        q = ((h - f) / r, 0.25 * r, (b + d) / r, (c + g) / r)
     elif k == 2:
-        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s,
-                      (m[1, 2] + m[2, 1]) / s])
+        r = math.sqrt(1.0 + e - a - i) * 2
+        q = ((c - g) / r, (b + d) / r, 0.25 * r, (f + h) / r)
     else:
-        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s,
-                      (m[1, 2] + m[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
+        r = math.sqrt(1.0 + i - a - e) * 2
+        q = ((d - b) / r, (c + g) / r, (f + h) / r, 0.25 * r)
+    n = math.sqrt(sum(v * v for v in q))
+    sign = -1.0 if q[0] < 0 else 1.0
+    return np.array([sign * v / n for v in q])
 
 
 def _axis_angle_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -205,8 +209,9 @@ def _icp_bone(src: np.ndarray, wts: np.ndarray, tree: cKDTree, target: np.ndarra
 def _icp_all(kv: np.ndarray, skin: KeyFrameSkin, rots: np.ndarray, shifts: np.ndarray,
              tv: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Per bone, the trimmed-ICP fit of the key voxels it dominates (a subsample)."""
-    tree = cKDTree(tv.astype(np.float64))
-    target_f = tv.astype(np.float64)
+    # Every other target voxel is plenty for a fit the search then polishes; halves the tree.
+    target_f = tv[::2].astype(np.float64)
+    tree = cKDTree(target_f)
     cand_r, cand_s = rots.copy(), shifts.copy()
     top = skin.bones[:, 0]
     w0 = skin.weights[:, 0]
@@ -243,19 +248,28 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
     one_rot = np.empty((1, 3, 3), dtype=np.int64)
     one_off = np.empty((1, 3), dtype=np.int64)
     tag = 0
+    # Voxels per bone (weight >= SEARCH_MIN_WEIGHT), grouped in one sort.
+    rows, cols = np.nonzero(skin.weights >= SEARCH_MIN_WEIGHT)
+    bone_of = skin.bones[rows, cols].astype(np.int64)
+    order = np.argsort(bone_of, kind="stable")
+    rows, bone_of = rows[order], bone_of[order]
+    bounds = np.searchsorted(bone_of, np.arange(NUM_BONES + 1))
+    tv = tv[np.argsort(tv[:, 0], kind="stable")]
     for b in range(NUM_BONES):
-        sel = np.flatnonzero(((skin.bones == b) & (skin.weights >= SEARCH_MIN_WEIGHT)).any(axis=1))
+        sel = rows[bounds[b]:bounds[b + 1]]
         if sel.size < ICP_MIN_POINTS:
             continue
         if sel.size > SEARCH_SAMPLES:
-            sel = np.sort(rng.choice(sel, SEARCH_SAMPLES, replace=False))
+            sel = rng.choice(sel, SEARCH_SAMPLES, replace=False)
+        sel = np.sort(sel)
         vb = np.ascontiguousarray(kv[sel])
         acc, wb = split_blend(vb, np.ascontiguousarray(skin.bones[sel]),
                               np.ascontiguousarray(skin.weights[sel]), rot_q, off_q, b)
         cur = (acc + wb[:, None] * (vb @ rot_q[b].T + off_q[b])) / scale
         lo = np.floor(cur.min(axis=0)) - SEARCH_MARGIN
         hi = np.ceil(cur.max(axis=0)) + SEARCH_MARGIN
-        near = tv[np.all((tv >= lo) & (tv <= hi), axis=1)]
+        near = tv[np.searchsorted(tv[:, 0], lo[0]):np.searchsorted(tv[:, 0], hi[0], "right")]
+        near = near[np.all((near >= lo) & (near <= hi), axis=1)]
         table = cell_table(morton_codes(near))
         size = 1 << int(2 * vb.shape[0] + 2).bit_length()
         seen_keys = np.zeros(size, dtype=np.int64)

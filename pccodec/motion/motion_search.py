@@ -62,7 +62,8 @@ def bone_score(vox, acc, wb, rot_b, off_b, depth, target, seen_keys, seen_tags, 
     """|predicted cells| − 2 |predicted cells that are target cells| for these voxels with bone
     b's fixed-point affine (rot_b, off_b). `target` is a cell_table of the target voxels near
     them; `seen_keys`/`seen_tags` (power-of-two size ≥ 2N) mark the cells evaluation `tag` has
-    produced, so `tag` must be new each call. Cells off the grid are dropped, as the decoder does."""
+    produced, so `tag` must be new each call. Cells off the grid are dropped, as the decoder
+    does."""
     shift = ROT_BITS + WEIGHT_BITS
     half = np.int64(1) << (shift - 1)
     lim = np.int64(1) << depth

@@ -117,3 +117,35 @@ def ref_voxelise(points, colours, depth: int) -> tuple[list[Vec], list[Vec] | No
         merged.append(tuple((sum(int(colours[i][ch]) for i in idx) + n // 2) // n
                             for ch in range(3)))
     return order, merged
+
+
+def ref_split_blend(voxels, bones, weights, rot, off, b: int) -> tuple[list, list]:
+    """Blend accumulators without bone b, and bone b's weight, per voxel (motion_search)."""
+    accs, wbs = [], []
+    for vox, bs, ws in zip(voxels, bones, weights):
+        x = [int(c) for c in vox]
+        acc, wb = [0, 0, 0], 0
+        for bone, w in zip(bs, ws):
+            bone, w = int(bone), int(w)
+            if bone == b:
+                wb += w
+                continue
+            for r in range(3):
+                acc[r] += w * (sum(int(rot[bone][r][i]) * x[i] for i in range(3))
+                               + int(off[bone][r]))
+        accs.append(acc)
+        wbs.append(wb)
+    return accs, wbs
+
+
+def ref_bone_score(voxels, accs, wbs, rot_b, off_b, depth: int, target: set) -> int:
+    """|cells| − 2 |cells in target| of the voxels moved with bone b's affine (motion_search)."""
+    scale = 2 ** (ROT_BITS + WEIGHT_BITS)
+    cells = set()
+    for vox, acc, wb in zip(voxels, accs, wbs):
+        x = [int(c) for c in vox]
+        p = tuple(_rdiv(acc[r] + wb * (sum(int(rot_b[r][i]) * x[i] for i in range(3))
+                                        + int(off_b[r])), scale) for r in range(3))
+        if all(0 <= c < 2 ** depth for c in p):
+            cells.add(p)
+    return len(cells) - 2 * len(cells & target)

@@ -47,7 +47,8 @@ def transform_problem(transforms_q: np.ndarray) -> str | None:
     """Why `transforms_q` is not a legal set of bone transforms, or None when it is."""
     t = np.asarray(transforms_q)
     if t.shape != (NUM_BONES, TRANSFORM_FIELDS) or t.dtype.kind not in "iu":
-        return f"bone transforms must be integers of shape ({NUM_BONES}, 7), found {t.dtype} {t.shape}"
+        return (f"bone transforms must be integers of shape ({NUM_BONES}, 7), "
+                f"found {t.dtype} {t.shape}")
     t = t.astype(np.int64)
     q = t[:, :4]
     if np.any(q[:, 0] < 0) or np.any(np.abs(q) > QUAT_ONE):

@@ -20,6 +20,10 @@ What differs from the published updates, and why:
 - z_j for beta = -1 is (1 + eps) X_j - eps X_parent: pushed away from the parent. The
   printed (1 - eps) X_j - eps X_parent has weights summing to 1 - 2 eps, which moves the
   joint toward the coordinate origin instead and depends on where the origin is.
+- Outliers first. The l0 term keeps large second differences, so a single-frame outlier (a
+  wrist found on the wrong side for one frame) survives the adjustment untouched. Each
+  coordinate's track is first replaced by the median of each frame and its neighbours, the
+  "median representation" the paper motivates D with; then the model runs as above.
 - Units. One l0 count weighs as much as alpha * delta^2 for a deviation delta = 1.4 units,
   and the last threshold is 1/sqrt(6000) = 0.013 units. With the body height = 1 (the
   paper's "unit box") every real motion is far below both, and the model flattens each
@@ -50,6 +54,7 @@ class AdjustParams:
     iterations: int = 300
     # The body height in the units the model is solved in (see the module notes).
     height_units: float = 200.0
+    median_prefilter: bool = True
 
 
 def second_difference(x: np.ndarray) -> np.ndarray:
@@ -85,7 +90,10 @@ def intra_targets(x_init: np.ndarray, eps: float) -> np.ndarray:
 def adjust(x_init: np.ndarray, p: AdjustParams | None = None) -> np.ndarray:
     """Adjusted joints (F×20×3) from matched initial joints (F×20×3, normalised units)."""
     p = p or AdjustParams()
-    x_init = np.asarray(x_init, dtype=np.float64) * p.height_units
+    x_init = np.asarray(x_init, dtype=np.float64)
+    if p.median_prefilter:
+        x_init = median3(x_init)
+    x_init = x_init * p.height_units
     t = len(x_init)
     z = intra_targets(x_init, p.eps).reshape(t, -1)
     if t < 3:
@@ -104,6 +112,14 @@ def adjust(x_init: np.ndarray, p: AdjustParams | None = None) -> np.ndarray:
     return x.reshape(x_init.shape) / p.height_units
 
 
+def median3(x: np.ndarray) -> np.ndarray:
+    """Per coordinate, the median of each frame and its two neighbours (ends unchanged)."""
+    out = np.array(x, dtype=np.float64, copy=True)
+    if len(x) >= 3:
+        out[1:-1] = np.median(np.stack([x[:-2], x[1:-1], x[2:]]), axis=0)
+    return out
+
+
 def second_difference_t(y: np.ndarray) -> np.ndarray:
     """D^T y: the transpose of second_difference."""
     out = np.zeros_like(y)
@@ -113,3 +129,4 @@ def second_difference_t(y: np.ndarray) -> np.ndarray:
         out[1:-1] += 2 * r
         out[2:] -= r
     return out
+

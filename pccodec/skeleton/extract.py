@@ -11,7 +11,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ..errors import PccodecError
+from ..errors import InputError, PccodecError
 from ..motion.skeleton_io import SkeletonSequence
 from ..motion.skeleton_model import COMPONENTS, JOINT_INDEX
 from . import preprocess as pre
@@ -63,7 +63,8 @@ class FrameExtractor:
         q = pre.voxel_downsample(fn.forward(pts), self.params.grid)
         warns: list[str] = []
         try:
-            fs = initial_skeleton(q, self.params, self.forward)
+            prev = fn.forward(sn.inverse(self.prev)) if self.prev is not None else None
+            fs = initial_skeleton(q, self.params, self.forward, prev)
             joints, found = fs.joints, fs.found
             warns += fs.warnings
             self.forward = fs.forward
@@ -73,7 +74,7 @@ class FrameExtractor:
             warns.append(f"segmentation failed ({type(e).__name__}: {e}); "
                          "skeleton carried over from the previous frame")
             joints, found = template(self.forward if self.forward is not None
-                                     else np.array([0.0, 0.0, 1.0]), self.params), set()
+                                     else np.array([0.0, 0.0, 1.0])), set()
             if self.prev is not None:
                 # Whole previous skeleton, moved with the body's centroid.
                 prev_f = fn.forward(sn.inverse(self.prev))
@@ -114,7 +115,7 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
         matched.append(b)
         warns += w
     if not init:
-        raise pre.InputError("no frames to extract skeletons from")
+        raise InputError("no frames to extract skeletons from")
     m_seq = fx.to_sequence_coords(np.stack(matched))
     warns += order_warnings(m_seq)
     adjusted = fx.from_sequence_coords(adjust(m_seq, adjust_params))

@@ -167,7 +167,7 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
     return a + u * x + (v / nv * h if nv > 1e-9 else 0.0)
 
 
-def template(forward: np.ndarray, p: Params) -> np.ndarray:
+def template(forward: np.ndarray) -> np.ndarray:
     """A standing skeleton of height 1 facing `forward`: the fallback of last resort."""
     f = np.array([forward[0], 0.0, forward[2]])
     f = f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.array([0.0, 0.0, 1.0])
@@ -212,7 +212,7 @@ def _limb_chain(tree: _Tree, leaf: int, stop: set[int], tip_depth: float = 0.06,
     return tree.pg.centroid[nodes], s, path[k]
 
 
-def _clean_chain(pts: np.ndarray, s: np.ndarray, sizes: np.ndarray) -> int:
+def _clean_chain(sizes: np.ndarray) -> int:
     """How many chain nodes (from the tip) still look like one limb: a ring that suddenly
     grows to several times the limb's usual size has run into the torso."""
     if len(sizes) < 4:
@@ -263,20 +263,23 @@ def _foot_direction(q: np.ndarray, tree: _Tree, leaf: int, stop: set[int], p: Pa
     return np.array([axis[0], 0.0, axis[1]]), float(np.sqrt(w[1] / max(w[0], 1e-12)))
 
 
-def _toe_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.ndarray,
-                  ankle: np.ndarray, p: Params) -> np.ndarray:
-    """The Foot joint: centroid of the foot's front end (its last `toe_depth` toward the
-    toes). A mean over many points moves less from frame to frame than one chain point."""
+def _end_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.ndarray,
+                  s_base: float, depth: float, fallback_s: float) -> np.ndarray:
+    """Centroid of a limb's end (a foot's toes, a hand's palm and fingers): the points below
+    the chain patch at arc length `s_base`, within `depth` of the farthest one along the
+    base-to-tip axis. A mean over many points moves less from frame to frame than one chain
+    point, and does not depend on which finger or toe the tree's leaf happens to be."""
     path = tree.path(leaf)
-    k = min(int(np.searchsorted(fs, p.ankle_from_tip)), len(fp) - 1)
+    k = min(int(np.searchsorted(fs, s_base)), len(fp) - 1)
+    base = _chain_at(fp, fs, s_base)
     pts = q[_subtree(tree, path[k])[tree.pg.labels]]
-    axis = fp[0] - ankle
+    axis = fp[0] - base
     n = np.linalg.norm(axis)
     if len(pts) < 5 or n < 1e-9:
-        return _chain_at(fp, fs, p.foot_from_tip)
-    proj = (pts - ankle) @ (axis / n)
-    toe = pts[proj >= proj.max() - p.toe_depth]
-    return toe.mean(axis=0) if len(toe) >= 3 else _chain_at(fp, fs, p.foot_from_tip)
+        return _chain_at(fp, fs, fallback_s)
+    proj = (pts - base) @ (axis / n)
+    end = pts[proj >= proj.max() - depth]
+    return end.mean(axis=0) if len(end) >= 3 else _chain_at(fp, fs, fallback_s)
 
 
 def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> np.ndarray | None:
@@ -329,8 +332,12 @@ def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.
 
 
 def initial_skeleton(q: np.ndarray, p: Params | None = None,
-                     forward_hint: np.ndarray | None = None) -> FrameSkeleton:
-    """Initial skeleton of one downsampled, normalised frame `q` (M×3)."""
+                     forward_hint: np.ndarray | None = None,
+                     previous: np.ndarray | None = None) -> FrameSkeleton:
+    """Initial skeleton of one downsampled, normalised frame `q` (M×3).
+
+    `forward_hint` and `previous` (the previous frame's facing and joints, in this frame's
+    normalised coordinates) keep ambiguous choices the same from frame to frame."""
     p = p or Params()
     warns: list[str] = []
     g = seg.knn_graph(q, p.k, p.max_edge)
@@ -371,7 +378,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         warns.append("no foot direction and no previous frame: facing +z assumed")
     left = np.cross([0.0, 1.0, 0.0], fwd)
 
-    out = template(fwd, p)
+    out = template(fwd)
     found: set[str] = set()
     # Neck: below the head's widest ring, the trunk first widens past 1.3 × its narrowest
     # radius at the base of the neck; interpolated so the level-set width does not quantise it.
@@ -417,7 +424,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         # the foot tilts, as a height above the toes would).
         s_ank = p.ankle_from_tip
         ankle = _chain_at(fp, fs, s_ank)
-        foot = _toe_centroid(q, tree, f, fp, fs, ankle, p)
+        foot = _end_centroid(q, tree, f, fp, fs, s_ank, p.toe_depth, p.foot_from_tip)
         s_knee = s_ank + p.shin
         knee = _chain_at(fp, fs, s_knee)
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
@@ -427,17 +434,22 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     for h, side in _sides(hands, pg.centroid, out[J["CShoulder"]], left):
         hp, hs, _ = _limb_chain(tree, h, trunk_set)
         path = tree.path(h)[: len(hp)]
-        n_ok = _clean_chain(hp, hs, pg.size[path])
+        n_ok = _clean_chain(pg.size[path])
         hp, hs = hp[:n_ok], hs[:n_ok]
-        hand = _chain_at(hp, hs, p.hand_from_tip)
         wrist = _chain_at(hp, hs, p.wrist_from_tip)
+        # The hand is rigid: its direction from the chain, its length fixed (the chain bends
+        # differently through a thumb or through the fingers).
+        v = _chain_at(hp, hs, p.hand_from_tip) - wrist
+        nv = float(np.linalg.norm(v))
+        hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
         s_elb = p.wrist_from_tip + p.forearm
         elbow = _chain_at(hp, hs, s_elb)
         if hs[-1] < s_elb:
             # The forearm ran into the body before the elbow: keep the extended forearm's
             # side of the bend but put the elbow at arm's length from shoulder and wrist.
-            elbow = _two_bone(out[J[side + "Shoulder"]], wrist, p.upper_arm,
-                              p.forearm, elbow)
+            # An elbow bends the way it bent a frame ago.
+            hint = previous[J[side + "Elbow"]] if previous is not None else elbow
+            elbow = _two_bone(out[J[side + "Shoulder"]], wrist, p.upper_arm, p.forearm, hint)
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
         # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
         reach = np.linalg.norm(wrist - out[J[side + "Shoulder"]])
