@@ -1,4 +1,6 @@
 """Lossless colour coding: exact round trips, and the kernels bit-exact against the reference."""
+import math
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,7 @@ from pccodec.attributes import reference as ref
 from pccodec.attributes.colour_decoder import decode_colours
 from pccodec.attributes.colour_encoder import (encode_colours, encode_predictive_kernel,
                                                merge_duplicate_colours)
-from pccodec.attributes.colour_decoder import decode_predictive_kernel
+from pccodec.attributes.colour_decoder import decode_predictive_kernel, ycocg_to_rgb8
 from pccodec.datasets import loot_frame
 from pccodec.entropy import rangecoder as rc
 from pccodec.errors import InputError
@@ -22,7 +24,19 @@ def test_ycocg_r_is_exactly_reversible():
     ycc = cc.rgb_to_ycocg(rgb)
     assert ycc[:, 0].min() >= 0 and ycc[:, 0].max() <= 255
     assert np.abs(ycc[:, 1:]).max() <= 255
-    assert np.array_equal(cc.ycocg_to_rgb(ycc), rgb.astype(np.int32))
+    back, ok = ycocg_to_rgb8(ycc)
+    assert ok and np.array_equal(back, rgb)
+    assert [list(ref.ycocg_to_rgb(*map(int, row))) for row in ycc[::97]] == rgb[::97].tolist()
+    _, ok = ycocg_to_rgb8(np.array([[0, 0, 0], [255, 255, 0]], dtype=np.int32))
+    assert not ok                                  # a value outside 0..255 is reported
+
+
+def test_isqrt_is_exact():
+    rng = np.random.default_rng(0)
+    xs = [0, 1, 2, 3, 4, (1 << 62) - 1, (1 << 52) + 1] + rng.integers(0, 1 << 62, 300).tolist()
+    for x in xs:
+        r = int(cc.isqrt(np.int64(x)))
+        assert r == math.isqrt(x), x
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -32,7 +46,7 @@ def test_morton_and_neighbours_match_reference(seed):
     codes = cc.morton_codes(vox, depth)
     assert codes.tolist() == [ref.morton_code(*map(int, p), depth) for p in vox]
     order, sorted_codes = cc.decode_order(vox, depth)
-    coords = vox[order]
+    coords = cc.in_decode_order(vox, order)
     nb, nd = cc.find_neighbours(coords, sorted_codes, depth)
     expect = ref.neighbours([tuple(map(int, p)) for p in coords])
     assert sum(len(e) for e in expect) > len(expect)     # the cloud really has neighbours
@@ -46,10 +60,10 @@ def test_morton_and_neighbours_match_reference(seed):
 def test_predictive_kernels_match_reference(seed, mode):
     vox, col = shell_cloud(seed, 250)
     order, codes = cc.decode_order(vox, 5)
-    nb, nd = cc.find_neighbours(vox[order], codes, 5)
-    sig = cc.rgb_to_ycocg(col[order])
+    nb, nd = cc.find_neighbours(cc.in_decode_order(vox, order), codes, 5)
+    sig = cc.rgb_to_ycocg(cc.in_decode_order(col, order))
     if mode != cc.REF_NONE:
-        sig = sig - cc.rgb_to_ycocg(np.roll(col[order], 1, axis=0))
+        sig = sig - cc.rgb_to_ycocg(np.roll(cc.in_decode_order(col, order), 1, axis=0))
     default = np.array([128, 0, 0] if mode == cc.REF_NONE else [0, 0, 0], dtype=np.int64)
     use_nb = mode != cc.REF_DIRECT
     buf = np.zeros(sig.shape[0] * 12 + 64, dtype=np.uint8)

@@ -37,7 +37,7 @@ def test_raht_kernels_match_reference(seed):
     depth = 5
     vox, col = shell_cloud(seed, 200, depth=depth, noise=10.0)
     order, codes = cc.decode_order(vox, depth)
-    values = cc.rgb_to_yuv_fixed(col[order])
+    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
     pairs, level_start = cc.raht_pairs(codes, depth)
     ref_pairs = ref.raht_pairs(codes.tolist(), depth)
     levels = np.repeat(np.arange(3 * depth), np.diff(level_start))

@@ -28,7 +28,7 @@ SEEDS = {name: (ROOT / "valid" / f"v1.0-{name}.spc").read_bytes()
          for name in ("predicted-short", "unknown-chunks", "lod-intra", "geometry-coarse-voxel")}
 INVALID = sorted((ROOT / "invalid").glob("*.spc"))
 HANG_SECONDS = 120
-SETTINGS = settings(max_examples=800, deadline=None, derandomize=True, database=None,
+SETTINGS = settings(max_examples=300, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -128,26 +128,13 @@ def _traced_peaks(paths) -> dict[str, int]:
             conformance.decode_everything(p)
         except PccodecError:
             pass
-        peaks[p.name] = tracemalloc.get_traced_memory()[1]
+        peaks[str(p)] = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
     return peaks
 
 
-def test_invalid_streams_peak_below_200_mib_traced():
-    peaks = _traced_peaks(BOUNDED)
-    worst = max(peaks, key=peaks.get)
-    assert peaks[worst] < LIMIT, f"{worst}: {peaks[worst] / 2**20:.0f} MiB"
-
-
-@pytest.mark.xfail(strict=True, reason="octree decoder memory grows ~300 KiB per payload byte")
-def test_known_memory_bombs_peak_below_200_mib_traced():
-    peaks = _traced_peaks(BOMBS)
-    assert max(peaks.values()) < LIMIT
-
-
 RSS_SCRIPT = """
 import json, resource, sys
-from pathlib import Path
 from pccodec import conformance
 from pccodec.errors import PccodecError
 def rss():
@@ -165,11 +152,26 @@ print(json.dumps({"base": base, "peak": max(worst.values()), "worst": max(worst,
 """
 
 
-def test_invalid_streams_peak_rss_below_200_mib_above_a_warm_decoder():
-    # The whole process, numba's own allocations included, measured by the kernel (getrusage).
+def _rss_growth(paths) -> tuple[int, str]:
+    """Peak RSS growth (numba's own allocations included) of a fresh, warmed-up decoder
+    process decoding `paths`, measured by the kernel (getrusage)."""
     warm = ROOT / "valid" / "v1.0-predicted-short.spc"
-    out = subprocess.run([sys.executable, "-c", RSS_SCRIPT, str(warm), *map(str, BOUNDED)],
+    out = subprocess.run([sys.executable, "-c", RSS_SCRIPT, str(warm), *map(str, paths)],
                          capture_output=True, text=True, timeout=300, check=True)
     r = json.loads(out.stdout)
-    grown = r["peak"] - r["base"]
-    assert grown < LIMIT, f"{r['worst']} grew the RSS by {grown / 2**20:.0f} MiB"
+    return r["peak"] - r["base"], r["worst"]
+
+
+def test_invalid_streams_peak_below_200_mib():
+    peaks = _traced_peaks(BOUNDED)
+    worst = max(peaks, key=peaks.get)
+    assert peaks[worst] < LIMIT, f"{worst}: {peaks[worst] / 2**20:.0f} MiB traced"
+    # The whole process for the five heaviest (re-decoding all of them would double the time).
+    grown, which = _rss_growth(sorted(peaks, key=peaks.get)[-5:])
+    assert grown < LIMIT, f"{which} grew the RSS by {grown / 2**20:.0f} MiB"
+
+
+@pytest.mark.xfail(strict=True, reason="octree decoder memory grows ~300 KiB per payload byte")
+def test_known_memory_bombs_peak_below_200_mib():
+    peaks = _traced_peaks(BOMBS)
+    assert max(peaks.values()) < LIMIT

@@ -44,6 +44,28 @@ def test_kernels_match_reference(depth, n):
         assert ref_decode(payload, depth, len(v), prediction=p) == [tuple(x) for x in out]
 
 
+def test_kernels_match_reference_on_surfaces():
+    # Structured clouds reach context states that uniform noise rarely does.
+    v = _surface(depth=6, r=20, n=1500, seed=4)
+    pred = _surface(depth=6, r=21, n=1500, seed=5)
+    for p in (None, pred, v):
+        assert encode_geometry(v, 6, p)[0] == ref_encode(v, 6, p)
+
+
+def test_kernels_match_reference_on_loot_crop():
+    frames = [loot_frame(1), loot_frame(2)]
+    if None in frames:
+        pytest.skip("shared loot frames not available")
+    from pccodec.ply import read_ply
+    lo = np.array([480, 560, 480])
+    crops = []
+    for path in frames:
+        v = read_ply(path).positions.astype(np.int64)
+        crops.append(v[np.all((v >= lo) & (v < lo + 32), axis=1)] - lo)
+    assert encode_geometry(crops[1], 5)[0] == ref_encode(crops[1], 5)
+    assert encode_geometry(crops[1], 5, crops[0])[0] == ref_encode(crops[1], 5, crops[0])
+
+
 def test_order_is_morton_x_major():
     rng = np.random.default_rng(5)
     v = _cloud(rng, 5, 300)

@@ -242,9 +242,10 @@ def test_loot_frame_quantised_by_two():
     m = compute_metrics(a, b, colours_a=pc.colours, colours_b=pc.colours, point_to_plane=False)
     assert m.a_to_b.d1_mse == 0.75 and m.b_to_a.d1_mse == 0.75
     assert m.d1_psnr == pytest.approx(10 * math.log10(3 * PEAK ** 2 / 0.75), abs=1e-9)
-    assert m.points_b == len(np.unique(cell, axis=0))
     # A→B colour: each point against the mean colour of its cell, computed here independently.
-    _, inv, counts = np.unique(cell, axis=0, return_inverse=True, return_counts=True)
+    key = (cell[:, 0] * 1024 + cell[:, 1]) * 1024 + cell[:, 2]        # cells are < 512
+    _, inv, counts = np.unique(key.astype(np.int64), return_inverse=True, return_counts=True)
+    assert m.points_b == len(counts)
     mean = np.stack([np.bincount(inv, weights=pc.colours[:, c].astype(float)) for c in range(3)],
                     1) / counts[:, None]
     err = _ycc_rounded(pc.colours) - _ycc_rounded(mean)[inv]

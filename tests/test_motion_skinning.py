@@ -178,3 +178,17 @@ def test_empty_key_frame_predicts_empty():
     v, c = predict_frame(np.zeros((0, 3), np.int64), np.zeros((0, 3), np.uint8), joints,
                          sc.identity_transforms(), 10)
     assert v.shape == (0, 3) and c.shape == (0, 3)
+
+
+def test_pruned_weights_on_a_coherent_body_match_reference():
+    # Morton-ordered surface voxels make the per-block bone pruning bite; each voxel's result
+    # must still be the specification's.
+    from _motion_body import DEPTH, body_voxels, t_pose_joints
+    joints = t_pose_joints()
+    vox, _ = voxelise(body_voxels(joints), None, DEPTH)
+    jq = np.floor(joints + 0.5).astype(np.int64)
+    bones, weights = sc.skinning_weights(vox, jq, DEPTH, 4)
+    pick = np.random.default_rng(3).choice(len(vox), 1500, replace=False)
+    rb, rw = ref.ref_skinning_weights(vox[pick].tolist(), jq.tolist(), DEPTH, 4)
+    assert np.array_equal(bones[pick], np.array(rb))
+    assert np.array_equal(weights[pick], np.array(rw))

@@ -132,6 +132,7 @@ class Feature:
     make: Callable[[], tuple[list, dict]]           # () -> (frames, encode keyword arguments)
     decode: dict = field(default_factory=lambda: {"max_depth": None, "frames": None})
     post: Callable[[bytes], bytes] | None = None    # rewrite the encoded stream
+    same_frames: bool = True                        # decodes to the input frames (if lossless)
 
     @property
     def filename(self) -> str:
@@ -201,6 +202,14 @@ def _insert_unknown_chunks(stream: bytes) -> bytes:
     return sm.join(head, out, fix_index=True)
 
 
+def _drop_all_frames(stream: bytes) -> bytes:
+    """The same sequence header with frame_count 0, an empty frame index and the end chunk."""
+    head, chunks = sm.split(stream)
+    shdr = sm.patch(chunks[sm.find(chunks, b"SHDR")], sm.SHDR, "frame_count", 0)
+    return sm.join(head, [shdr, sm.RawChunk(b"FIDX", struct.pack("<I", 0)),
+                          sm.RawChunk(b"SEND", bytes(8))], fix_index=True)
+
+
 def _future_minor(stream: bytes) -> bytes:
     head, chunks = sm.split(stream)
     head = head[:9] + bytes([9]) + head[10:]
@@ -226,26 +235,28 @@ FEATURES = [
             lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), {"max_depth": 5, "frames": None}),
     Feature("predicted-skeleton", "One GOP: a key frame and predicted frames with skeleton "
             "motion (SKEL, MOTN), lossless geometry and colour.",
-            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0)),
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0)),
     Feature("predicted-short", "A key frame and one predicted frame with skeleton motion and "
             "lossless colour, 800 points: the base of most invalid streams (quick to decode).",
             lambda: _seq(2, n=800, voxel_size=1.0, gop_threshold=1.0)),
     Feature("predicted-tolerance", "Predicted frames with skeleton motion and geometry "
             "tolerance 1 (lossy predicted geometry).",
-            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, tolerance=1)),
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, tolerance=1)),
     Feature("predicted-no-motion", "Predicted frames without motion (--motion none): the key "
             "frame itself is the prediction.",
             lambda: _seq(3, voxel_size=1.0, motion="none", gop_threshold=1.0)),
-    Feature("several-gops", "Eight frames in GOPs of at most three frames.",
-            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=3)),
-    Feature("random-access", "Eight frames in GOPs of four, decoded by random access from frame "
-            "6 (key frame 4, motion of frame 5 replayed) to the end.",
-            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=4),
-            {"max_depth": None, "frames": [6, 8]}),
+    Feature("several-gops", "Five frames in GOPs of at most two frames.",
+            lambda: _seq(5, voxel_size=1.0, gop_threshold=1.0, max_gop=2)),
+    Feature("random-access", "Six frames in GOPs of three, decoded by random access from frame "
+            "5 (key frame 3, motion of frame 4 replayed) to the end.",
+            lambda: _seq(6, voxel_size=1.0, gop_threshold=1.0, max_gop=3),
+            {"max_depth": None, "frames": [5, 6]}),
     Feature("zero-point-frame", "Three frames, the middle one empty (zero points).", _with_empty),
     Feature("single-point", "Two key frames of one coloured point each.", _single_point),
     Feature("single-point-zero-grid", "One frame of one point, geometry only: the grid has "
             "grid_bits 0 (a single voxel).", _single_point_zero_grid),
+    Feature("zero-frames", "A sequence of no frames: sequence header, empty frame index, end.",
+            _integer_frames, post=_drop_all_frames, same_frames=False),
     Feature("max-grid", "One key frame on the largest grid the format allows (grid_bits 21), "
             "with points at the corners.", _max_grid),
     Feature("unknown-chunks", "Predicted frames with unknown ancillary chunks (zzzz, xTRA, "

@@ -335,8 +335,14 @@ def anchor_rows(frame_names: list[str]) -> tuple[list[dict], str | None]:
         else:
             r["curve"] = f"{r['codec']} geometry (anchor)"
         out.append(r)
-    note = None if out else (f"the shared anchors cover no lossy point of these frames "
-                             f"({', '.join(frame_names[:3])}...): anchor curves left out")
+    if not out:
+        return out, (f"the shared anchors cover no lossy point of these frames "
+                     f"({', '.join(frame_names[:3])}...): anchor curves left out")
+    covered = sorted({str(r["frame"]) for r in out})
+    note = None
+    if len(frame_names) > len(covered):
+        note = (f"anchor curves are the reference codecs' figures on {', '.join(covered)} "
+                f"only; ours are means over {len(frame_names)} frames")
     return out, note
 
 

@@ -26,7 +26,7 @@ MAX_DEPTH = 21                    # Morton codes of a 2^21 grid fit in 63 bits
 # --- Neighbour search and prediction (§4) ---------------------------------------------------
 K_NEIGHBOURS = 4                  # predict from up to this many nearest causal voxels
 SEARCH_RADIUS = 2                 # Chebyshev radius of the search window
-BLOCK_BITS = 2                    # the search walks 4×4×4 blocks (Morton code >> 6)
+BLOCK_BITS = 4                    # the search walks 16×16×16 blocks (Morton code >> 12)
 # Predictor weight by squared distance: about 144 / d^4, i.e. close voxels dominate (measured:
 # the JPEG noise in the loot colours is spatially correlated, so the nearest voxel predicts best).
 WEIGHT_BY_D2 = np.array([0, 144, 36, 16, 9, 5, 4, 2, 2, 1, 1, 1, 1], dtype=np.int64)
@@ -65,38 +65,73 @@ def check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
     return v
 
 
+def _spread_table() -> np.ndarray:
+    """Bits of a 7-bit value moved to every third position (0, 3, 6, ...)."""
+    t = np.zeros(128, dtype=np.int64)
+    for v in range(128):
+        for b in range(7):
+            t[v] |= ((v >> b) & 1) << (3 * b)
+    return t
+
+
+_SPREAD7 = _spread_table()
+
+
 @njit(cache=True)
-def _morton_codes(voxels, depth):
+def _morton_codes(voxels, spread):
     n = voxels.shape[0]
-    code = np.zeros(n, dtype=np.int64)
+    code = np.empty(n, dtype=np.int64)
+    ok = True
     for i in range(n):
+        x = voxels[i, 0]
+        y = voxels[i, 1]
+        z = voxels[i, 2]
         c = np.int64(0)
-        for b in range(depth - 1, -1, -1):
-            c = (c << 3) | (((voxels[i, 0] >> b) & 1) << 2) | (((voxels[i, 1] >> b) & 1) << 1) \
-                | ((voxels[i, 2] >> b) & 1)
+        for k in range(3):                 # 7 bits of each coordinate at a time (21 in all)
+            sh = 7 * k
+            c |= ((spread[(x >> sh) & 127] << 2) | (spread[(y >> sh) & 127] << 1)
+                  | spread[(z >> sh) & 127]) << (3 * sh)
         code[i] = c
-    return code
+        if i > 0 and c <= code[i - 1]:
+            ok = False
+    return code, ok
 
 
 def morton_codes(voxels: np.ndarray, depth: int) -> np.ndarray:
-    """Interleave coordinate bits from the most significant level, x the top bit of each triple."""
-    return _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), depth)
+    """Interleave coordinate bits from the most significant level, x the top bit of each triple.
+
+    (Coordinates must lie on the 2^depth grid, depth ≤ 21: check_voxels ensures it.)"""
+    return _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), _SPREAD7)[0]
 
 
-def decode_order(voxels: np.ndarray, depth: int) -> tuple[np.ndarray, np.ndarray]:
-    """(order, codes): `voxels[order]` is in Morton order; codes are their Morton codes, sorted.
+def decode_order(voxels: np.ndarray, depth: int) -> tuple[np.ndarray | None, np.ndarray]:
+    """(order, codes): `voxels[order]` is in Morton order (order is None when the voxels already
+    are, as the geometry decoder gives them); codes are their Morton codes, sorted.
 
     Raises InputError on a repeated voxel: colours are coded once per occupied voxel.
     """
-    codes = morton_codes(voxels, depth)
-    if codes.shape[0] > 1 and np.all(codes[1:] > codes[:-1]):
-        order = np.arange(codes.shape[0])
-    else:
-        order = np.argsort(codes, kind="stable")
-        codes = codes[order]
-        if codes.shape[0] > 1 and np.any(codes[1:] == codes[:-1]):
-            raise InputError("colour: repeated voxel (merge duplicate points before colour coding)")
+    codes, increasing = _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), _SPREAD7)
+    if increasing:
+        return None, codes
+    order = np.argsort(codes, kind="stable")
+    codes = codes[order]
+    if codes.shape[0] > 1 and np.any(codes[1:] == codes[:-1]):
+        raise InputError("colour: repeated voxel (merge duplicate points before colour coding)")
     return order, codes
+
+
+def in_decode_order(a: np.ndarray, order: np.ndarray | None) -> np.ndarray:
+    """Rows of `a` (given in the voxels' order) in decode order."""
+    return a if order is None else a[order]
+
+
+def from_decode_order(a: np.ndarray, order: np.ndarray | None) -> np.ndarray:
+    """Inverse of in_decode_order."""
+    if order is None:
+        return a
+    out = np.empty_like(a)
+    out[order] = a
+    return out
 
 
 # --- YCoCg-R (§3): a reversible integer colour transform ------------------------------------
@@ -109,17 +144,6 @@ def rgb_to_ycocg(rgb: np.ndarray) -> np.ndarray:
     cg = g - t
     y = t + (cg >> 1)
     return np.stack([y, co, cg], axis=1)
-
-
-def ycocg_to_rgb(ycc: np.ndarray) -> np.ndarray:
-    """Inverse of rgb_to_ycocg, on int arrays; the result is int32 (the caller clips or checks)."""
-    c = np.asarray(ycc, dtype=np.int32)
-    y, co, cg = c[:, 0], c[:, 1], c[:, 2]
-    t = y - (cg >> 1)
-    g = cg + t
-    b = t - (co >> 1)
-    r = b + co
-    return np.stack([r, g, b], axis=1)
 
 
 # --- Causal neighbour search (§4) -----------------------------------------------------------
@@ -268,23 +292,6 @@ def find_neighbours(coords: np.ndarray, codes: np.ndarray, depth: int) -> tuple[
 
 # --- Prediction and contexts of the predictive (lossless) method (§5) -----------------------
 @njit(cache=True, inline="always")
-def predict(val, nb, nd, i, ch, fallback):
-    """Weighted mean of the neighbours' values of channel ch, rounded half up (floor division)."""
-    s = np.int64(0)
-    w = np.int64(0)
-    for r in range(nb.shape[1]):
-        q = nb[i, r]
-        if q < 0:
-            break
-        wt = WEIGHT_BY_D2[nd[i, r]]
-        s += wt * val[q, ch]
-        w += wt
-    if w == 0:
-        return fallback
-    return (s + (w >> 1)) // w
-
-
-@njit(cache=True, inline="always")
 def _bitlen(v):
     n = 0
     while v > 0:
@@ -294,18 +301,40 @@ def _bitlen(v):
 
 
 @njit(cache=True, inline="always")
-def activity_class(absres, nb, i, ch):
-    """Class 0..N_ACT-1 of the neighbours' mean |residual| in channel ch (2 × mean, bit length)."""
-    s = 0
+def gather_neighbours(nb, nd, i, qs, ws):
+    """Copy voxel i's neighbours and their weights into qs, ws; returns (count, weight sum)."""
     m = 0
+    wsum = 0
     for r in range(nb.shape[1]):
         q = nb[i, r]
         if q < 0:
             break
-        s += absres[q, ch]
+        qs[m] = q
+        ws[m] = WEIGHT_BY_D2[nd[i, r]]
+        wsum += ws[m]
         m += 1
+    return m, wsum
+
+
+@njit(cache=True, inline="always")
+def predict(val, qs, ws, m, wsum, ch, fallback):
+    """Weighted mean of the neighbours' values of channel ch, rounded half up (floor division)."""
+    if m == 0:
+        return fallback
+    s = 0
+    for t in range(m):
+        s += ws[t] * val[qs[t], ch]
+    return (s + (wsum >> 1)) // wsum
+
+
+@njit(cache=True, inline="always")
+def activity_class(absres, qs, m, ch):
+    """Class 0..N_ACT-1 of the neighbours' mean |residual| in channel ch (2 × mean, bit length)."""
     if m == 0:
         return N_ACT - 1
+    s = 0
+    for t in range(m):
+        s += absres[qs[t], ch]
     c = _bitlen((2 * s) // m)
     return c if c < N_ACT else N_ACT - 1
 

@@ -39,15 +39,18 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
     st = rc.dec_init(data, start, data.shape[0])
     sig = np.zeros((n, 3), dtype=np.int32)
     absres = np.zeros((n, 3), dtype=np.int32)
+    qs = np.empty(nb.shape[1], dtype=np.int64)
+    ws = np.empty(nb.shape[1], dtype=np.int64)
     for i in range(n):
+        m, wsum = cc.gather_neighbours(nb, nd, i, qs, ws)
         cross = 0
         for ch in range(3):
             if use_nb:
                 fb = sig[i - 1, ch] if i > 0 else default[ch]
-                pred = cc.predict(sig, nb, nd, i, ch, fb)
+                pred = cc.predict(sig, qs, ws, m, wsum, ch, fb)
             else:
                 pred = 0
-            act = cc.activity_class(absres, nb, i, ch)
+            act = cc.activity_class(absres, qs, m, ch)
             r = dec_residual(st, data, model, cc.residual_context(act, cross, ch), ch)
             v = pred + r
             if v < -cc.VALUE_LIMIT or v > cc.VALUE_LIMIT:
@@ -139,11 +142,22 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
     return mean, st[4], True
 
 
-def _finish_rgb(ycc: np.ndarray, exact: bool) -> np.ndarray:
-    rgb = cc.ycocg_to_rgb(ycc)
-    if exact and rgb.size and (rgb.min() < 0 or rgb.max() > 255):
-        raise CorruptStreamError("lossless colour decodes outside 0..255", chunk="COLR")
-    return np.clip(rgb, 0, 255).astype(np.uint8)
+@njit(cache=True)
+def ycocg_to_rgb8(ycc):
+    """Inverse YCoCg-R (§3) to uint8; ok is False when a channel leaves 0..255."""
+    n = ycc.shape[0]
+    out = np.empty((n, 3), dtype=np.uint8)
+    for i in range(n):
+        t = ycc[i, 0] - (ycc[i, 2] >> 1)
+        g = ycc[i, 2] + t
+        b = t - (ycc[i, 1] >> 1)
+        r = b + ycc[i, 1]
+        if r < 0 or r > 255 or g < 0 or g > 255 or b < 0 or b > 255:
+            return out, False
+        out[i, 0] = r
+        out[i, 1] = g
+        out[i, 2] = b
+    return out, True
 
 
 def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
@@ -164,7 +178,7 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
     order, codes = cc.decode_order(v, depth)
     data = np.frombuffer(payload, dtype=np.uint8)
     if method == cc.METHOD_PREDICTIVE:
-        nb, nd = cc.find_neighbours(v[order], codes, depth)
+        nb, nd = cc.find_neighbours(cc.in_decode_order(v, order), codes, depth)
         default = np.array([0, 0, 0] if ref_mode != cc.REF_NONE else [128, 0, 0], dtype=np.int64)
         sig, overrun, ok = decode_predictive_kernel(data, cc.HEADER_SIZE, nb, nd,
                                                     ref_mode != cc.REF_DIRECT, default,
@@ -179,13 +193,14 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
     if overrun > OVERRUN_SLACK:
         raise CorruptStreamError(f"colour payload ends {overrun} bytes early", chunk="COLR",
                                  offset=len(payload))
-    out = np.empty((n, 3), dtype=np.uint8)
     if method == cc.METHOD_PREDICTIVE:
         if ref_mode != cc.REF_NONE:
-            sig = sig + cc.rgb_to_ycocg(ref[order])
-        out[order] = _finish_rgb(sig, exact=True)
+            sig = sig + cc.rgb_to_ycocg(cc.in_decode_order(ref, order))
+        rgb, ok = ycocg_to_rgb8(sig)
+        if not ok:
+            raise CorruptStreamError("lossless colour decodes outside 0..255", chunk="COLR")
     else:
         if ref_mode != cc.REF_NONE:
-            sig = sig + cc.rgb_to_yuv_fixed(ref[order])
-        out[order] = cc.yuv_fixed_to_rgb(sig)
-    return out
+            sig = sig + cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
+        rgb = cc.yuv_fixed_to_rgb(sig)
+    return cc.from_decode_order(rgb, order)

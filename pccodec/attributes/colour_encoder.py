@@ -38,16 +38,19 @@ def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
     """Code the N×3 values `sig` (Morton order) predictively; returns the bytes needed."""
     n = sig.shape[0]
     absres = np.zeros((n, 3), dtype=np.int32)
+    qs = np.empty(nb.shape[1], dtype=np.int64)
+    ws = np.empty(nb.shape[1], dtype=np.int64)
     for i in range(n):
+        m, wsum = cc.gather_neighbours(nb, nd, i, qs, ws)
         cross = 0
         for ch in range(3):
             if use_nb:
                 fb = sig[i - 1, ch] if i > 0 else default[ch]
-                pred = cc.predict(sig, nb, nd, i, ch, fb)
+                pred = cc.predict(sig, qs, ws, m, wsum, ch, fb)
             else:
                 pred = 0
             r = sig[i, ch] - pred
-            act = cc.activity_class(absres, nb, i, ch)
+            act = cc.activity_class(absres, qs, m, ch)
             enc_residual(st, buf, model, cc.residual_context(act, cross, ch), ch, r)
             a = r if r >= 0 else -r
             absres[i, ch] = a
@@ -268,9 +271,9 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     order, codes = cc.decode_order(v, depth)
     candidates = []
     if qp == 0:
-        ycc = cc.rgb_to_ycocg(c[order])
-        ref_ycc = None if ref is None else cc.rgb_to_ycocg(ref[order])
-        nb, nd = cc.find_neighbours(v[order], codes, depth)
+        ycc = cc.rgb_to_ycocg(cc.in_decode_order(c, order))
+        ref_ycc = None if ref is None else cc.rgb_to_ycocg(cc.in_decode_order(ref, order))
+        nb, nd = cc.find_neighbours(cc.in_decode_order(v, order), codes, depth)
         modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT, cc.REF_DPCM]
         for mode in modes:
             sig = ycc if mode == cc.REF_NONE else ycc - ref_ycc
@@ -279,10 +282,11 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     else:
         qp_c = min(qp + chroma_qp_offset, cc.MAX_QP) if qp + chroma_qp_offset > 0 else 1
         pairs, level_start = cc.raht_pairs(codes, depth)
-        yuv = cc.rgb_to_yuv_fixed(c[order])
+        yuv = cc.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
         modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT]
+        ref_yuv = None if ref is None else cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
         for mode in modes:
-            sig = yuv if mode == cc.REF_NONE else yuv - cc.rgb_to_yuv_fixed(ref[order])
+            sig = yuv if mode == cc.REF_NONE else yuv - ref_yuv
             body = _encode_raht(sig, codes, pairs, level_start, cc.qp_step(qp), cc.qp_step(qp_c))
             candidates.append(cc.write_header(cc.METHOD_RAHT, qp, qp_c, mode, n) + body)
     return min(candidates, key=len)

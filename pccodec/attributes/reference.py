@@ -15,6 +15,12 @@ def morton_code(x: int, y: int, z: int, depth: int) -> int:
     return code
 
 
+def ycocg_to_rgb(y: int, co: int, cg: int) -> tuple[int, int, int]:
+    t = y - (cg >> 1)
+    b = t - (co >> 1)
+    return b + co, cg + t, b
+
+
 def neighbours(coords: list[tuple[int, int, int]]) -> list[list[tuple[int, int]]]:
     """For each voxel (in decode order), [(index, d2), ...] of its nearest earlier voxels."""
     where = {}

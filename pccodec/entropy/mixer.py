@@ -112,7 +112,7 @@ APM_RATE = 7
 
 @njit(cache=True)
 def new_apm_kernel(n_contexts):
-    t = np.empty((n_contexts, 33), dtype=np.int64)
+    t = np.empty((n_contexts, 33), dtype=np.int32)
     for k in range(33):
         t[:, k] = squash((k - 16) * 128) * 16
     return t

@@ -124,9 +124,9 @@ N_CONTEXTS = BASE_P + SIZE_P
 N_INPUTS_INTRA = 4
 N_INPUTS_PRED = 5
 # Mixer weight set: 4 min(kf, 3) + min(uf, 3), +16 if the prediction says occupied, plus
-# N_SEL_BASE * (confidence of model A's context: its use count 0 / 1-3 / 4-15 / 16+).
+# N_SEL_BASE * (confidence of model A's row: min(bit length of its use count, 7)).
 N_SEL_BASE = 32
-N_MIX_SETS = 4 * N_SEL_BASE
+N_MIX_SETS = 8 * N_SEL_BASE
 N_MIX_INPUTS = 2 * N_INPUTS_PRED + 1   # fast and slow estimate of each model, and a bias
 N_APM = SIZE_C // 3                      # APM context: (mixer set mod 32) * 8 + child
 
@@ -336,8 +336,12 @@ def predict(model, weights, ctx, sel, s, n):
         s[2 * m] = stretch(model[ctx[m], 0])
         s[2 * m + 1] = stretch(model[ctx[m], 1])
     s[2 * n] = 256
-    c = model[ctx[0], 2]
-    sel += N_SEL_BASE * (0 if c == 0 else 1 if c < 4 else 2 if c < 16 else 3)
+    c = model[ctx[0], 2]                # confidence of model A's row: min(bit length of count, 7)
+    q = 0
+    while c > 0 and q < 7:
+        c >>= 1
+        q += 1
+    sel += N_SEL_BASE * q
     return mix(weights, sel, s, 2 * n + 1), sel
 
 

@@ -67,19 +67,14 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
     return occ, children
 
 
-# Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
+# Intra decoding goes through a wrapper that inlines _decode_level with use_pred constant (about
+# 1.5x faster). Predicted decoding calls _decode_level itself: numba 0.68 miscompiled the
+# inlined predicted variant (caught by the reference test), the plain call is correct.
 @njit(cache=True)
 def _decode_level_intra(st, data, model, weights, apm, nbr, band, limit):
     e = np.zeros(0, np.int64)
     return _decode_level(st, data, model, weights, apm, e, e, e, nbr, band, False, e, e, e,
                          np.zeros(0, np.uint8), limit)
-
-
-@njit(cache=True)
-def _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band, px, py, pz, pocc,
-                       limit):
-    return _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True, px, py, pz,
-                         pocc, limit)
 
 
 def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int | None = None,
@@ -128,8 +123,8 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
             occ, count = _decode_level_intra(st, data, model, weights, apm, nbr, band,
                                              num_points)
         else:
-            occ, count = _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band,
-                                            *plev[level], num_points)
+            occ, count = _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True,
+                                       *plev[level], num_points)
         if count == _E_TOO_MANY:
             raise CorruptStreamError(f"geometry level {level + 1} holds more nodes than the "
                                      f"{num_points} points announced")

@@ -43,18 +43,14 @@ def _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, use_
             u &= ~OWN[i]
 
 
-# Two entry points so that numba compiles each mode with use_pred constant (about 2x faster).
+# Intra coding goes through a wrapper that inlines _encode_level with use_pred constant (about
+# 1.5x faster). Predicted coding calls _encode_level itself: numba 0.68 miscompiled the inlined
+# predicted variant (caught by the reference test), the plain call is correct.
 @njit(cache=True)
 def _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band):
     e = np.zeros(0, np.int64)
     _encode_level(st, buf, model, weights, apm, e, e, e, nbr, occ, band, False, e, e, e,
                   np.zeros(0, np.uint8))
-
-
-@njit(cache=True)
-def _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, px, py, pz,
-                       pocc):
-    _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True, px, py, pz, pocc)
 
 
 def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
@@ -108,8 +104,8 @@ def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | Non
             if plev is None:
                 _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band)
             else:
-                _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band,
-                                   *plev[level])
+                _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True,
+                              *plev[level])
             if level + 1 < depth:
                 nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, True)
         size = rc.enc_finish(st, buf)

@@ -95,7 +95,7 @@ class _Predictor:
             s += [RefMixer.stretch(fast), RefMixer.stretch(slow)]
         s.append(256)                                   # bias input
         uses = self.model.ctx[ctx[0]][2]
-        sel += N_SEL_BASE * (0 if uses == 0 else 1 if uses < 4 else 2 if uses < 16 else 3)
+        sel += N_SEL_BASE * min(uses.bit_length(), 7)       # confidence of model A
         self.s, self.sel, self.actx = s, sel, (ctx[2] - BASE_C) // N_BANDS
         self.p12 = self.mixer.mix(sel, s)
         pa, self.knot = self.apm.refine(self.actx, self.p12)

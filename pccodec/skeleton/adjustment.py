@@ -113,10 +113,14 @@ def adjust(x_init: np.ndarray, p: AdjustParams | None = None) -> np.ndarray:
 
 
 def median3(x: np.ndarray) -> np.ndarray:
-    """Per coordinate, the median of each frame and its two neighbours (ends unchanged)."""
-    out = np.array(x, dtype=np.float64, copy=True)
+    """Per coordinate, the median of each frame and its two neighbours. An end frame has one
+    neighbour; the other is extrapolated from the next two frames (2 x1 - x2)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = x.copy()
     if len(x) >= 3:
         out[1:-1] = np.median(np.stack([x[:-2], x[1:-1], x[2:]]), axis=0)
+        out[0] = np.median(np.stack([x[0], x[1], 2 * x[1] - x[2]]), axis=0)
+        out[-1] = np.median(np.stack([x[-1], x[-2], 2 * x[-2] - x[-3]]), axis=0)
     return out
 
 

@@ -348,7 +348,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     ext = tree.extremities(4, p.min_persistence)
     if len(ext) < 4:
         warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
-                     "the missing ones come from the template")
+                     "the missing ones are carried over from the previous frame "
+                     "(a standing template in the first frame)")
     leaves = [e[0] for e in ext]
     by_height = sorted(leaves, key=lambda n: pg.centroid[n, 1])
     feet = [n for n in by_height[:2] if pg.centroid[n, 1] < 0.25]
@@ -431,6 +432,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         out[J[side + "Ankle"]], out[J[side + "Foot"]] = ankle, foot
         found.add(side + "Leg")
     # Arms.
+    kd = cKDTree(q)
     for h, side in _sides(hands, pg.centroid, out[J["CShoulder"]], left):
         hp, hs, _ = _limb_chain(tree, h, trunk_set)
         path = tree.path(h)[: len(hp)]
@@ -444,17 +446,23 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
         s_elb = p.wrist_from_tip + p.forearm
         elbow = _chain_at(hp, hs, s_elb)
+        shoulder = out[J[side + "Shoulder"]]
+        cands = [elbow]
         if hs[-1] < s_elb:
-            # The forearm ran into the body before the elbow: keep the extended forearm's
-            # side of the bend but put the elbow at arm's length from shoulder and wrist.
-            # An elbow bends the way it bent a frame ago.
-            hint = previous[J[side + "Elbow"]] if previous is not None else elbow
-            elbow = _two_bone(out[J[side + "Shoulder"]], wrist, p.upper_arm, p.forearm, hint)
+            # The forearm ran into the body before the elbow: put the elbow at arm's length
+            # from shoulder and wrist, bent the way it bent a frame ago or else toward the
+            # extended forearm, whichever lands on the body.
+            hints = ([previous[J[side + "Elbow"]]] if previous is not None else []) + [elbow]
+            cands = [_two_bone(shoulder, wrist, p.upper_arm, p.forearm, h) for h in hints]
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
         # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
-        reach = np.linalg.norm(wrist - out[J[side + "Shoulder"]])
-        off = np.max(cKDTree(q).query(np.stack([hand, wrist, elbow]))[0])
-        if off > p.max_off_surface or reach > 1.15 * (p.upper_arm + p.forearm):
+        reach = np.linalg.norm(wrist - shoulder)
+        off_hand = float(np.max(kd.query(np.stack([hand, wrist]))[0]))
+        off_elbow = kd.query(np.stack(cands))[0]
+        ok = np.flatnonzero(off_elbow <= p.max_off_surface)
+        elbow = cands[int(ok[0]) if len(ok) else int(np.argmin(off_elbow))]
+        if max(off_hand, float(off_elbow.min())) > p.max_off_surface or \
+                reach > 1.15 * (p.upper_arm + p.forearm):
             warns.append(f"{side} arm not found clearly (on the body?): carried over")
             continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
