@@ -5,7 +5,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.pccodec-installed
 
-.PHONY: demo test bench clean-venv
+.PHONY: demo test bench clean-cache clean-venv
 
 $(STAMP): pyproject.toml
 	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
@@ -29,6 +29,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) tools/bench_intra.py --frames 1:4
+
+# numba's on-disk cache checks only the changed function's own file: after editing a module that
+# kernels elsewhere call into, drop the cache.
+clean-cache:
+	find pccodec -name '*.nbi' -o -name '*.nbc' | xargs rm -f
 
 clean-venv:
 	rm -rf $(VENV)

@@ -95,7 +95,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("colour must be 'lossless' or 'lossy'")
     if motion not in ("skeleton", "none"):
         raise InputError("motion must be 'skeleton' or 'none'")
-    qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 8)
+    qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 16)
     if not 0 <= qp <= 63:
         raise InputError("--colour-qp must be 0..63")
     if colour == "lossy" and qp == 0:

@@ -44,6 +44,7 @@ class FrameReport:
     input_points: int
     bytes: dict[str, int] = field(default_factory=dict)
     missed_fraction: float | None = None    # target voxels the prediction does not contain
+    residual_voxels: int | None = None      # |target XOR prediction| before any tolerance
     cost_ratio: float | None = None         # predicted-frame bytes / estimated key-frame bytes
 
     @property
@@ -150,7 +151,9 @@ class SequenceEncoder:
             motion = estimate_motion(key.voxels, key.joints, target, self._joints(i),
                                      seq.grid_bits, skin=key.predictor.skin)
         pred_voxels, pred_colours = key.predictor.predict(motion)
-        missed = _missed_fraction(target, pred_voxels)
+        in_pred = np.isin(_keys(target), _keys(pred_voxels))
+        missed = float(1.0 - in_pred.mean()) if len(target) else 0.0
+        residual = int((~in_pred).sum() + len(pred_voxels) - in_pred.sum())
         if self.opt.tolerance:
             target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance, colours)
         chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
@@ -169,6 +172,7 @@ class SequenceEncoder:
             FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
+        report.residual_voxels = residual
         # The residual measure for the GOP decision: this frame's bytes over what a key frame
         # would cost (the key frame's bytes per point times this frame's points).
         report.cost_ratio = report.total_bytes / max(key.bytes_per_point * len(target), 1e-9)
@@ -199,13 +203,6 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
 def _keys(v: np.ndarray) -> np.ndarray:
     v = v.astype(np.int64)
     return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
-
-
-def _missed_fraction(target: np.ndarray, pred: np.ndarray) -> float:
-    """Fraction of the target's voxels that the prediction does not contain."""
-    if len(target) == 0:
-        return 0.0
-    return float(1.0 - np.isin(_keys(target), _keys(pred)).mean())
 
 
 def _apply_tolerance(target, pred, tol, colours):

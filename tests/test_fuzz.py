@@ -1,12 +1,13 @@
 """Hostile input: mutated real streams decode or raise a PccodecError, nothing else; decoding
-the invalid conformance streams stays far below 200 MiB.
+the invalid conformance streams stays below 200 MiB.
 
-The hypothesis runs are bounded (max_examples) to stay well under a minute on 2 busy cores; a
+The hypothesis runs are bounded (max_examples) to stay within a minute on 2 busy cores; a
 hang aborts the test run with a traceback instead of blocking CI. tools/fuzz/fuzz_decoder.py is
 the long-running atheris version.
 """
 import faulthandler
 import json
+import os
 import struct
 import subprocess
 import sys
@@ -28,7 +29,10 @@ SEEDS = {name: (ROOT / "valid" / f"v1.0-{name}.spc").read_bytes()
          for name in ("predicted-short", "unknown-chunks", "lod-intra", "geometry-coarse-voxel")}
 INVALID = sorted((ROOT / "invalid").glob("*.spc"))
 HANG_SECONDS = 120
-SETTINGS = settings(max_examples=300, deadline=None, derandomize=True, database=None,
+# PCCODEC_FUZZ_EXAMPLES=5000 makes a longer, randomised run by hand; CI runs a fixed 1000.
+LONG_RUN = int(os.environ.get("PCCODEC_FUZZ_EXAMPLES", "0"))
+SETTINGS = settings(max_examples=LONG_RUN or 1000, deadline=None, derandomize=not LONG_RUN,
+                    database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 

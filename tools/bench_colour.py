@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     names = sorted({r["frame"] for r in rows})
     rows += tmc13_rows(names, rows)
-    print_table(rows, [("frame", "frame", "s"), ("codec", "codec", "s"), ("setting", "setting", "s"),
+    print_table(rows, [("frame", "frame", "s"), ("codec", "codec", "s"),
+                       ("setting", "setting", "s"),
                        ("colour_bytes", "colour B", "d"), ("colour_bpp", "colour bpp", ".4f"),
                        ("y_psnr", "Y dB", ".2f"), ("u_psnr", "U dB", ".2f"),
                        ("v_psnr", "V dB", ".2f"), ("enc_cpu_s", "enc cpu s", ".2f"),

@@ -151,7 +151,8 @@ def rgb_to_ycocg(rgb: np.ndarray) -> np.ndarray:
 def _morton3(x, y, z, nbits):
     code = np.int64(0)
     for b in range(nbits):
-        code |= (((x >> b) & 1) << (3 * b + 2)) | (((y >> b) & 1) << (3 * b + 1)) | (((z >> b) & 1) << (3 * b))
+        code |= ((((x >> b) & 1) << (3 * b + 2)) | (((y >> b) & 1) << (3 * b + 1))
+                 | (((z >> b) & 1) << (3 * b)))
     return code
 
 
@@ -280,7 +281,8 @@ def _find_neighbours(coords, codes, depth, off_lin, off_d2):
     return nb, nd
 
 
-def find_neighbours(coords: np.ndarray, codes: np.ndarray, depth: int) -> tuple[np.ndarray, np.ndarray]:
+def find_neighbours(coords: np.ndarray, codes: np.ndarray,
+                    depth: int) -> tuple[np.ndarray, np.ndarray]:
     """For each voxel (Morton order), its K_NEIGHBOURS nearest earlier voxels within Chebyshev
     distance SEARCH_RADIUS, nearest first; ties go to the later (more recently decoded) voxel.
 
@@ -525,7 +527,8 @@ def mag_context(ch, w):
 
 # Transform-domain prediction (§6.3): before a node is split along an axis, the difference of
 # its halves is predicted from the node's neighbours along that axis at the parent level, as the
-# slope of a linear fit: both neighbours (m+ − m−)·PRED_BOTH/8, one neighbour (m± − m)·PRED_ONE/8.
+# slope of a linear fit: both neighbours (m+ − m−)·PRED_BOTH/8, one neighbour
+# (m± − m)·PRED_ONE/8.
 PRED_BOTH = 2
 PRED_ONE = 2
 _AXIS_MASK = 0x4924924924924924   # key bits 2, 5, 8, ...: the split axis in parent-level keys
@@ -569,7 +572,8 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
         for ch in range(3):
             c = mean[s, ch]
             if ip >= 0 and im >= 0:
-                hpred[p - ps, ch] = ((mean[nodes[ip], ch] - mean[nodes[im], ch]) * PRED_BOTH + 4) >> 3
+                d = mean[nodes[ip], ch] - mean[nodes[im], ch]
+                hpred[p - ps, ch] = (d * PRED_BOTH + 4) >> 3
             elif ip >= 0:
                 hpred[p - ps, ch] = ((mean[nodes[ip], ch] - c) * PRED_ONE + 4) >> 3
             elif im >= 0:

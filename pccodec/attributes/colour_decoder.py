@@ -15,7 +15,7 @@ from . import colour_common as cc
 
 @njit(cache=True, inline="always")
 def dec_residual(st, data, model, ctx, ch):
-    """Inverse of the encoder's binarisation (§5.3); returns a value beyond VALUE_LIMIT on error."""
+    """Inverse of the encoder's binarisation (§5); a value beyond VALUE_LIMIT marks an error."""
     if not rc.dec_bit(st, data, model, cc.CTX_ZERO + ctx):
         return 0
     neg = rc.dec_bit(st, data, model, cc.CTX_SIGN + ch)
@@ -129,7 +129,8 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
                 hp = hpred[p - ps, ch]
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
                 ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
-                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s), cc.sign_context(ch, hp), ch)
+                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s),
+                             cc.sign_context(ch, hp), ch)
                 a = v if v >= 0 else -v
                 dq = v * stp
                 if a > cc.COEF_LIMIT or dq < -cc.COEF_LIMIT or dq > cc.COEF_LIMIT:

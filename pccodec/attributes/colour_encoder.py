@@ -16,7 +16,7 @@ from . import colour_common as cc
 
 @njit(cache=True, inline="always")
 def enc_residual(st, buf, model, ctx, ch, r):
-    """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5.3)."""
+    """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5)."""
     if r == 0:
         rc.enc_bit(st, buf, model, cc.CTX_ZERO + ctx, 0)
         return
@@ -101,7 +101,8 @@ def raht_forward(sig, pairs):
 
 @njit(cache=True, inline="always")
 def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
-    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb (§6.4)."""
+    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb
+    (§6.4)."""
     if v == 0:
         rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 0)
         return
@@ -151,9 +152,9 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, mo
     h − prediction, code q, reconstruct. Returns the bytes needed.
 
     The quantiser picks, among round-to-nearest and the two levels below it, the q with least
-    (r/step − q)² + lam · bits, the bits estimated from the live context model (an RDO-quantiser:
-    the distortion is in step² units, which weigh every coefficient alike, as RAHT is orthonormal
-    once each coefficient is scaled by its step)."""
+    (r/step − q)² + lam · bits, the bits estimated from the live context model (a rate-distortion
+    quantiser: the distortion is in step² units, which weigh every coefficient alike, as RAHT is
+    orthonormal once each coefficient is scaled by its step)."""
     n = codes.shape[0]
     levels = level_start.shape[0] - 1
     for ch in range(3):
@@ -226,7 +227,8 @@ def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_st
                       RDO_LAMBDA, cc.N_MODEL_RAHT)
 
 
-def merge_duplicate_colours(voxels: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def merge_duplicate_colours(voxels: np.ndarray,
+                            colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Merge points that share a voxel: one voxel each, with the rounded mean of their colours.
 
     Returns (unique voxels in lexicographic order, N×3 uint8 colours); the mean rounds half up.
@@ -257,7 +259,7 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
                    chroma_qp_offset: int = DEFAULT_CHROMA_QP_OFFSET) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
-    qp 0 is lossless; 1..63 is lossy (step doubles every 8 qp, §6). `reference`, N×3 uint8, is
+    qp 0 is lossless; 1..63 is lossy (the step doubles every 6 qp, §6). `reference`, N×3 uint8, is
     the colour the decoder will already have for each voxel (a predicted frame); the encoder then
     keeps the cheapest of intra and reference-based coding. `chroma_qp_offset` moves the chroma
     qp of the lossy method (clamped to 1..63).

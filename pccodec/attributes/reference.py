@@ -128,7 +128,8 @@ def raht_pairs(codes: list[int], depth: int) -> list[tuple[int, int, int, int]]:
     for b in range(3 * depth):
         merged, i = [], 0
         while i < len(nodes):
-            if i + 1 < len(nodes) and codes[nodes[i][0]] >> (b + 1) == codes[nodes[i + 1][0]] >> (b + 1):
+            if i + 1 < len(nodes) and \
+                    codes[nodes[i][0]] >> (b + 1) == codes[nodes[i + 1][0]] >> (b + 1):
                 out.append((b, nodes[i][0], nodes[i + 1][0], nodes[i + 1][1]))
                 merged.append((nodes[i][0], nodes[i + 1][1]))
                 i += 2

@@ -54,6 +54,6 @@ SKELETON_STC20 = 1
 
 # Format limits every decoder enforces (docs/bitstream.md, "Limits").
 MAX_GRID_BITS = 21                 # Morton codes of a 2^21 grid fit in 63 bits
-MAX_POINTS_PER_FRAME = 1 << 26
+MAX_POINTS_PER_FRAME = 1 << 24     # the geometry decoder needs ~140 bytes per node of a level
 MAX_FRAMES = 1 << 24
 MAX_CHUNK_SIZE = 1 << 30

@@ -42,7 +42,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--colour", "--color", choices=("lossless", "lossy"), default="lossless",
                    help="colour coding mode (default lossless)")
     c.add_argument("--colour-qp", "--color-qp", type=int, metavar="Q",
-                   help="colour quantisation parameter, 0 = lossless (lossy default 8)")
+                   help="colour quantisation parameter: 0 = lossless; the step doubles every 6 "
+                        "(lossy default 16)")
     c.add_argument("--geometry-only", action="store_true", help="drop colour")
     m = p.add_argument_group("prediction")
     m.add_argument("--intra-only", action="store_true", help="every frame a key frame")

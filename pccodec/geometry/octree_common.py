@@ -227,25 +227,30 @@ def expand_level(nx, ny, nz, nbr, occ, with_nbr):
     cy = np.empty(count, np.int64)
     cz = np.empty(count, np.int64)
     cnbr = np.empty((count if with_nbr else 0, 27), np.int32)
+    nocc = np.zeros(27, np.int64)
+    nstart = np.zeros(27, np.int64)
     m = 0
     for j in range(n):
         o8 = occ[j]
+        if with_nbr:                  # gather the 27 neighbours once, not once per child
+            for o in range(27):
+                k = nbr[j, o]
+                nocc[o] = occ[k] if k >= 0 else 0
+                nstart[o] = start[k] if k >= 0 else 0
         for i in range(8):
             if not (o8 >> i) & 1:
                 continue
             cx[m] = 2 * nx[j] + (i >> 2)
             cy[m] = 2 * ny[j] + ((i >> 1) & 1)
             cz[m] = 2 * nz[j] + (i & 1)
-            if not with_nbr:
-                m += 1
-                continue
-            for o in range(27):
-                k = nbr[j, CH_PO[i, o]]
-                q = CH_Q[i, o]
-                if k >= 0 and (occ[k] >> q) & 1:
-                    cnbr[m, o] = start[k] + RANK[occ[k], q]
-                else:
-                    cnbr[m, o] = -1
+            if with_nbr:
+                for o in range(27):
+                    po = CH_PO[i, o]
+                    q = CH_Q[i, o]
+                    if (nocc[po] >> q) & 1:
+                        cnbr[m, o] = nstart[po] + RANK[nocc[po], q]
+                    else:
+                        cnbr[m, o] = -1
             m += 1
     return cx, cy, cz, cnbr
 

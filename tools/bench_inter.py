@@ -1,0 +1,131 @@
+#!/usr/bin/env python3
+"""Predicted-frame benchmark: intra-only against predicted frames (lossless, --motion none,
+skeleton-driven, and at several tolerances), on loot frames and/or generated sequences, in one
+table: bits per input point by component (geometry, colour, skeleton side information), D1 PSNR,
+the residual |target XOR prediction| with and without skeletal deformation, GOP structure, and
+encode/decode frames/s.
+
+Loot frames get skeletons from the encoder's own extractor; generated sequences
+(tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchlib import dump_json, parse_frames, print_table
+
+import pccodec
+from pccodec.datasets import loot_frame
+from pccodec.metrics import compute_metrics
+from pccodec.ply import read_ply
+
+
+def configs(tolerances: list[int]) -> list[tuple[str, dict]]:
+    out = [("intra-only", {"intra_only": True}),
+           ("predicted, motion none", {"motion": "none", "gop_threshold": 1}),
+           ("predicted, skeleton", {"gop_threshold": 1}),
+           ("predicted, skeleton, auto GOP", {})]
+    out += [(f"predicted, tolerance {t}", {"tolerance": t, "gop_threshold": 1})
+            for t in tolerances]
+    return out
+
+
+def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool, peak: float,
+        tmp: Path, metrics: bool, quiet: bool) -> dict:
+    path = tmp / "b.spc"
+    o = dict(opts)
+    if skeleton is not None and o.get("motion") != "none":
+        o["skeleton"] = skeleton
+    s = pccodec.encode(files, path, geometry_only=not colour, max_gop=len(files), **o)
+    t0 = time.perf_counter()
+    with pccodec.open(path) as r:
+        dec = list(r)
+    dt = time.perf_counter() - t0
+    n = s.input_points
+    comp = s.component_bytes()
+    row = {"config": name, "frames": len(files), "bpp": 8 * s.bytes / n,
+           "geom_bpp": 8 * comp.get("geometry", 0) / n,
+           "colour_bpp": 8 * comp.get("colour", 0) / n if colour else None,
+           "skel_bpp": 8 * comp.get("skeleton", 0) / n,
+           "gop": "".join("K" if r.frame_type == 0 else "p" for r in s.reports),
+           "residual": sum(r.residual_voxels or 0 for r in s.reports if r.frame_type == 1),
+           "enc_fps": len(files) / s.seconds, "dec_fps": len(files) / dt}
+    if metrics and opts.get("tolerance"):
+        d1 = [compute_metrics(c.positions, f.positions, peak=peak, point_to_plane=False).d1_psnr
+              for c, f in zip(clouds, dec)]
+        row["d1_psnr"] = float(np.mean(d1))
+    elif metrics:
+        exact = all(len(f) == len(np.unique(c.positions, axis=0)) for c, f in zip(clouds, dec))
+        row["d1_psnr"] = float("inf") if exact else None
+    if not quiet:
+        print(f"  {name}: {row['bpp']:.4f} bpp, GOPs {row['gop']}", file=sys.stderr)
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--loot", metavar="A:B", help="loot frames A..B-1 (1-based), e.g. 1:31")
+    ap.add_argument("--sequence", metavar="DIR", action="append", default=[],
+                    help="a generated sequence folder (frames + skeleton.json); repeatable")
+    ap.add_argument("--extract", action="store_true",
+                    help="extract skeletons even where a skeleton.json exists")
+    ap.add_argument("--tolerances", default="1,2,4", help="tolerances to run (default 1,2,4)")
+    ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
+    ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
+    ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    ap.add_argument("-q", "--quiet", action="store_true", help="only the final table")
+    a = ap.parse_args(argv)
+    sources = []
+    if a.loot:
+        paths = [loot_frame(i) for i in parse_frames(a.loot)]
+        if any(p is None for p in paths):
+            print("bench_inter: error: loot frames not available", file=sys.stderr)
+            return 1
+        sources.append((f"loot {a.loot}", paths, None, 1023.0))
+    for d in a.sequence:
+        d = Path(d)
+        files = sorted(d.glob("frame_*.ply"))
+        skel = d / "skeleton.json"
+        bits = int(np.ceil(np.log2(max(read_ply(files[0]).positions.max(), 1) + 1)))
+        sources.append((d.name, files, None if a.extract or not skel.exists() else skel,
+                        float((1 << bits) - 1)))
+    if not sources:
+        ap.error("give --loot and/or --sequence")
+    tols = [int(t) for t in a.tolerances.split(",") if t]
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
+        for label, files, skel, peak in sources:
+            clouds = [read_ply(f) for f in files]
+            if not a.quiet:
+                print(f"{label}: {len(files)} frames", file=sys.stderr)
+            for name, opts in configs(tols):
+                row = run(name, files, clouds, skel, opts, a.colour, peak, Path(td),
+                          not a.no_metrics, a.quiet)
+                row["source"] = label
+                rows.append(row)
+    for label in dict.fromkeys(r["source"] for r in rows):
+        rs = [r for r in rows if r["source"] == label]
+        intra = rs[0]["bpp"]
+        none = next(r["residual"] for r in rs if r["config"] == "predicted, motion none")
+        for r in rs:
+            r["vs_intra"] = r["bpp"] / intra
+            r["residual_vs_none"] = r["residual"] / none if none and r["residual"] else None
+        print(f"\n{label}")
+        print_table(rs, [("config", "config", ""), ("bpp", "bpp", ".4f"),
+                         ("vs_intra", "× intra", ".3f"), ("geom_bpp", "geom", ".4f"),
+                         ("colour_bpp", "colour", ".4f"), ("skel_bpp", "skeleton", ".4f"),
+                         ("d1_psnr", "D1 dB", ".2f"), ("residual", "residual vox", ",d"),
+                         ("residual_vs_none", "÷ none", ".3f"), ("enc_fps", "enc f/s", ".2f"),
+                         ("dec_fps", "dec f/s", ".2f"), ("gop", "GOPs", "")])
+    dump_json(rows, a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
