@@ -77,7 +77,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            bits: int | None = None, fps: float | tuple[int, int] = 30,
            colour: str = "lossless", colour_qp: int | None = None,
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
-           skeleton: object = None, tolerance: int = 0, gop_threshold: float = 0.9,
+           skeleton: object = None, tolerance: int = 0, gop_threshold: float = 0.98,
            max_gop: int = 32, progress: Callable[[str, int, int], None] | None = None
            ) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.

@@ -31,7 +31,7 @@ class EncoderOptions:
     intra_only: bool = False
     motion: str = "skeleton"            # "skeleton" | "none"
     tolerance: int = 0                  # lossy predicted geometry: voxels kept within T
-    gop_threshold: float = 0.9          # key frame when a predicted frame costs more than this
+    gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
 

@@ -185,3 +185,11 @@ def test_invalid_stream_errors_are_pccodec_errors():
     import pccodec.errors as e
     for p in INVALID:
         assert issubclass(getattr(e, json.loads(p.read_text())["error"]), PccodecError)
+
+
+def test_generator_never_rewrites_a_frozen_stream(tmp_path):
+    spc = tmp_path / "valid" / "v1.0-x.spc"
+    assert mc.write_pair(spc, b"first", {"frames": []}, force=False) == "written"
+    assert mc.write_pair(spc, b"second", {"frames": [1]}, force=False) == "kept (frozen)"
+    assert spc.read_bytes() == b"first" and json.loads(spc.with_suffix(".json").read_text()) == {
+        "frames": []}

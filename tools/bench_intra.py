@@ -18,6 +18,7 @@ from benchlib import anchors, dump_json, parse_frames, peak_rss, print_table
 
 import pccodec
 from pccodec.datasets import loot_frame
+from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 
@@ -47,7 +48,12 @@ def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path) -> lis
                 geometry_only or np.array_equal(f.colours[a], c.colours[b]))
         comp = s.component_bytes()
         n = len(c)
-        rows.append({"codec": "pccodec", "setting": ("geometry" if geometry_only else
+        yuv = {}
+        if colour_qp:
+            m = compute_metrics(c.positions, f.positions, colours_a=c.colours,
+                                colours_b=f.colours, point_to_plane=False)
+            yuv = {f"{ch}_psnr": m.colour_psnr(ch) for ch in "yuv"}
+        rows.append({**yuv, "codec": "pccodec", "setting": ("geometry" if geometry_only else
                      "geometry+colour" + (f" qp {colour_qp}" if colour_qp else "")),
                      "points": n, "bytes": s.bytes, "bpp": 8 * s.bytes / n,
                      "geom_bpp": 8 * comp.get("geometry", 0) / n,
@@ -82,10 +88,18 @@ def bench_draco(clouds, with_colour: bool) -> list[dict]:
     return rows
 
 
-def anchor_rows(frames: list[int]) -> list[dict]:
+def anchor_rows(frames: list[int], lossy_colour: bool) -> list[dict]:
+    """TMC13's lossless rows for these frames, and (with lossy colour) its CTC rate points,
+    whose colour bytes at a Y-PSNR are what our lossy colour is compared with."""
     want = {f"loot_{i:04d}" for i in frames}
     rows = []
     for a in anchors():
+        if lossy_colour and a["frame"] in want and "RAHT colour qp" in a["setting"]:
+            n = int(a["points"])
+            rows.append({"codec": a["codec"] + " (anchor)", "setting": a["setting"][:3] +
+                         " colour (geometry lossy)", "points": n, "bytes": int(a["bytes"]),
+                         "bpp": float(a["bpp"]), "colour_bpp": 8 * int(a["colour_bytes"]) / n,
+                         "y_psnr": float(a["y_psnr"])})
         if a["frame"] in want and a["codec"].startswith("tmc13") and "lossless" in a["setting"] \
                 and "inter" not in a["setting"]:
             n = int(a["points"])
@@ -116,6 +130,9 @@ def summarise(rows: list[dict]) -> list[dict]:
                 row[k] = len(rs) / sum(1 / r[k] for r in rs)
         if all("dec_peak_mib" in r for r in rs):
             row["dec_peak_mib"] = max(r["dec_peak_mib"] for r in rs)
+        for k in ("y_psnr", "u_psnr", "v_psnr"):
+            if all(r.get(k) is not None for r in rs):
+                row[k] = float(np.mean([r[k] for r in rs]))
         if all(r.get("exact") is not None for r in rs):
             row["exact"] = "yes" if all(r["exact"] for r in rs) else "NO"
         out.append(row)
@@ -130,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also measure lossy colour at these qps")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
-    ap.add_argument("-q", "--quiet", action="store_true", help="print only the summary table")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no per-frame table")
     a = ap.parse_args(argv)
     frames = parse_frames(a.frames)
     paths = [loot_frame(i) for i in frames]
@@ -148,13 +165,21 @@ def main(argv: list[str] | None = None) -> int:
             rows += bench_pccodec(clouds, False, qp, tmp)
     if not a.no_draco:
         rows += bench_draco(clouds, False) + bench_draco(clouds, True)
-    rows += anchor_rows(frames)
+    rows += anchor_rows(frames, bool(a.colour_qp))
     summary = summarise(rows)
+    if not a.quiet:
+        print("per frame:")
+        print_table([r for r in rows if r["codec"] == "pccodec"],
+                    [("setting", "setting", ""), ("points", "points", ",d"), ("bpp", "bpp", ".4f"),
+                     ("enc_fps", "enc f/s", ".2f"), ("dec_fps", "dec f/s", ".2f"),
+                     ("dec_peak_mib", "dec peak MiB", ".0f")])
+        print()
     print(f"loot frames {frames[0]}..{frames[-1]} ({len(frames)} frames, "
           f"{np.mean([len(c) for c in clouds]):,.0f} points each), all frames intra")
     print_table(summary, [("codec", "codec", ""), ("setting", "setting", ""),
                           ("bpp", "bpp", ".4f"), ("geom_bpp", "geom bpp", ".4f"),
-                          ("colour_bpp", "colour bpp", ".4f"), ("enc_fps", "enc f/s", ".2f"),
+                          ("colour_bpp", "colour bpp", ".4f"), ("y_psnr", "Y dB", ".2f"),
+                          ("enc_fps", "enc f/s", ".2f"),
                           ("dec_fps", "dec f/s", ".2f"), ("dec_peak_mib", "dec peak MiB", ".0f"),
                           ("exact", "lossless", "")])
     dump_json({"frames": frames, "rows": rows, "summary": summary}, a.json)

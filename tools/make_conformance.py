@@ -30,11 +30,12 @@ import spc_mutate as sm  # noqa: E402
 
 import pccodec  # noqa: E402
 from pccodec import conformance  # noqa: E402
-from pccodec.errors import PccodecError  # noqa: E402
+from pccodec.bitstream import ids  # noqa: E402
 from pccodec.motion.skeleton_io import SkeletonSequence  # noqa: E402
 from pccodec.motion.skeleton_model import NUM_JOINTS, PARENTS  # noqa: E402
 
 VERSION = "1.0"
+MAXP = ids.MAX_POINTS_PER_FRAME   # the format's point limit (docs/bitstream.md §9)
 UNITS_PER_METRE = 40.0          # a body ~70 voxels tall: a few thousand points per frame
 
 # --- synthetic moving body ----------------------------------------------------------------
@@ -365,7 +366,8 @@ def _index_entry_edit(field_off: int, fmt: str, value, entry: int = 1):
 # The base stream of each invalid stream, when it is not BASE_STREAM.
 BASE_STREAM = "predicted-short"
 OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid",
-               "geom-zero-bomb": "max-grid", "predicted-frame-without-tool": "predicted-no-motion"}
+               "num-points-over-limit": "max-grid", "geom-zero-bomb": "max-grid",
+               "predicted-frame-without-tool": "predicted-no-motion"}
 
 
 def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
@@ -378,7 +380,8 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
     geom1 = _chunk_offset(base, b"GEOM", 1)
     out = [
         ("empty-file", "NotSpcError", "a zero-byte file", lambda: b""),
-        ("wrong-magic", "NotSpcError", "the magic's 'S' changed to 's'", lambda: base[:1] + b"s" + base[2:]),
+        ("wrong-magic", "NotSpcError", "the magic's 'S' changed to 's'",
+         lambda: base[:1] + b"s" + base[2:]),
         ("text-file", "NotSpcError", "a PLY text header instead of a .spc stream",
          lambda: b"ply\nformat ascii 1.0\nelement vertex 1\nend_header\n0 0 0\n"),
         ("version-2", "UnsupportedVersionError", "file header says major version 2",
@@ -429,7 +432,8 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
         ("fhdr-reserved16", "CorruptStreamError", "frame header reserved u16 = 0x8000 (frame 0)",
          lambda: _patched(base, b"FHDR", F, "reserved16", 0x8000)),
         ("geom-reserved-flags", "CorruptStreamError", "geometry payload header byte with "
-         "reserved bits set", lambda: _payload_edit(base, b"GEOM", lambda p: bytes([p[0] | 0x80]) + p[1:])),
+         "reserved bits set",
+         lambda: _payload_edit(base, b"GEOM", lambda p: bytes([p[0] | 0x80]) + p[1:])),
         ("colour-format-2", "CorruptStreamError", "colour_format 2 (undefined)",
          lambda: _patched(base, b"SHDR", S, "colour_format", 2)),
         ("skeleton-model-9", "CorruptStreamError", "skeleton_model 9 (undefined)",
@@ -467,13 +471,16 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
          lambda: _patched(base, b"FHDR", F, "ref_index", 2, nth=1)),
         ("num-points-billions", "LimitExceededError", "frame 0 claims 4 000 000 000 points",
          lambda: _patched(base, b"FHDR", F, "num_points", 4_000_000_000)),
-        ("num-points-max", "CorruptStreamError", "a 21-bit grid, frame 0 claims 2^26 points (the "
-         "format's maximum) with a payload of a few kilobytes", lambda: _patched(maxg, b"FHDR", F, "num_points",
-                                                                1 << 26)),
-        ("geom-zero-bomb", "CorruptStreamError", "a 21-bit grid, frame 0 claims 2^26 points "
+        ("num-points-max", "CorruptStreamError", f"a 21-bit grid, frame 0 claims {MAXP} points "
+         "(the format's maximum) with a payload of a few kilobytes",
+         lambda: _patched(maxg, b"FHDR", F, "num_points", MAXP)),
+        ("num-points-over-limit", "LimitExceededError", f"a 21-bit grid, frame 0 claims {MAXP + 1} "
+         "points, one above the format's maximum",
+         lambda: _patched(maxg, b"FHDR", F, "num_points", MAXP + 1)),
+        ("geom-zero-bomb", "CorruptStreamError", f"a 21-bit grid, frame 0 claims {MAXP} points "
          "and its GEOM payload is 1000 zero bytes, which decode as ever more occupied nodes "
          "until the payload runs out (memory bomb: cost per payload byte)",
-         lambda: _payload_edit(_patched(maxg, b"FHDR", F, "num_points", 1 << 26), b"GEOM",
+         lambda: _payload_edit(_patched(maxg, b"FHDR", F, "num_points", MAXP), b"GEOM",
                                lambda p: bytes(1001), fix_index=True)),
         ("num-points-plus-one", "CorruptStreamError", "frame 0 claims one point more than its "
          "geometry holds", lambda: _patched_count(base, +1)),
@@ -485,9 +492,11 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
         ("chunk-length-past-end", "TruncatedStreamError", "a GEOM chunk length of 2^30 (the "
          "limit) in a small file", lambda: _lying_length(base, b"GEOM", 1 << 30)),
         ("chunk-length-short", "CorruptStreamError", "a GEOM chunk length 4 bytes short: the "
-         "CRC is read from the payload", lambda: _lying_length(base, b"GEOM", _payload_len(base, b"GEOM") - 4)),
+         "CRC is read from the payload",
+         lambda: _lying_length(base, b"GEOM", _payload_len(base, b"GEOM") - 4)),
         ("geom-payload-cut", "CorruptStreamError", "the first GEOM payload cut to 6 bytes (CRC "
-         "and index updated)", lambda: _payload_edit(base, b"GEOM", lambda p: p[:6], fix_index=True)),
+         "and index updated)",
+         lambda: _payload_edit(base, b"GEOM", lambda p: p[:6], fix_index=True)),
         ("geom-payload-empty", "CorruptStreamError", "an empty GEOM payload (CRC and index "
          "updated)", lambda: _payload_edit(base, b"GEOM", lambda p: b"", fix_index=True)),
         ("colr-payload-cut", "CorruptStreamError", "the first COLR payload cut to its 8-byte "
@@ -515,7 +524,8 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
          lambda: _payload_edit(base, b"SEND", lambda p: struct.pack("<Q", 1 << 33))),
         ("end-points-elsewhere", "CorruptStreamError", "SEND index_offset at the first frame "
          "header instead of FIDX",
-         lambda: _payload_edit(base, b"SEND", lambda p: struct.pack("<Q", _chunk_offset(base, b"FHDR")))),
+         lambda: _payload_edit(base, b"SEND",
+                               lambda p: struct.pack("<Q", _chunk_offset(base, b"FHDR")))),
         ("trailing-garbage", "CorruptStreamError", "16 bytes of garbage after SEND",
          lambda: base + b"GARBAGE-GARBAGE!"),
     ]
@@ -557,16 +567,18 @@ def write_invalid(out: Path, name: str, error: str, description: str, data: byte
     desc = {"description": description, "error": error, "version": VERSION,
             "found_by": found_by}
     status = write_pair(spc, data, desc, force)
-    problem = conformance.check_invalid(spc, desc) if spc.exists() else None
+    frozen = json.loads(spc.with_suffix(".json").read_text(encoding="utf-8"))
+    problem = conformance.check_invalid(spc, frozen)
     return status + (f"; WARNING, the decoder disagrees: {problem}" if problem else "")
 
 
 # --- command line -------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        description="Generate conformance/valid/ and conformance/invalid/: the valid streams "
-                    "from synthetic sequences through the current encoder, the invalid ones by "
-                    "mutating them. Existing streams are frozen and kept.",
+        description="Generate conformance/valid/ and conformance/invalid/: the valid streams\n"
+                    "from synthetic sequences through the current encoder, the invalid ones by\n"
+                    "mutating them. Existing streams are frozen and kept (see\n"
+                    "conformance/README.md).",
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n")[-1])
     p.add_argument("--dir", type=Path, default=conformance.DEFAULT_DIR,
                    help="conformance directory (default: the repository's)")
@@ -579,9 +591,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--add-invalid", type=Path, metavar="FILE",
                    help="add FILE (e.g. a fuzzer crash) as invalid/NAME.spc; needs --name, "
                         "--error, --description")
-    p.add_argument("--name")
+    p.add_argument("--name", help="name of the new invalid stream, e.g. fuzz-geom-overrun")
     p.add_argument("--error", help="expected pccodec.errors class, e.g. CorruptStreamError")
-    p.add_argument("--description")
+    p.add_argument("--description", help="what is wrong with the stream, in one sentence")
     args = p.parse_args(argv)
     say = (lambda *a: None) if args.quiet else print
     valid_dir, invalid_dir = args.dir / "valid", args.dir / "invalid"

@@ -131,6 +131,7 @@ def fix_crcs(stream: bytes) -> bytes:
         end = pos + 8 + length
         if end + 4 > len(b):
             break
-        struct.pack_into("<I", b, end, zlib.crc32(bytes(b[pos + 8:end]), zlib.crc32(bytes(b[pos:pos + 4]))))
+        crc = zlib.crc32(bytes(b[pos + 8:end]), zlib.crc32(bytes(b[pos:pos + 4])))
+        struct.pack_into("<I", b, end, crc)
         pos = end + 4
     return bytes(b)

@@ -53,10 +53,10 @@ def parser() -> argparse.ArgumentParser:
                    help="'none' predicts from the key frame as it is (for comparison)")
     m.add_argument("--tolerance", type=int, default=0, metavar="T",
                    help="lossy predicted geometry: keep predicted voxels within T voxels")
-    m.add_argument("--gop-threshold", type=float, default=0.9, metavar="R",
+    m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame would cost more than R "
                         "times a key frame (the residual is too large); R >= 1: the residual "
-                        "never forces a key frame, only --max-gop does (default 0.9)")
+                        "never forces a key frame, only --max-gop does (default 0.98)")
     m.add_argument("--max-gop", type=int, default=32, metavar="N", help="longest GOP (default 32)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")

@@ -96,6 +96,8 @@ RANK = np.array([[bin(v & ((1 << q) - 1)).count("1") for q in range(8)] for v in
 #   B  binary pattern of the 26 cells, "maybe occupied" (occupied or unknown), hashed
 #   C  counts: known-occupied and unknown faces, known-occupied and unknown edges
 #   D  known-occupied pattern of the 26 cells and the unknown faces, hashed
+#   E  which of the node's 26 parent-level neighbours exist, the siblings coded so far and the
+#      face counts, hashed: the coarser surface shape that the child-level window cannot see
 #   P  (with a prediction only) face counts and the predicted occupancy around the child
 # Cube bit of offset (a, b, c) in {-1, 0, 1}^3 is 9(a+1) + 3(b+1) + (c+1).
 def _cube_mask(keep) -> int:
@@ -110,6 +112,7 @@ MASK_FACES = _cube_mask(lambda d: d == 1)
 MASK_EDGES = _cube_mask(lambda d: d == 2)
 N_BANDS = 3                         # band = min(depth - 1 - level, 2): last, second-last, others
 HASH_BITS = 20                      # models A, B and D: 2^20 contexts each
+E_BITS = 22                         # model E: 2^22 contexts (it gains from every extra bit)
 HASH_MUL = 0x9E3779B97F4A7C15       # Fibonacci hashing: key * HASH_MUL mod 2^64, top bits
 SIZE_C = 8 * 7 * 7 * 13 * 13 * N_BANDS
 N_PRED_STATES = 70                  # 35 * predicted child + 5 * min(predicted faces, 6)
@@ -120,9 +123,10 @@ BASE_B = BASE_A + (1 << HASH_BITS)
 BASE_C = BASE_B + (1 << HASH_BITS)
 BASE_D = BASE_C + SIZE_C
 BASE_P = BASE_D + (1 << HASH_BITS)
-N_CONTEXTS = BASE_P + SIZE_P
-N_INPUTS_INTRA = 4
-N_INPUTS_PRED = 5
+BASE_E = BASE_P + SIZE_P
+N_CONTEXTS = BASE_E + (1 << E_BITS)
+N_INPUTS_INTRA = 5                  # A, B, C, D, E
+N_INPUTS_PRED = 6                   # A, B, C, D, E, P
 # Mixer weight set: 4 min(kf, 3) + min(uf, 3), +16 if the prediction says occupied, plus
 # N_SEL_BASE * (confidence of model A's row: min(bit length of its use count, 7)).
 N_SEL_BASE = 32
@@ -131,18 +135,19 @@ N_MIX_INPUTS = 2 * N_INPUTS_PRED + 1   # fast and slow estimate of each model, a
 N_APM = SIZE_C // 3                      # APM context: (mixer set mod 32) * 8 + child
 
 
-def hash_index(key: int) -> int:
-    return ((key * HASH_MUL) & 0xFFFFFFFFFFFFFFFF) >> (64 - HASH_BITS)
+def hash_index(key: int, bits: int = HASH_BITS) -> int:
+    return ((key * HASH_MUL) & 0xFFFFFFFFFFFFFFFF) >> (64 - bits)
 
 
 def pred_state(child_predicted: bool, faces: int, edges: int) -> int:
     return 35 * int(child_predicted) + 5 * min(faces, 6) + min(edges, 4)
 
 
-def contexts(k27: int, u27: int, child: int, band: int, pstate: int | None
+def contexts(k27: int, u27: int, n27: int, sib: int, child: int, band: int, pstate: int | None
              ) -> tuple[list[int], int]:
     """Plain-Python form of the context indices and mixer set for one child bit, from its
-    known-occupied (k27) and unknown (u27) cube masks; pstate is None without a prediction."""
+    known-occupied (k27) and unknown (u27) cube masks, the parent-level neighbour mask (n27)
+    and the siblings coded so far (sib); pstate is None without a prediction."""
     def pattern(mask: int) -> int:
         return ((k27 & mask) << 27) | (u27 & mask)
     kf, uf = bin(k27 & MASK_FACES).count("1"), bin(u27 & MASK_FACES).count("1")
@@ -151,7 +156,9 @@ def contexts(k27: int, u27: int, child: int, band: int, pstate: int | None
            BASE_B + hash_index((((k27 | u27) & MASK26) * 8 + child) * N_BANDS + band),
            BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band,
            BASE_D + hash_index(((((k27 & MASK26) << 27) | (u27 & MASK_FACES)) * 8 + child)
-                               * N_BANDS + band)]
+                               * N_BANDS + band),
+           BASE_E + hash_index(((((n27 & MASK26) << 8 | sib) * 49 + kf * 7 + uf) * 8 + child)
+                               * N_BANDS + band, E_BITS)]
     sel = 4 * min(kf, 3) + min(uf, 3)
     if pstate is not None:
         ctx.append(BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate)
@@ -257,20 +264,23 @@ def expand_level(nx, ny, nz, nbr, occ, with_nbr):
 
 @njit(cache=True)
 def node_window(nbr, occ, j):
-    """Child-level window of node j: (K1, U) masks. K1 = cells known occupied (children of
+    """Child-level window of node j: (K1, U, N27) masks. K1 = cells known occupied (children of
     parent-level neighbours coded before j); U = cells whose parent is occupied but that are
-    not coded yet (neighbours after j, and j's own children). Other cells are known empty."""
+    not coded yet (neighbours after j, and j's own children). Other cells are known empty.
+    N27 = cube bits of the node's existing parent-level neighbours (bit 13 clear)."""
     k1 = np.uint64(0)
     u = SELF_CELLS
+    n27 = np.uint64(0)
     for o in range(27):
         k = nbr[j, o]
         if k < 0 or o == 13:
             continue
+        n27 |= np.uint64(1) << np.uint64(o)
         if k < j:
             k1 |= CONTRIB[o, occ[k]]
         else:
             u |= CONTRIB[o, 255]
-    return k1, u
+    return k1, u, n27
 
 
 @njit(cache=True)
@@ -305,7 +315,12 @@ def _hash(key):
 
 
 @njit(cache=True, inline="always")
-def child_contexts(k1, u, pm, child, band, use_pred, ctx):
+def _hash_e(key):
+    return np.int64((key * np.uint64(HASH_MUL)) >> np.uint64(64 - E_BITS))
+
+
+@njit(cache=True, inline="always")
+def child_contexts(k1, u, n27, sib, pm, child, band, use_pred, ctx):
     """Fill ctx with the model contexts of child `child` from the window masks; return the
     mixer weight set (docs: "Contexts")."""
     kc = _cube27(k1, child)
@@ -320,6 +335,8 @@ def child_contexts(k1, u, pm, child, band, use_pred, ctx):
     uf = popcount64(u & FACE[child])
     ke = popcount64(k1 & EDGE[child])
     ue = popcount64(u & EDGE[child])
+    ctx[4] = BASE_E + _hash_e((((n27 << np.uint64(8)) | np.uint64(sib)) * np.uint64(49)
+                               + np.uint64(kf * 7 + uf)) * tail + low)
     ctx[2] = BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band
     ctx[3] = BASE_D + _hash((((kc & m26) << np.uint64(27)) | (uc & np.uint64(MASK_FACES))) * tail
                             + low)
@@ -329,7 +346,7 @@ def child_contexts(k1, u, pm, child, band, use_pred, ctx):
         if pm & OWN[child]:
             pstate += 35
             sel += 16
-        ctx[4] = BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate
+        ctx[5] = BASE_P + ((kf * 7 + uf) * N_BANDS + band) * N_PRED_STATES + pstate
     return sel
 
 

@@ -3,7 +3,7 @@
 Limits: depth in [0, MAX_DEPTH = 24]; num_points <= MAX_POINTS = 2^26. No level may hold more
 nodes than num_points, the range decoder may not read more than OVERRUN_SLACK bytes past the
 payload, and the last level must hold exactly num_points voxels; otherwise CorruptStreamError.
-Memory: ~60 MiB of model tables plus ~140 bytes per node of the widest level decoded, so a
+Memory: ~100 MiB of model tables plus ~140 bytes per node of the widest level decoded, so a
 caller that accepts num_points from a stream should cap it at what it is prepared to allocate.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
     children = 0
     pm = np.uint64(0)
     for j in range(n):
-        k1, u = node_window(nbr, occ, j)
+        k1, u, n27 = node_window(nbr, occ, j)
         if use_pred:
             pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
         o8 = 0
@@ -47,7 +47,7 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
             if i == 7 and o8 == 0:
                 bit = 1                       # a node has at least one child: inferred
             else:
-                sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
+                sel = child_contexts(k1, u, n27, o8, pm, i, band, use_pred, ctx)
                 p12, sel = predict(model, weights, ctx, sel, s, n_in)
                 actx = apm_context(ctx)
                 p16, knot = refine(apm, actx, p12)
@@ -67,14 +67,21 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
     return occ, children
 
 
-# Intra decoding goes through a wrapper that inlines _decode_level with use_pred constant (about
-# 1.5x faster). Predicted decoding calls _decode_level itself: numba 0.68 miscompiled the
-# inlined predicted variant (caught by the reference test), the plain call is correct.
+# Both modes go through wrappers that inline _decode_level with use_pred constant (faster, and
+# numba 0.68 miscompiled the predicted variant with a runtime use_pred once model E was
+# added; the reference tests catch such breakage: see docs/geometry-coding.md).
 @njit(cache=True)
 def _decode_level_intra(st, data, model, weights, apm, nbr, band, limit):
     e = np.zeros(0, np.int64)
     return _decode_level(st, data, model, weights, apm, e, e, e, nbr, band, False, e, e, e,
                          np.zeros(0, np.uint8), limit)
+
+
+@njit(cache=True)
+def _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band, px, py, pz, pocc,
+                       limit):
+    return _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True, px, py, pz,
+                         pocc, limit)
 
 
 def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int | None = None,
@@ -123,8 +130,8 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
             occ, count = _decode_level_intra(st, data, model, weights, apm, nbr, band,
                                              num_points)
         else:
-            occ, count = _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True,
-                                       *plev[level], num_points)
+            occ, count = _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr,
+                                            band, *plev[level], num_points)
         if count == _E_TOO_MANY:
             raise CorruptStreamError(f"geometry level {level + 1} holds more nodes than the "
                                      f"{num_points} points announced")

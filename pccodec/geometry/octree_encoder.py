@@ -24,14 +24,15 @@ def _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, use_
     n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
     pm = np.uint64(0)
     for j in range(occ.shape[0]):
-        k1, u = node_window(nbr, occ, j)
+        k1, u, n27 = node_window(nbr, occ, j)
         if use_pred:
             pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
         o8 = np.int64(occ[j])
         for i in range(8):
             bit = (o8 >> i) & 1
             if i != 7 or (o8 & 0x7F) != 0:   # child 7 of an otherwise empty node is inferred
-                sel = child_contexts(k1, u, pm, i, band, use_pred, ctx)
+                sel = child_contexts(k1, u, n27, o8 & ((1 << i) - 1), pm, i, band, use_pred,
+                                     ctx)
                 p12, sel = predict(model, weights, ctx, sel, s, n_in)
                 actx = apm_context(ctx)
                 p16, knot = refine(apm, actx, p12)
@@ -43,14 +44,21 @@ def _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, use_
             u &= ~OWN[i]
 
 
-# Intra coding goes through a wrapper that inlines _encode_level with use_pred constant (about
-# 1.5x faster). Predicted coding calls _encode_level itself: numba 0.68 miscompiled the inlined
-# predicted variant (caught by the reference test), the plain call is correct.
+# Both modes go through wrappers that inline _encode_level with use_pred constant (faster, and
+# numba 0.68 miscompiled the predicted variant with a runtime use_pred once model E was
+# added; the reference tests catch such breakage: see docs/geometry-coding.md).
 @njit(cache=True)
 def _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band):
     e = np.zeros(0, np.int64)
     _encode_level(st, buf, model, weights, apm, e, e, e, nbr, occ, band, False, e, e, e,
                   np.zeros(0, np.uint8))
+
+
+@njit(cache=True)
+def _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, px, py, pz,
+                       pocc):
+    _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True, px, py, pz,
+                  pocc)
 
 
 def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
@@ -104,8 +112,8 @@ def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | Non
             if plev is None:
                 _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band)
             else:
-                _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True,
-                              *plev[level])
+                _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band,
+                                   *plev[level])
             if level + 1 < depth:
                 nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, True)
         size = rc.enc_finish(st, buf)

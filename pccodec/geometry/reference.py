@@ -72,12 +72,15 @@ def _contexts(node: Cell, j: int, i: int, nodes_index: dict[Cell, int], occupied
                 k27 |= 1 << bit
         else:
             u27 |= 1 << bit
+    n27 = sum(1 << bit for bit, (a, b, c) in enumerate(CUBE)
+              if (node[0] + a, node[1] + b, node[2] + c) in nodes_index)
+    sib = sum(1 << q for q in range(i) if _child(node, q) in occupied)
     pstate = None
     if pred is not None:
         nf = sum((child[0] + a, child[1] + b, child[2] + c) in pred for a, b, c in FACES)
         ne = sum((child[0] + a, child[1] + b, child[2] + c) in pred for a, b, c in EDGES)
         pstate = pred_state(child in pred, nf, ne)
-    return contexts(k27, u27, i, band, pstate)
+    return contexts(k27, u27, n27, sib, i, band, pstate)
 
 
 class _Predictor:
