@@ -62,6 +62,13 @@ def _as_cloud(f: FrameLike) -> PointCloud:
     return PointCloud(pos, col)
 
 
+def _frame_names(frames: list) -> list[str] | None:
+    """Input file names, when every frame was given as a path."""
+    if all(isinstance(f, (str, Path)) for f in frames):
+        return [Path(f).name for f in frames]
+    return None
+
+
 def _fps_rational(fps: float | Fraction | tuple[int, int]) -> tuple[int, int]:
     if isinstance(fps, tuple):
         num, den = fps
@@ -117,7 +124,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         notes.append("some frames have no colour: colour dropped for the whole sequence")
     joints_fn = None
     if not intra_only and motion == "skeleton" and len(clouds) > 1:
-        joints_fn = _skeleton_joints(skeleton, clouds, grid, notes)
+        joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
     opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
                           motion=motion, tolerance=int(tolerance), gop_threshold=gop_threshold,
                           max_gop=max_gop)
@@ -128,10 +135,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     except OSError as e:
         raise InputError(f"{path}: cannot write: {e.strerror}") from None
     with out:
-        names = [Path(f).name for f in frames] if all(isinstance(f, (str, Path))
-                                                         for f in frames) else None
         enc = SequenceEncoder(out, grid, len(clouds), _fps_rational(fps), has_colour, opts,
-                              joints_fn, names)
+                              joints_fn, _frame_names(frames))
         for k, c in enumerate(clouds):
             vox, col = merge_duplicates(grid.quantise(c.positions),
                                         c.colours if has_colour else None)
@@ -145,7 +150,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     return summary
 
 
-def _skeleton_joints(skeleton, clouds, grid, notes):
+def _skeleton_joints(skeleton, clouds, grid, notes, names):
     """Per-frame joints in voxel units, from a file/SkeletonSequence or extracted."""
     from .motion.skeleton_io import SkeletonSequence, read_skeleton_json
     if skeleton is None:
@@ -161,9 +166,19 @@ def _skeleton_joints(skeleton, clouds, grid, notes):
         seq = skeleton
     else:
         seq = read_skeleton_json(skeleton)
-    if len(seq) != len(clouds):
+    pos = seq.positions
+    listed = seq.extra.get("frames")
+    if names is not None and isinstance(listed, list) and len(listed) == len(seq) \
+            and len(seq) != len(clouds):
+        # The skeleton file names its frames: pick the rows of the frames being coded.
+        row = {n: k for k, n in enumerate(listed)}
+        missing = [n for n in names if n not in row]
+        if missing:
+            raise InputError(f"skeleton file has no joints for frame {missing[0]}")
+        pos = pos[[row[n] for n in names]]
+    elif len(seq) != len(clouds):
         raise InputError(f"skeleton has {len(seq)} frames, the sequence {len(clouds)}")
-    vox = (seq.positions - np.asarray(grid.origin)) / grid.voxel_size
+    vox = (pos - np.asarray(grid.origin)) / grid.voxel_size
     return lambda i: vox[i]
 
 

@@ -20,7 +20,8 @@ import numpy as np
 
 from . import errors
 from .errors import InputError, PccodecError
-from .sequence_common import DecodedFrame, morton_codes
+from .morton import morton_codes
+from .sequence_common import DecodedFrame
 from .sequence_decoder import SpcReader
 
 DEFAULT_DIR = Path(__file__).resolve().parent.parent / "conformance"
@@ -32,7 +33,7 @@ def canonical_bytes(voxels: np.ndarray, colours: np.ndarray | None, level: int) 
     """A frame as bytes: points in ascending Morton order (on the 2^level grid), each as
     little-endian u32 x, y, z; then, with colour, u8 r, g, b per point in the same order."""
     v = np.asarray(voxels, dtype=np.int64).reshape(-1, 3)
-    order = np.argsort(morton_codes(v, level), kind="stable")
+    order = np.argsort(morton_codes(v), kind="stable")
     out = v[order].astype("<u4").tobytes()
     if colours is not None:
         out += np.asarray(colours, dtype=np.uint8).reshape(-1, 3)[order].tobytes()
@@ -51,7 +52,7 @@ def frame_record(frame: DecodedFrame) -> dict:
 
 def _order_problem(frame: DecodedFrame) -> str | None:
     """Decoded voxels must come in strictly ascending Morton order (docs/bitstream.md §5, §8)."""
-    codes = morton_codes(frame.voxels, frame.level)
+    codes = morton_codes(frame.voxels)
     if len(codes) > 1 and not np.all(codes[1:] > codes[:-1]):
         return f"frame {frame.index}: voxels not in strictly ascending Morton order"
     return None

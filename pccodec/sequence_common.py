@@ -7,6 +7,7 @@ import numpy as np
 
 from .bitstream import ids
 from .bitstream.syntax import SequenceHeader
+from .morton import morton_codes
 from .motion.predict import KeyFrameSkin, key_frame_skin, predict_frame
 
 # Which chunks follow a frame header, in this order (docs/bitstream.md, "Frame layout").
@@ -53,16 +54,6 @@ class DecodedFrame:
         return int(self.voxels.shape[0])
 
 
-def morton_codes(voxels: np.ndarray, bits: int) -> np.ndarray:
-    """Morton code of each voxel: bits interleaved from the most significant level, x first."""
-    code = np.zeros(len(voxels), dtype=np.int64)
-    v = voxels.astype(np.int64)
-    for b in range(bits - 1, -1, -1):
-        code = (code << 3) | (((v[:, 0] >> b) & 1) << 2) | (((v[:, 1] >> b) & 1) << 1) \
-            | ((v[:, 2] >> b) & 1)
-    return code
-
-
 def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray,
                   bits: int) -> np.ndarray:
     """Reference colour of each target voxel from the prediction: the predicted voxel at the
@@ -71,7 +62,7 @@ def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray
     n = len(target)
     if len(pred) == 0:
         return np.full((n, 3), 128, dtype=np.uint8)
-    tc, pc = morton_codes(target, bits), morton_codes(pred, bits)
+    tc, pc = morton_codes(target), morton_codes(pred)
     order = np.argsort(pc, kind="stable")
     pc, pv, pcol = pc[order], pred[order].astype(np.int64), pred_colours[order]
     hi = np.searchsorted(pc, tc, side="left")

@@ -21,7 +21,8 @@ from .errors import BitstreamError, CorruptStreamError, InputError, TruncatedStr
 from .geometry.octree_decoder import decode_geometry
 from .motion.motion_syntax import read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
-                              frame_layout, morton_codes)
+                              frame_layout)
+from .morton import morton_codes
 
 
 def _parse_metadata(payload: bytes) -> dict:
@@ -259,7 +260,7 @@ class SpcReader:
         if full:            # decoded in full (a predicted stream): coarsen afterwards
             shift = seq.grid_bits - self.max_depth
             voxels = np.unique(voxels >> shift, axis=0)
-            voxels = voxels[np.argsort(morton_codes(voxels, self.max_depth), kind="stable")]
+            voxels = voxels[np.argsort(morton_codes(voxels), kind="stable")]
         return DecodedFrame(fh.frame_index, fh.frame_type, fh.pts, voxels, None,
                             self.max_depth, seq)
 

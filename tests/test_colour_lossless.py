@@ -11,6 +11,7 @@ from pccodec.attributes.colour_encoder import (encode_colours, encode_predictive
                                                merge_duplicate_colours)
 from pccodec.attributes.colour_decoder import decode_predictive_kernel, ycocg_to_rgb8
 from pccodec.datasets import loot_frame
+from pccodec.morton import morton_codes
 from pccodec.entropy import rangecoder as rc
 from pccodec.errors import InputError
 from pccodec.ply import read_ply
@@ -43,7 +44,7 @@ def test_isqrt_is_exact():
 def test_morton_and_neighbours_match_reference(seed):
     vox, _ = shell_cloud(seed, 300, depth=5 + seed % 2)
     depth = 5 + seed % 2
-    codes = cc.morton_codes(vox, depth)
+    codes = morton_codes(vox)
     assert codes.tolist() == [ref.morton_code(*map(int, p), depth) for p in vox]
     order, sorted_codes = cc.decode_order(vox, depth)
     coords = cc.in_decode_order(vox, order)

@@ -6,7 +6,7 @@ import pytest
 from pccodec.motion import reference as ref
 from pccodec.motion import skinning_common as sc
 from pccodec.motion.motion_search import bone_score, cell_table, split_blend
-from pccodec.motion.voxelise import morton_codes
+from pccodec.morton import morton_codes
 
 
 def _setup(seed, depth=8, n=800):

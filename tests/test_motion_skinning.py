@@ -7,7 +7,8 @@ from pccodec.errors import InputError
 from pccodec.motion import reference as ref
 from pccodec.motion import skinning_common as sc
 from pccodec.motion.predict import key_frame_skin, predict_frame
-from pccodec.motion.voxelise import morton_codes, voxelise
+from pccodec.morton import morton_codes
+from pccodec.motion.voxelise import voxelise
 
 
 def _random_transforms(rng, spread=1.0, trans=2000):

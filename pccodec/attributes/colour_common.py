@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import CorruptStreamError, InputError
+from ..morton import morton_codes
 
 # --- Payload header (docs/colour-coding.md §2) ----------------------------------------------
 PAYLOAD_VERSION = 1
@@ -65,52 +66,14 @@ def check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
     return v
 
 
-def _spread_table() -> np.ndarray:
-    """Bits of a 7-bit value moved to every third position (0, 3, 6, ...)."""
-    t = np.zeros(128, dtype=np.int64)
-    for v in range(128):
-        for b in range(7):
-            t[v] |= ((v >> b) & 1) << (3 * b)
-    return t
-
-
-_SPREAD7 = _spread_table()
-
-
-@njit(cache=True)
-def _morton_codes(voxels, spread):
-    n = voxels.shape[0]
-    code = np.empty(n, dtype=np.int64)
-    ok = True
-    for i in range(n):
-        x = voxels[i, 0]
-        y = voxels[i, 1]
-        z = voxels[i, 2]
-        c = np.int64(0)
-        for k in range(3):                 # 7 bits of each coordinate at a time (21 in all)
-            sh = 7 * k
-            c |= ((spread[(x >> sh) & 127] << 2) | (spread[(y >> sh) & 127] << 1)
-                  | spread[(z >> sh) & 127]) << (3 * sh)
-        code[i] = c
-        if i > 0 and c <= code[i - 1]:
-            ok = False
-    return code, ok
-
-
-def morton_codes(voxels: np.ndarray, depth: int) -> np.ndarray:
-    """Interleave coordinate bits from the most significant level, x the top bit of each triple.
-
-    (Coordinates must lie on the 2^depth grid, depth ≤ 21: check_voxels ensures it.)"""
-    return _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), _SPREAD7)[0]
-
-
 def decode_order(voxels: np.ndarray, depth: int) -> tuple[np.ndarray | None, np.ndarray]:
     """(order, codes): `voxels[order]` is in Morton order (order is None when the voxels already
     are, as the geometry decoder gives them); codes are their Morton codes, sorted.
 
     Raises InputError on a repeated voxel: colours are coded once per occupied voxel.
     """
-    codes, increasing = _morton_codes(np.ascontiguousarray(voxels, dtype=np.int64), _SPREAD7)
+    codes = morton_codes(voxels)
+    increasing = bool(np.all(codes[1:] > codes[:-1]))
     if increasing:
         return None, codes
     order = np.argsort(codes, kind="stable")

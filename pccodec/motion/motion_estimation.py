@@ -26,7 +26,7 @@ from .skinning_common import (QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_MAX, WEIGHT_
                               _bone_affines_kernel, check_voxels,
                               bone_affines, transform_problem)
 from .motion_search import bone_score, cell_table, split_blend
-from .voxelise import morton_codes
+from ..morton import morton_codes
 
 ROOT_FIT_JOINTS = (1, 5, 9, 10, 11)   # joints that move rigidly with the upper torso
 ICP_ITERATIONS = 4

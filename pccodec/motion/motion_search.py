@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from .skinning_common import ROT_BITS, WEIGHT_BITS
-from .voxelise import _spread3
+from ..morton import spread3
 
 
 @njit(cache=True)
@@ -84,7 +84,7 @@ def bone_score(vox, acc, wb, rot_b, off_b, depth, target, seen_keys, seen_tags, 
               + half) >> shift
         if not (0 <= px < lim and 0 <= py < lim and 0 <= pz < lim):
             continue
-        code = (_spread3(px) << 2) | (_spread3(py) << 1) | _spread3(pz)
+        code = (spread3(px) << 2) | (spread3(py) << 1) | spread3(pz)
         s = _slot(code, smask)
         while seen_tags[s] == tag and seen_keys[s] != code:
             s = (s + 1) & smask

@@ -10,17 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, inline="always")
-def _spread3(v):
-    """Bits of v (< 2^21) moved to every third position."""
-    v &= 0x1FFFFF
-    v = (v | (v << 32)) & 0x1F00000000FFFF
-    v = (v | (v << 16)) & 0x1F0000FF0000FF
-    v = (v | (v << 8)) & 0x100F00F00F00F00F
-    v = (v | (v << 4)) & 0x10C30C30C30C30C3
-    v = (v | (v << 2)) & 0x1249249249249249
-    return v
+from ..morton import spread3
 
 
 @njit(cache=True, inline="always")
@@ -36,15 +26,6 @@ def _compact3(v):
 
 
 @njit(cache=True)
-def morton_codes(vox):
-    """Morton code of each voxel (coordinates in [0, 2^21))."""
-    out = np.empty(vox.shape[0], dtype=np.int64)
-    for i in range(vox.shape[0]):
-        out[i] = (_spread3(vox[i, 0]) << 2) | (_spread3(vox[i, 1]) << 1) | _spread3(vox[i, 2])
-    return out
-
-
-@njit(cache=True)
 def _grid_codes(pts, depth):
     """Morton codes of the points on the 2^depth grid, and their indices."""
     lim = np.int64(1) << depth
@@ -56,7 +37,7 @@ def _grid_codes(pts, depth):
         y = pts[i, 1]
         z = pts[i, 2]
         if 0 <= x < lim and 0 <= y < lim and 0 <= z < lim:
-            codes[m] = (_spread3(x) << 2) | (_spread3(y) << 1) | _spread3(z)
+            codes[m] = (spread3(x) << 2) | (spread3(y) << 1) | spread3(z)
             idx[m] = i
             m += 1
     return codes[:m], idx[:m]
