@@ -54,8 +54,8 @@ class DecodedFrame:
         return int(self.voxels.shape[0])
 
 
-def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray,
-                  bits: int) -> np.ndarray:
+def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray
+                  ) -> np.ndarray:
     """Reference colour of each target voxel from the prediction: the predicted voxel at the
     same place, else the nearer (L1) of its Morton-order neighbours in the prediction (ties:
     the predecessor). Integer-only and order-defined, so both sides agree."""
@@ -63,8 +63,10 @@ def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray
     if len(pred) == 0:
         return np.full((n, 3), 128, dtype=np.uint8)
     tc, pc = morton_codes(target), morton_codes(pred)
-    order = np.argsort(pc, kind="stable")
-    pc, pv, pcol = pc[order], pred[order].astype(np.int64), pred_colours[order]
+    pv, pcol = pred.astype(np.int64), pred_colours
+    if np.any(pc[1:] <= pc[:-1]):           # predictions come Morton-sorted; others are sorted
+        order = np.argsort(pc, kind="stable")
+        pc, pv, pcol = pc[order], pv[order], pcol[order]
     hi = np.searchsorted(pc, tc, side="left")
     exact = (hi < len(pc)) & (pc[np.minimum(hi, len(pc) - 1)] == tc)
     lo = np.clip(hi - 1, 0, len(pc) - 1)

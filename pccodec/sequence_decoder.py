@@ -246,7 +246,7 @@ class SpcReader:
                                  fh.num_points, prediction=pred_voxels)
         colours = None
         if seq.has_colour:
-            ref = carry_colours(voxels, pred_voxels, pred_colours, seq.grid_bits)
+            ref = carry_colours(voxels, pred_voxels, pred_colours)
             colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload, seq.grid_bits,
                                      reference=ref)
         return self._finish(fh, voxels, colours, True)

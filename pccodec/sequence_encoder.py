@@ -164,7 +164,7 @@ class SequenceEncoder:
         chunks.append((ids.CHUNK_GEOMETRY, payload))
         if colours is not None:
             colours = colours[order]
-            ref = carry_colours(target, pred_voxels, pred_colours, seq.grid_bits)
+            ref = carry_colours(target, pred_voxels, pred_colours)
             chunks.append((ids.CHUNK_COLOUR, encode_colours(target, colours, seq.grid_bits,
                                                             qp=self.opt.colour_qp,
                                                             reference=ref)))

@@ -218,3 +218,13 @@ def test_sweep_survives_a_failing_point_and_reports_a_missing_codec(tmp_path, ca
     assert rd_sweep.main([str(tmp_path / "f.ply"), "-o", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("rd_sweep: error: pccodec.api cannot be imported") and "\n" not in err
+
+
+def test_sequence_psnr_is_that_of_the_mean_mse():
+    rd_sweep, _ = _tools()
+    # a lossless key frame (inf) and two frames at 40 dB: mean MSE is 2/3 of one frame's
+    assert rd_sweep._mean_psnr([float("inf"), 40.0, 40.0]) == pytest.approx(
+        40.0 + 10 * np.log10(1.5))
+    assert rd_sweep._mean_psnr([float("inf")] * 2) == float("inf")
+    assert rd_sweep._mean_psnr([30.0, 30.0]) == pytest.approx(30.0)
+    assert rd_sweep._mean_psnr([30.0, None]) is None

@@ -26,14 +26,14 @@ def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path) -> lis
     rows = []
     # Warm-up: compile or load every kernel once on a small frame.
     small = (clouds[0].positions[:5000], clouds[0].colours[:5000])
-    pccodec.encode([small], tmp / "warm.spc", intra_only=True)
+    opts = dict(intra_only=True, geometry_only=geometry_only,
+                colour="lossy" if colour_qp else "lossless", colour_qp=colour_qp or None)
+    pccodec.encode([small], tmp / "warm.spc", **opts)
     list(pccodec.open(tmp / "warm.spc"))
     for k, c in enumerate(clouds):
         path = tmp / f"f{k}.spc"
         t0 = time.perf_counter()
-        s = pccodec.encode([c], path, intra_only=True, geometry_only=geometry_only,
-                           colour="lossy" if colour_qp else "lossless",
-                           colour_qp=colour_qp or None)
+        s = pccodec.encode([c], path, **opts)
         enc = time.perf_counter() - t0
         with peak_rss() as mem:
             t0 = time.perf_counter()
@@ -100,8 +100,8 @@ def anchor_rows(frames: list[int], lossy_colour: bool) -> list[dict]:
                          " colour (geometry lossy)", "points": n, "bytes": int(a["bytes"]),
                          "bpp": float(a["bpp"]), "colour_bpp": 8 * int(a["colour_bytes"]) / n,
                          "y_psnr": float(a["y_psnr"])})
-        if a["frame"] in want and a["codec"].startswith("tmc13") and "lossless" in a["setting"] \
-                and "inter" not in a["setting"]:
+        if a["frame"] in want and a["codec"].startswith("tmc13") \
+                and a["setting"].startswith("lossless") and "inter" not in a["setting"]:
             n = int(a["points"])
             rows.append({"codec": a["codec"] + " (anchor)", "setting": a["setting"], "points": n,
                          "bytes": int(a["bytes"]), "bpp": float(a["bpp"]),

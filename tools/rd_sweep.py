@@ -43,7 +43,7 @@ with pccodec.metrics (pc_error's D1, D2, Y/U/V PSNR, peak --peak). DracoPy (comp
 codes the same frames, both with its own -qp quantisation (the settings of the shared anchors)
 and on the grids of our voxel sizes. Writes to OUT:
   rd_table.csv / .json   one row per codec and operating point: bits per input point in total and
-                         per component, D1/D2/Y/U/V PSNR (mean over frames), encode/decode fps
+                         per component, D1/D2/Y/U/V PSNR (of the mean MSE over frames), encode/decode fps
   rd_frames.csv          one row per frame: type, bytes per component, PSNRs
   rd_d1.png rd_d2.png rd_y.png   RD curves (ours, Draco, TMC13/Draco anchors when on loot)
   frame_bits.png         bits of each frame per component, key frames marked: the GOP structure
@@ -181,7 +181,18 @@ def _mean(values: list) -> float | None:
     vals = [v for v in values if v is not None]
     if not vals or len(vals) < len(values):
         return None
-    return float(np.mean(vals))     # any infinite frame makes the mean infinite, as it should
+    return float(np.mean(vals))
+
+
+def _mean_psnr(values: list) -> float | None:
+    """A sequence's PSNR: the PSNR of its mean per-frame MSE, -10·log10(mean 10^(-PSNR/10)).
+    (A plain mean of PSNRs would be infinite as soon as one frame, e.g. a lossless key frame,
+    is exact.)"""
+    vals = [v for v in values if v is not None]
+    if not vals or len(vals) < len(values):
+        return None
+    m = float(np.mean([10.0 ** (-v / 10.0) for v in vals]))
+    return float("inf") if m == 0 else float(-10.0 * np.log10(m))
 
 
 def summarise(curve: str, codec: str, setting: str, frames: list[dict], total_bytes: int,
@@ -195,7 +206,9 @@ def summarise(curve: str, codec: str, setting: str, frames: list[dict], total_by
             b += total_bytes - sum(f["bytes"] for f in frames)
         row[f"{c}_bpp"] = 8.0 * b / input_points if any(f"{c}_bytes" in f for f in frames) \
             else None
-    for k in (*QUALITY, "d1_mse", "d2_mse"):
+    for k in QUALITY:
+        row[k] = _mean_psnr([f.get(k) for f in frames])
+    for k in ("d1_mse", "d2_mse"):
         row[k] = _mean([f.get(k) for f in frames])
     colour = row["colour_bpp"]
     row["non_colour_bpp"] = None if colour is None else row["bpp"] - colour
@@ -422,7 +435,7 @@ def markdown(path: Path, command: str, label: str, rows: list[dict], bd: list[di
             _num(r["enc_fps"], ".2f"), _num(r["dec_fps"], ".2f")]) + " |")
     lines += ["", "bpp: bits per input point; the component columns split it (stream headers and "
               "the frame index count as other; Draco's geometry is the size of its geometry-only "
-              "stream). PSNRs: pc_error's symmetric values (docs/metrics.md), mean over frames. "
+              "stream). PSNRs: pc_error's symmetric values (docs/metrics.md), of the mean MSE over frames. "
               "D1/D2 curves and BD-rates use the bits of everything but colour, Y uses all bits.",
               ""]
     if bd:
