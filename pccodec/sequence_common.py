@@ -78,6 +78,12 @@ def carry_colours(target: np.ndarray, pred: np.ndarray, pred_colours: np.ndarray
     return pcol[pick]
 
 
+def point_budget(geometry_bytes: int, prediction_points: int = 0) -> int:
+    """The most points a frame may announce for a GEOM payload of this size (bitstream.md §9)."""
+    return (ids.POINT_BUDGET_BASE + ids.POINTS_PER_GEOMETRY_BYTE * geometry_bytes
+            + prediction_points)
+
+
 class KeyFramePredictor:
     """The reference of a GOP: the decoded key frame, its skeleton and (computed once, on first
     use) its skinning weights. Encoder and decoder both predict through this object."""

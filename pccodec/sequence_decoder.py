@@ -17,12 +17,21 @@ from .bitstream.container import Chunk, ChunkReader
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
                                read_end, read_frame_header, read_frame_index,
                                read_sequence_header)
-from .errors import BitstreamError, CorruptStreamError, InputError, TruncatedStreamError
+from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
+                     TruncatedStreamError)
 from .geometry.octree_decoder import decode_geometry
 from .motion.motion_syntax import read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
-                              frame_layout)
+                              frame_layout, point_budget)
 from .morton import morton_codes
+
+
+def _check_budget(fh: FrameHeader, geometry_bytes: int, prediction_points: int) -> None:
+    budget = point_budget(geometry_bytes, prediction_points)
+    if fh.num_points > budget:
+        raise LimitExceededError(f"frame announces {fh.num_points} points; its {geometry_bytes}-"
+                                 f"byte geometry allows at most {budget}", chunk="GEOM",
+                                 frame=fh.frame_index)
 
 
 def _parse_metadata(payload: bytes) -> dict:
@@ -211,6 +220,7 @@ class SpcReader:
     def _decode_key(self, fc: FrameChunks) -> DecodedFrame:
         fh, seq = fc.header, self.header
         g = fc.chunks[ids.CHUNK_GEOMETRY]
+        _check_budget(fh, len(g.payload), 0)
         full = self.max_depth is None or seq.tools & ids.TOOL_PREDICTED_FRAMES
         voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
                                  max_depth=None if full else self.max_depth)
@@ -242,6 +252,7 @@ class SpcReader:
             key.prev_motion = motion
         key.motion_frame = fh.frame_index
         pred_voxels, pred_colours = key.predictor.predict(motion)
+        _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
         voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
                                  fh.num_points, prediction=pred_voxels)
         colours = None

@@ -20,7 +20,8 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .geometry.octree_encoder import encode_geometry
 from .motion.motion_estimation import estimate_motion, quantise_key_skeleton
 from .motion.motion_syntax import write_bone_motion, write_key_skeleton
-from .sequence_common import KeyFramePredictor, carry_colours
+from .errors import InputError
+from .sequence_common import KeyFramePredictor, carry_colours, point_budget
 from .voxelize import Grid
 
 
@@ -119,6 +120,7 @@ class SequenceEncoder:
     def _code_key(self, i, voxels, colours, npts):
         seq = self.seq
         payload, order = encode_geometry(voxels, seq.grid_bits)
+        _check_budget(i, len(voxels), len(payload), 0)
         voxels = voxels[order]
         chunks = [(ids.CHUNK_FRAME_HEADER,
                    write_frame_header(FrameHeader(i, ids.FRAME_KEY, i, len(voxels), i))),
@@ -160,6 +162,7 @@ class SequenceEncoder:
         if motion is not None:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
         payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels)
+        _check_budget(i, len(target), len(payload), len(pred_voxels))
         target = target[order]
         chunks.append((ids.CHUNK_GEOMETRY, payload))
         if colours is not None:
@@ -198,6 +201,12 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
         k = names[ctype]
         r.bytes[k] = r.bytes.get(k, 0) + len(payload) + ids.CHUNK_OVERHEAD
     return r
+
+
+def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: int) -> None:
+    if points > point_budget(geometry_bytes, prediction_points):
+        raise InputError(f"frame {i}: {points} points in {geometry_bytes} bytes of geometry is "
+                         "beyond the format's point budget (docs/bitstream.md §9)")
 
 
 def _keys(v: np.ndarray) -> np.ndarray:

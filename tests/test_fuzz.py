@@ -114,12 +114,6 @@ def test_the_mutator_keeps_crcs_that_the_decoder_accepts():
 
 # --- memory -------------------------------------------------------------------------------
 LIMIT = 200 << 20
-# Rejected correctly, but only after allocating more than LIMIT: the octree decoder spends about
-# 300 KiB per payload byte on a payload that decodes as ever more occupied nodes (a legitimate
-# dense payload does the same). Kept as a strict xfail so that the fix is noticed.
-KNOWN_MEMORY_BOMBS = {"geom-zero-bomb.spc"}
-BOUNDED = [p for p in INVALID if p.name not in KNOWN_MEMORY_BOMBS]
-BOMBS = [p for p in INVALID if p.name in KNOWN_MEMORY_BOMBS]
 
 
 def _traced_peaks(paths) -> dict[str, int]:
@@ -167,15 +161,9 @@ def _rss_growth(paths) -> tuple[int, str]:
 
 
 def test_invalid_streams_peak_below_200_mib():
-    peaks = _traced_peaks(BOUNDED)
+    peaks = _traced_peaks(INVALID)
     worst = max(peaks, key=peaks.get)
     assert peaks[worst] < LIMIT, f"{worst}: {peaks[worst] / 2**20:.0f} MiB traced"
     # The whole process for the five heaviest (re-decoding all of them would double the time).
     grown, which = _rss_growth(sorted(peaks, key=peaks.get)[-5:])
     assert grown < LIMIT, f"{which} grew the RSS by {grown / 2**20:.0f} MiB"
-
-
-@pytest.mark.xfail(strict=True, reason="octree decoder memory grows ~300 KiB per payload byte")
-def test_known_memory_bombs_peak_below_200_mib():
-    peaks = _traced_peaks(BOMBS)
-    assert max(peaks.values()) < LIMIT

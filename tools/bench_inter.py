@@ -58,7 +58,8 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
     if metrics and opts.get("tolerance"):
         d1 = [compute_metrics(c.positions, f.positions, peak=peak, point_to_plane=False).d1_psnr
               for c, f in zip(clouds, dec)]
-        row["d1_psnr"] = float(np.mean(d1))
+        mse = np.mean([10.0 ** (-v / 10.0) for v in d1])      # sequence PSNR: of the mean MSE
+        row["d1_psnr"] = float("inf") if mse == 0 else float(-10.0 * np.log10(mse))
     elif metrics:
         exact = all(len(f) == len(np.unique(c.positions, axis=0)) for c, f in zip(clouds, dec))
         row["d1_psnr"] = float("inf") if exact else None

@@ -33,6 +33,7 @@ from pccodec import conformance  # noqa: E402
 from pccodec.bitstream import ids  # noqa: E402
 from pccodec.motion.skeleton_io import SkeletonSequence  # noqa: E402
 from pccodec.motion.skeleton_model import NUM_JOINTS, PARENTS  # noqa: E402
+from pccodec.sequence_common import point_budget  # noqa: E402
 
 VERSION = "1.0"
 MAXP = ids.MAX_POINTS_PER_FRAME   # the format's point limit (docs/bitstream.md §9)
@@ -367,6 +368,7 @@ def _index_entry_edit(field_off: int, fmt: str, value, entry: int = 1):
 BASE_STREAM = "predicted-short"
 OTHER_BASES = {"num-points-over-grid": "geometry-lossless", "num-points-max": "max-grid",
                "num-points-over-limit": "max-grid", "geom-zero-bomb": "max-grid",
+               "geom-zero-bomb-in-budget": "max-grid",
                "predicted-frame-without-tool": "predicted-no-motion"}
 
 
@@ -471,17 +473,23 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
          lambda: _patched(base, b"FHDR", F, "ref_index", 2, nth=1)),
         ("num-points-billions", "LimitExceededError", "frame 0 claims 4 000 000 000 points",
          lambda: _patched(base, b"FHDR", F, "num_points", 4_000_000_000)),
-        ("num-points-max", "CorruptStreamError", f"a 21-bit grid, frame 0 claims {MAXP} points "
-         "(the format's maximum) with a payload of a few kilobytes",
+        ("num-points-max", "LimitExceededError", f"a 21-bit grid, frame 0 claims {MAXP} points "
+         "(the format's maximum) with a payload of a few kilobytes: beyond its point budget",
          lambda: _patched(maxg, b"FHDR", F, "num_points", MAXP)),
         ("num-points-over-limit", "LimitExceededError", f"a 21-bit grid, frame 0 claims {MAXP + 1} "
          "points, one above the format's maximum",
          lambda: _patched(maxg, b"FHDR", F, "num_points", MAXP + 1)),
-        ("geom-zero-bomb", "CorruptStreamError", f"a 21-bit grid, frame 0 claims {MAXP} points "
-         "and its GEOM payload is 1000 zero bytes, which decode as ever more occupied nodes "
-         "until the payload runs out (memory bomb: cost per payload byte)",
+        ("geom-zero-bomb", "LimitExceededError", f"a 21-bit grid, frame 0 claims {MAXP} points "
+         "and its GEOM payload is 1000 zero bytes, which would decode as ever more occupied "
+         "nodes: more points than the point budget of 1000 bytes allows",
          lambda: _payload_edit(_patched(maxg, b"FHDR", F, "num_points", MAXP), b"GEOM",
                                lambda p: bytes(1001), fix_index=True)),
+        ("geom-zero-bomb-in-budget", "CorruptStreamError", "a 21-bit grid, frame 0 claims "
+         "exactly the point budget of its 300-byte GEOM payload of zeros, which decode as ever "
+         "more occupied nodes until the payload runs out",
+         lambda: _payload_edit(_patched(maxg, b"FHDR", F, "num_points",
+                                        point_budget(300)), b"GEOM",
+                               lambda p: bytes(300), fix_index=True)),
         ("num-points-plus-one", "CorruptStreamError", "frame 0 claims one point more than its "
          "geometry holds", lambda: _patched_count(base, +1)),
         ("num-points-over-grid", "CorruptStreamError", "a 1-bit grid (8 voxels) and a frame "

@@ -57,3 +57,8 @@ MAX_GRID_BITS = 21                 # Morton codes of a 2^21 grid fit in 63 bits
 MAX_POINTS_PER_FRAME = 1 << 24     # the geometry decoder needs ~140 bytes per node of a level
 MAX_FRAMES = 1 << 24
 MAX_CHUNK_SIZE = 1 << 30
+# Point budget of a frame, from what the decoder has actually received: num_points may not
+# exceed POINT_BUDGET_BASE + POINTS_PER_GEOMETRY_BYTE × (GEOM payload bytes) (+ the prediction's
+# voxel count for a predicted frame). Bounds the octree decoder's memory by the input's size.
+POINT_BUDGET_BASE = 1 << 16
+POINTS_PER_GEOMETRY_BYTE = 1024
