@@ -26,8 +26,8 @@ def _voxel_set(v: np.ndarray) -> set:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default=str(ROOT / "demo-out"), help="work folder (default demo-out/)")
-    ap.add_argument("--frames", type=int, default=12, help="frames to generate (default 12)")
-    ap.add_argument("--bits", type=int, default=10, help="grid bits of the sample (default 10)")
+    ap.add_argument("--frames", type=int, default=10, help="frames to generate (default 10)")
+    ap.add_argument("--bits", type=int, default=9, help="grid bits of the sample (default 9)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     seq_dir = out / f"walk-{a.frames}f-{a.bits}b"
@@ -67,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r[0]:<24}{r[1]:>10,}{r[2]:>8.3f}{r[3]:>8.3f}{r[4]:>8.3f}{r[5]:>7.3f}"
               f"{r[6]:>9.2f}{r[7]:>9.2f}  {r[8]:<14}{r[9]}")
+    print("\nGOPs: K = key frame, p = predicted frame. A predicted frame is kept only when it "
+          "costs\nat most 0.98 × a key frame (--gop-threshold); with --tolerance the encoder "
+          "keeps\npredicted voxels within T voxels of the capture and codes only the rest.")
     print(f"\nstreams in {out}/ — try: .venv/bin/spc-info {out}/demo-predicted.spc")
     return 0
 
