@@ -26,17 +26,19 @@ class BitstreamError(PccodecError):
 
     def __init__(self, message: str, *, offset: int | None = None, chunk: str | None = None,
                  frame: int | None = None) -> None:
-        where = []
-        if frame is not None:
-            where.append(f"frame {frame}")
-        if chunk is not None:
-            where.append(f"chunk {chunk}")
-        if offset is not None:
-            where.append(f"byte {offset}")
-        super().__init__(message + (f" ({', '.join(where)})" if where else ""))
+        self.message = message
         self.offset = offset
         self.chunk = chunk
         self.frame = frame
+        super().__init__(message)
+
+    def __str__(self) -> str:
+        # Built on demand, so a caller that learns the frame later can just set `frame`.
+        where = [f"frame {self.frame}" if self.frame is not None else None,
+                 f"chunk {self.chunk}" if self.chunk is not None else None,
+                 f"byte {self.offset}" if self.offset is not None else None]
+        where = [w for w in where if w]
+        return self.message + (f" ({', '.join(where)})" if where else "")
 
 
 class NotSpcError(BitstreamError):

@@ -61,14 +61,13 @@ class FrameChunks:
     offset: int
     size: int
 
+    header_chunk_size: int
+
     def component_bytes(self) -> dict[str, int]:
-        out = {"geometry": 0, "colour": 0, "skeleton": 0, "other": 0}
+        out = {"geometry": 0, "colour": 0, "skeleton": 0, "other": self.header_chunk_size}
         for c in self.chunks.values():
             out[COMPONENT_NAMES.get(c.type, "other")] += c.size
-        out["other"] += ids.CHUNK_OVERHEAD + len(self.chunks_header_payload)
         return out
-
-    chunks_header_payload: bytes = b""
 
 
 class SpcReader:
@@ -200,13 +199,11 @@ class SpcReader:
                 raise CorruptStreamError(f"expected chunk {ctype.decode()}, found {nxt.name}",
                                          offset=nxt.offset, frame=fh.frame_index)
             chunks[ctype] = nxt
-        fc = FrameChunks(fh, chunks, c.offset, self._reader.pos - c.offset)
-        fc.chunks_header_payload = c.payload
-        return fc
+        return FrameChunks(fh, chunks, c.offset, self._reader.pos - c.offset, c.size)
 
     # --- decoding --------------------------------------------------------------------------
     def _decode(self, fc: FrameChunks) -> DecodedFrame:
-        fh, seq = fc.header, self.header
+        fh = fc.header
         try:
             if fh.frame_type == ids.FRAME_KEY:
                 return self._decode_key(fc)
@@ -214,7 +211,6 @@ class SpcReader:
         except BitstreamError as e:
             if e.frame is None:
                 e.frame = fh.frame_index
-                e.args = (f"{e.args[0]} (frame {fh.frame_index})",)
             raise
 
     def _decode_key(self, fc: FrameChunks) -> DecodedFrame:

@@ -5,7 +5,6 @@ import argparse
 import warnings
 from pathlib import Path
 
-import numpy as np
 
 from ..motion.skeleton_io import write_skeleton_json
 from ..ply import read_ply

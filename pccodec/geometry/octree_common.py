@@ -14,7 +14,7 @@ from numba import njit
 
 from ..entropy.mixer import apm_refine, mix, mix_update, stretch
 from ..entropy.model_common import PROB_MAX, PROB_MIN
-from ..entropy.rangecoder import model_p1, model_update
+from ..entropy.rangecoder import model_update
 from ..errors import InputError
 
 MAX_DEPTH = 24            # coordinates fit int32; hash keys mix x, y, z separately
