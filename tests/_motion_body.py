@@ -2,6 +2,8 @@
 around the bones of a 20-joint skeleton (y up, T-pose), regenerated for any pose."""
 import numpy as np
 
+from pccodec.motion import skinning_common as sc
+
 UNITS_PER_METRE = 200.0
 DEPTH = 9
 
@@ -60,3 +62,15 @@ def rotate_about(points: np.ndarray, pivot: np.ndarray, axis, degrees: float) ->
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     r = np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * (k @ k)
     return (points - pivot) @ r.T + pivot
+
+
+def random_transforms(rng, spread: float, trans: int) -> np.ndarray:
+    """Random quantised bone transforms: unit quaternions near identity, translations in
+    [-trans, trans] (1/16 voxel)."""
+    t = sc.identity_transforms()
+    q = np.array([1.0, 0, 0, 0]) + spread * rng.normal(size=(20, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0] *= -1
+    t[:, :4] = np.round(q * sc.QUAT_ONE)
+    t[:, 4:] = rng.integers(-trans, trans + 1, size=(20, 3))
+    return t

@@ -2,6 +2,7 @@
 reference (bit-exact, random inputs), and the properties the prediction relies on."""
 import numpy as np
 import pytest
+from _motion_body import random_transforms
 
 from pccodec.errors import InputError
 from pccodec.motion import reference as ref
@@ -12,13 +13,7 @@ from pccodec.motion.voxelise import voxelise
 
 
 def _random_transforms(rng, spread=1.0, trans=2000):
-    t = sc.identity_transforms()
-    q = np.array([1.0, 0, 0, 0]) + spread * rng.normal(size=(20, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 0] < 0] *= -1
-    t[:, :4] = np.round(q * sc.QUAT_ONE)
-    t[:, 4:] = rng.integers(-trans, trans + 1, size=(20, 3))
-    return t
+    return random_transforms(rng, spread, trans)
 
 
 @pytest.mark.parametrize("seed,depth,k", [(0, 10, 4), (1, 8, 2), (2, 14, 3), (3, 21, 4),

@@ -1,6 +1,7 @@
 """Key-skeleton and bone-motion syntax: round trips, and hostile bytes -> CorruptStreamError."""
 import numpy as np
 import pytest
+from _motion_body import random_transforms
 
 from pccodec.errors import CorruptStreamError
 from pccodec.motion import skinning_common as sc
@@ -9,13 +10,7 @@ from pccodec.motion.motion_syntax import (read_bone_motion, read_key_skeleton,
 
 
 def _transforms(rng, spread=0.1, trans=400):
-    t = sc.identity_transforms()
-    q = np.array([1.0, 0, 0, 0]) + spread * rng.normal(size=(20, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 0] < 0] *= -1
-    t[:, :4] = np.round(q * sc.QUAT_ONE)
-    t[:, 4:] = rng.integers(-trans, trans + 1, size=(20, 3))
-    return t
+    return random_transforms(rng, spread, trans)
 
 
 @pytest.mark.parametrize("seed", range(4))
