@@ -514,6 +514,24 @@ def _find_node(ncodes, m, shift, key):
 
 
 @njit(cache=True)
+def raht_buffers(codes, pairs):
+    """Working arrays of the top-down RAHT pass, the same for encoder and decoder: parent pair
+    of each node, last coded |q| per pair, node starts and codes of the current level, scratch,
+    the level's predictions, and the node count (the root node: one when there are voxels)."""
+    n = codes.shape[0]
+    par = np.full(n, -1, dtype=np.int64)
+    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
+    nodes = np.zeros(n, dtype=np.int64)
+    ncodes = np.zeros(n, dtype=np.int64)
+    tmp = np.zeros(n, dtype=np.int64)
+    hpred = np.zeros((n, 3), dtype=np.int64)
+    m = 1 if n > 0 else 0
+    if n > 0:
+        ncodes[0] = codes[0]
+    return par, aq, nodes, ncodes, tmp, hpred, m
+
+
+@njit(cache=True)
 def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
     along the axis of Morton bit b, from the means of that level (before any is split)."""

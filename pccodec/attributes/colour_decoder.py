@@ -103,15 +103,7 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
             return mean, st[4], False
         if n > 0:
             mean[0, ch] = d
-    par = np.full(n, -1, dtype=np.int64)
-    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
-    nodes = np.zeros(n, dtype=np.int64)
-    ncodes = np.zeros(n, dtype=np.int64)
-    tmp = np.zeros(n, dtype=np.int64)
-    hpred = np.zeros((n, 3), dtype=np.int64)
-    m = 1 if n > 0 else 0
-    if n > 0:
-        ncodes[0] = codes[0]
+    par, aq, nodes, ncodes, tmp, hpred, m = cc.raht_buffers(codes, pairs)
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
         pe = level_start[b + 1]

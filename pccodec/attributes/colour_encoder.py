@@ -162,15 +162,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, mo
     mean = np.zeros((n, 3), dtype=np.int64)
     if n > 0:
         mean[0, :] = dc
-    par = np.full(n, -1, dtype=np.int64)
-    aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
-    nodes = np.zeros(n, dtype=np.int64)
-    ncodes = np.zeros(n, dtype=np.int64)
-    tmp = np.zeros(n, dtype=np.int64)
-    hpred = np.zeros((n, 3), dtype=np.int64)
-    m = 1 if n > 0 else 0
-    if n > 0:
-        ncodes[0] = codes[0]
+    par, aq, nodes, ncodes, tmp, hpred, m = cc.raht_buffers(codes, pairs)
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
         pe = level_start[b + 1]
