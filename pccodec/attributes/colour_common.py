@@ -7,7 +7,7 @@ weights, the context formulas and the quantiser. Changing any of it changes the 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..errors import CorruptStreamError, InputError
 from ..morton import morton_codes
@@ -151,13 +151,9 @@ OFF_LIN, OFF_D2 = _window_offsets()
 
 
 @njit(cache=True)
-def _find_neighbours(coords, codes, depth, off_lin, off_d2):
-    n = coords.shape[0]
-    k = K_NEIGHBOURS
-    nb = np.full((n, k), -1, dtype=np.int32)
-    nd = np.zeros((n, k), dtype=np.int32)
-    if n == 0:
-        return nb, nd
+def _blocks(codes):
+    """First voxel index of each BLOCK_BITS block (and n at the end) and the blocks' codes."""
+    n = codes.shape[0]
     shift = 3 * BLOCK_BITS
     nblk = 1
     for i in range(1, n):
@@ -174,6 +170,13 @@ def _find_neighbours(coords, codes, depth, off_lin, off_d2):
             starts[j] = i
             bcodes[j] = codes[i] >> shift
     starts[nblk] = n
+    return starts, bcodes
+
+
+@njit(cache=True)
+def _search_blocks(coords, starts, bcodes, depth, off_lin, off_d2, j0, j1, nb, nd):
+    """Neighbours of the voxels of blocks j0..j1-1 (rows of nb, nd that no other call writes)."""
+    k = K_NEIGHBOURS
     bbits = depth - BLOCK_BITS if depth > BLOCK_BITS else 0
     lim = np.int64(1) << bbits
     w = WINDOW
@@ -184,7 +187,7 @@ def _find_neighbours(coords, codes, depth, off_lin, off_d2):
     bd = np.empty(k, dtype=np.int64)
     bi = np.empty(k, dtype=np.int64)
     n_off = off_lin.shape[0]
-    for j in range(nblk):
+    for j in range(j0, j1):
         s = starts[j]
         bx = coords[s, 0] >> BLOCK_BITS
         by = coords[s, 1] >> BLOCK_BITS
@@ -241,6 +244,25 @@ def _find_neighbours(coords, codes, depth, off_lin, off_d2):
             for r in range(m):
                 nb[i, r] = bi[r]
                 nd[i, r] = bd[r]
+
+
+# Blocks are searched independently, in chunks spread over the CPU's threads; the result does
+# not depend on the split.
+N_SEARCH_CHUNKS = 16
+
+
+@njit(cache=True, parallel=True)
+def _find_neighbours(coords, codes, depth, off_lin, off_d2):
+    n = coords.shape[0]
+    nb = np.full((n, K_NEIGHBOURS), -1, dtype=np.int32)
+    nd = np.zeros((n, K_NEIGHBOURS), dtype=np.int32)
+    if n == 0:
+        return nb, nd
+    starts, bcodes = _blocks(codes)
+    nblk = bcodes.shape[0]
+    for c in prange(N_SEARCH_CHUNKS):
+        _search_blocks(coords, starts, bcodes, depth, off_lin, off_d2,
+                       nblk * c // N_SEARCH_CHUNKS, nblk * (c + 1) // N_SEARCH_CHUNKS, nb, nd)
     return nb, nd
 
 

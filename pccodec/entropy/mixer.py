@@ -110,17 +110,11 @@ def to_p16(p12):
 APM_RATE = 7
 
 
-@njit(cache=True)
-def new_apm_kernel(n_contexts):
-    t = np.empty((n_contexts, 33), dtype=np.int32)
-    for k in range(33):
-        t[:, k] = squash((k - 16) * 128) * 16
-    return t
-
-
 def new_apm(n_contexts: int) -> np.ndarray:
-    """APM tables, every knot at the identity map."""
-    return new_apm_kernel(n_contexts)
+    """APM tables, every knot at the identity map. uint16 holds every value a knot can take
+    (updates move it toward 0 or 65536 without reaching 65536) in half the memory of int32."""
+    row = np.array([_squash_py((k - 16) * 128) * 16 for k in range(33)], dtype=np.uint16)
+    return np.broadcast_to(row, (n_contexts, 33)).copy()
 
 
 @njit(cache=True, inline="always")

@@ -14,7 +14,9 @@ FAST_SHIFT = 4                     # window ~16 symbols
 SLOW_SHIFT = 7                     # window ~128 symbols
 COUNT_MAX = 255
 
-# Fields of one context row in a model array (int32, shape (n_contexts, 3)).
+# Fields of one context row in a model array (uint16, shape (n_contexts, 4), the fourth unused:
+# 8-byte rows never straddle a cache line). Both estimates stay within 0..65535 (an update
+# moves them toward 0 or 65536 without reaching 65536) and the count within 0..COUNT_MAX.
 F_FAST, F_SLOW, F_COUNT = 0, 1, 2
 
 # Range coder geometry.

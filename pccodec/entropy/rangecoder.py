@@ -18,11 +18,11 @@ D_CODE, D_RANGE, D_POS, D_END, D_OVER = 0, 1, 2, 3, 4
 
 
 def new_model(n_contexts: int) -> np.ndarray:
-    """A fresh model array: every context at probability 1/2, count 0."""
-    m = np.zeros((n_contexts, 3), dtype=np.int32)
-    m[:, F_FAST] = PROB_HALF
-    m[:, F_SLOW] = PROB_HALF
-    return m
+    """A fresh model array: every context at probability 1/2, count 0 (see model_common)."""
+    row = np.zeros(4, dtype=np.uint16)
+    row[F_FAST] = row[F_SLOW] = PROB_HALF
+    return np.full(n_contexts, row.view(np.uint64)[0], dtype=np.uint64).view(np.uint16).reshape(
+        n_contexts, 4)
 
 
 def new_encoder_state() -> np.ndarray:
@@ -103,6 +103,47 @@ def enc_bypass(st, buf, value, nbits):
 
 
 @njit(cache=True)
+def enc_run(st, buf, probs, bits, n):
+    """Code bits[0:n], bit t with probability probs[t]/65536 of being 1: the same bytes as n
+    enc_bit_p calls, with the coder state held in registers (a caller that knows its bits and
+    probabilities ahead, such as the geometry encoder, models first and codes after)."""
+    low = st[E_LOW]
+    rng = st[E_RANGE]
+    cache = st[E_CACHE]
+    csize = st[E_CSIZE]
+    pos = st[E_POS]
+    cap = buf.shape[0]
+    for t in range(n):
+        bound = (rng >> PROB_BITS) * np.int64(probs[t])
+        if bits[t]:
+            rng = bound
+        else:
+            low += bound
+            rng -= bound
+        while rng < RANGE_TOP:            # renormalise: _shift_low on the local state
+            rng <<= 8
+            if low < 0xFF000000 or low >= 0x100000000:
+                carry = low >> 32
+                temp = cache
+                while True:
+                    if pos < cap:
+                        buf[pos] = (temp + carry) & 0xFF
+                    pos += 1
+                    temp = 0xFF
+                    csize -= 1
+                    if csize == 0:
+                        break
+                cache = (low >> 24) & 0xFF
+            csize += 1
+            low = (low & 0x00FFFFFF) << 8
+    st[E_LOW] = low
+    st[E_RANGE] = rng
+    st[E_CACHE] = cache
+    st[E_CSIZE] = csize
+    st[E_POS] = pos
+
+
+@njit(cache=True)
 def enc_finish(st, buf):
     """Flush; returns the number of bytes the stream needs (may exceed len(buf): retry)."""
     for _ in range(5):
@@ -148,6 +189,44 @@ def dec_bit_p(st, data, p1):
         st[D_RANGE] <<= 8
         st[D_CODE] = ((st[D_CODE] << 8) | _next_byte(st, data)) & 0xFFFFFFFF
     return bit
+
+
+@njit(cache=True, inline="always")
+def dec_bit_local(data, code, rng, pos, end, over, p1):
+    """dec_bit_p on state held in local variables (a hot loop loads it from the state array
+    once, see dec_state_load / dec_state_store): returns (bit, code, rng, pos, over)."""
+    bound = (rng >> PROB_BITS) * p1
+    if code < bound:
+        rng = bound
+        bit = 1
+    else:
+        code -= bound
+        rng -= bound
+        bit = 0
+    while rng < RANGE_TOP:
+        rng <<= 8
+        byte = np.int64(0)
+        if pos < end:
+            byte = np.int64(data[pos])
+        else:
+            over += 1
+        pos += 1
+        code = ((code << 8) | byte) & 0xFFFFFFFF
+    return bit, code, rng, pos, over
+
+
+@njit(cache=True, inline="always")
+def dec_state_load(st):
+    """(code, rng, pos, end, over) of a decoder state array, for dec_bit_local."""
+    return st[D_CODE], st[D_RANGE], st[D_POS], st[D_END], st[D_OVER]
+
+
+@njit(cache=True, inline="always")
+def dec_state_store(st, code, rng, pos, over):
+    st[D_CODE] = code
+    st[D_RANGE] = rng
+    st[D_POS] = pos
+    st[D_OVER] = over
 
 
 @njit(cache=True, inline="always")

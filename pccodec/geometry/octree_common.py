@@ -16,6 +16,7 @@ from ..entropy.mixer import apm_refine, mix, mix_update, stretch
 from ..entropy.model_common import PROB_MAX, PROB_MIN
 from ..entropy.rangecoder import model_update
 from ..errors import InputError
+from ..intrinsics import HAS_FAST_PEXT, pext64
 
 MAX_DEPTH = 24            # coordinates fit int32; hash keys mix x, y, z separately
 MAX_POINTS = 1 << 26      # decoder limit on num_points (~67 M)
@@ -81,9 +82,25 @@ def _make_child_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     return own, face, edge, ch_po, ch_q
 
 
+def _make_sibling_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SIB_CUBE[c, i]: cube bit of sibling i seen from child c; SIB_FACE / SIB_EDGE[c, i]: 1
+    when sibling i is a face / edge neighbour of child c."""
+    cube = np.zeros((8, 8), dtype=np.uint64)
+    face = np.zeros((8, 8), dtype=np.int64)
+    edge = np.zeros((8, 8), dtype=np.int64)
+    for c in range(8):
+        for i in range(8):
+            d = [(i >> (2 - ax) & 1) - (c >> (2 - ax) & 1) for ax in range(3)]
+            cube[c, i] = 1 << (9 * (d[0] + 1) + 3 * (d[1] + 1) + (d[2] + 1))
+            face[c, i] = sum(map(abs, d)) == 1
+            edge[c, i] = sum(map(abs, d)) == 2
+    return cube, face, edge
+
+
 CONTRIB = _make_contrib()
 OWN, FACE, EDGE, CH_PO, CH_Q = _make_child_tables()
 SELF_CELLS = CONTRIB[13, 255]
+SIB_CUBE, SIB_FACE, SIB_EDGE = _make_sibling_tables()
 POPCOUNT8 = np.array([bin(v).count("1") for v in range(256)], dtype=np.int64)
 # RANK[occ, q]: how many of the children flagged in occ come before child q.
 RANK = np.array([[bin(v & ((1 << q) - 1)).count("1") for q in range(8)] for v in range(256)],
@@ -131,6 +148,7 @@ N_INPUTS_PRED = 6                   # A, B, C, D, E, P
 # N_SEL_BASE * (confidence of model A's row: min(bit length of its use count, 7)).
 N_SEL_BASE = 32
 N_MIX_SETS = 8 * N_SEL_BASE
+CONFIDENCE = np.array([N_SEL_BASE * min(c.bit_length(), 7) for c in range(256)], dtype=np.int64)
 N_MIX_INPUTS = 2 * N_INPUTS_PRED + 1   # fast and slow estimate of each model, and a bias
 N_APM = SIZE_C // 3                      # APM context: (mixer set mod 32) * 8 + child
 
@@ -218,8 +236,8 @@ ROOT_NEIGHBOURS[0, 13] = 0
 
 
 @njit(cache=True)
-def expand_level(nx, ny, nz, nbr, occ, with_nbr):
-    """Children of a level's nodes (Morton order): coordinates and (if with_nbr) neighbour lists.
+def expand_level(nx, ny, nz, nbr, occ):
+    """Children of a level's nodes (Morton order): coordinates and neighbour lists.
 
     nbr[j, o] is the index of node j's neighbour at offset o = 9(a+1) + 3(b+1) + (c+1), or -1
     (nbr[j, 13] = j). A child's neighbour is a child of its parent's neighbour, so no search.
@@ -233,36 +251,54 @@ def expand_level(nx, ny, nz, nbr, occ, with_nbr):
     cx = np.empty(count, np.int64)
     cy = np.empty(count, np.int64)
     cz = np.empty(count, np.int64)
-    cnbr = np.empty((count if with_nbr else 0, 27), np.int32)
+    cnbr = np.empty((count, 27), np.int32)
     nocc = np.zeros(27, np.int64)
     nstart = np.zeros(27, np.int64)
     m = 0
     for j in range(n):
         o8 = occ[j]
-        if with_nbr:                  # gather the 27 neighbours once, not once per child
-            for o in range(27):
-                k = nbr[j, o]
-                nocc[o] = occ[k] if k >= 0 else 0
-                nstart[o] = start[k] if k >= 0 else 0
+        for o in range(27):           # gather the 27 neighbours once, not once per child
+            k = nbr[j, o]
+            nocc[o] = occ[k] if k >= 0 else 0
+            nstart[o] = start[k] if k >= 0 else 0
         for i in range(8):
             if not (o8 >> i) & 1:
                 continue
             cx[m] = 2 * nx[j] + (i >> 2)
             cy[m] = 2 * ny[j] + ((i >> 1) & 1)
             cz[m] = 2 * nz[j] + (i & 1)
-            if with_nbr:
-                for o in range(27):
-                    po = CH_PO[i, o]
-                    q = CH_Q[i, o]
-                    if (nocc[po] >> q) & 1:
-                        cnbr[m, o] = nstart[po] + RANK[nocc[po], q]
-                    else:
-                        cnbr[m, o] = -1
+            for o in range(27):
+                po = CH_PO[i, o]
+                q = CH_Q[i, o]
+                if (nocc[po] >> q) & 1:
+                    cnbr[m, o] = nstart[po] + RANK[nocc[po], q]
+                else:
+                    cnbr[m, o] = -1
             m += 1
     return cx, cy, cz, cnbr
 
 
 @njit(cache=True)
+def child_voxels(nx, ny, nz, occ):
+    """The occupied children of a level's nodes as an M x 3 array (Morton order): the decoder's
+    output, made directly rather than through per-axis arrays."""
+    count = 0
+    for j in range(nx.shape[0]):
+        count += POPCOUNT8[occ[j]]
+    v = np.empty((count, 3), np.int64)
+    m = 0
+    for j in range(nx.shape[0]):
+        o8 = occ[j]
+        for i in range(8):
+            if (o8 >> i) & 1:
+                v[m, 0] = 2 * nx[j] + (i >> 2)
+                v[m, 1] = 2 * ny[j] + ((i >> 1) & 1)
+                v[m, 2] = 2 * nz[j] + (i & 1)
+                m += 1
+    return v
+
+
+@njit(cache=True, inline="always")
 def node_window(nbr, occ, j):
     """Child-level window of node j: (K1, U, N27) masks. K1 = cells known occupied (children of
     parent-level neighbours coded before j); U = cells whose parent is occupied but that are
@@ -283,6 +319,29 @@ def node_window(nbr, occ, j):
     return k1, u, n27
 
 
+@njit(cache=True, inline="always")
+def node_window_split(nbr, occ, j, prev):
+    """node_window of node j with node `prev` (< j) left out of K1, for a decoder that has
+    not finished `prev` yet: returns (K1 without it, U, N27, prev's offset o or -1). The full
+    K1 is K1 | CONTRIB[o, occ[prev]]."""
+    k1 = np.uint64(0)
+    u = SELF_CELLS
+    n27 = np.uint64(0)
+    op = -1
+    for o in range(27):
+        k = nbr[j, o]
+        if k < 0 or o == 13:
+            continue
+        n27 |= np.uint64(1) << np.uint64(o)
+        if k == prev:
+            op = o
+        elif k < j:
+            k1 |= CONTRIB[o, occ[k]]
+        else:
+            u |= CONTRIB[o, 255]
+    return k1, u, n27, op
+
+
 @njit(cache=True)
 def pred_window(ptable, px, py, pz, pocc, x, y, z):
     """Child-level window of predicted occupancy around the node at (x, y, z)."""
@@ -299,7 +358,7 @@ def pred_window(ptable, px, py, pz, pocc, x, y, z):
 
 
 @njit(cache=True, inline="always")
-def _cube27(m, child):
+def _cube_rows(m, child):
     """The 3x3x3 cube of window mask m centred on child `child`, as 27 bits (cube order)."""
     a = m >> np.uint64((child >> 2) * 16 + ((child >> 1) & 1) * 4 + (child & 1))
     r = np.uint64(0)
@@ -307,6 +366,19 @@ def _cube27(m, child):
     for row in range(9):
         r |= ((a >> np.uint64((row // 3) * 16 + (row % 3) * 4)) & seven) << np.uint64(3 * row)
     return r
+
+
+CUBE_CELLS = sum(1 << _win_bit(u, v, w) for u in range(3) for v in range(3) for w in range(3))
+
+
+@njit(cache=True, inline="always")
+def _cube_pext(m, child):
+    """_cube_rows in one instruction: the cube's cells, in window bit order, are cube order."""
+    a = m >> np.uint64((child >> 2) * 16 + ((child >> 1) & 1) * 4 + (child & 1))
+    return pext64(a, np.uint64(CUBE_CELLS))
+
+
+_cube27 = _cube_pext if HAS_FAST_PEXT else _cube_rows
 
 
 @njit(cache=True, inline="always")
@@ -320,21 +392,24 @@ def _hash_e(key):
 
 
 @njit(cache=True, inline="always")
-def child_contexts(k1, u, n27, sib, pm, child, band, use_pred, ctx):
-    """Fill ctx with the model contexts of child `child` from the window masks; return the
+def child_cubes(k1, u, child):
+    """The known-occupied and unknown 3x3x3 cubes around child `child` and their face and edge
+    counts (kf, uf, ke, ue)."""
+    return (_cube27(k1, child), _cube27(u, child), popcount64(k1 & FACE[child]),
+            popcount64(u & FACE[child]), popcount64(k1 & EDGE[child]),
+            popcount64(u & EDGE[child]))
+
+
+@njit(cache=True, inline="always")
+def cube_contexts(kc, uc, kf, uf, ke, ue, n27, sib, pm, child, band, use_pred, ctx):
+    """Fill ctx with the model contexts of child `child` from its cubes and counts; return the
     mixer weight set (docs: "Contexts")."""
-    kc = _cube27(k1, child)
-    uc = _cube27(u, child)
     m18 = np.uint64(MASK18)
     m26 = np.uint64(MASK26)
     tail = np.uint64(8) * np.uint64(N_BANDS)
     low = np.uint64(child * N_BANDS + band)
     ctx[0] = BASE_A + _hash((((kc & m18) << np.uint64(27)) | (uc & m18)) * tail + low)
     ctx[1] = BASE_B + _hash(((kc | uc) & m26) * tail + low)
-    kf = popcount64(k1 & FACE[child])
-    uf = popcount64(u & FACE[child])
-    ke = popcount64(k1 & EDGE[child])
-    ue = popcount64(u & EDGE[child])
     ctx[4] = BASE_E + _hash_e((((n27 << np.uint64(8)) | np.uint64(sib)) * np.uint64(49)
                                + np.uint64(kf * 7 + uf)) * tail + low)
     ctx[2] = BASE_C + ((((child * 7 + kf) * 7 + uf) * 13 + ke) * 13 + ue) * N_BANDS + band
@@ -351,6 +426,28 @@ def child_contexts(k1, u, n27, sib, pm, child, band, use_pred, ctx):
 
 
 @njit(cache=True, inline="always")
+def child_contexts(k1, u, n27, sib, pm, child, band, use_pred, ctx):
+    """Fill ctx with the model contexts of child `child` from the window masks; return the
+    mixer weight set."""
+    kc, uc, kf, uf, ke, ue = child_cubes(k1, u, child)
+    return cube_contexts(kc, uc, kf, uf, ke, ue, n27, sib, pm, child, band, use_pred, ctx)
+
+
+@njit(cache=True, inline="always")
+def sibling_contexts(k1, u, n27, sib, pm, child, band, use_pred, ctx0, ctx1):
+    """Contexts of child `child` for both values of the sibling coded just before it (child - 1):
+    ctx0 if it is empty, ctx1 if occupied; returns both mixer sets. A decoder uses them to fetch
+    the next bit's model rows before the current bit is known. k1, u, sib exclude that sibling."""
+    prev = child - 1
+    kc, uc, kf, uf, ke, ue = child_cubes(k1, u, child)
+    sel0 = cube_contexts(kc, uc, kf, uf, ke, ue, n27, sib, pm, child, band, use_pred, ctx0)
+    sel1 = cube_contexts(kc | SIB_CUBE[child, prev], uc, kf + SIB_FACE[child, prev], uf,
+                         ke + SIB_EDGE[child, prev], ue, n27, sib | (1 << prev), pm, child, band,
+                         use_pred, ctx1)
+    return sel0, sel1
+
+
+@njit(cache=True, inline="always")
 def predict(model, weights, ctx, sel, s, n):
     """Mixed 12-bit probability that the child is occupied and the weight set used; fills s
     with the stretched inputs."""
@@ -358,12 +455,7 @@ def predict(model, weights, ctx, sel, s, n):
         s[2 * m] = stretch(model[ctx[m], 0])
         s[2 * m + 1] = stretch(model[ctx[m], 1])
     s[2 * n] = 256
-    c = model[ctx[0], 2]                # confidence of model A's row: min(bit length of count, 7)
-    q = 0
-    while c > 0 and q < 7:
-        c >>= 1
-        q += 1
-    sel += N_SEL_BASE * q
+    sel += CONFIDENCE[model[ctx[0], 2]]  # confidence of model A's row
     return mix(weights, sel, s, 2 * n + 1), sel
 
 

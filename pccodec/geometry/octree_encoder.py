@@ -7,6 +7,7 @@ from numba import njit
 from ..entropy import rangecoder as rc
 from ..entropy.mixer import apm_update, new_apm, new_mixer
 from ..errors import InputError
+from ..intrinsics import prefetch
 from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
                             N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
                             ROOT_NEIGHBOURS, apm_context, build_levels, child_contexts,
@@ -14,51 +15,88 @@ from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONT
                             pred_window, predict, prediction_levels, refine)
 
 
+LOOKAHEAD = 8                   # bits whose model rows are being fetched ahead of coding
+
+
 @njit(cache=True, inline="always")
-def _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, use_pred, px, py,
-                  pz, pocc):
-    """Code the occupancy bytes `occ` of one level's nodes (the mirror of _decode_level)."""
+def _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, band, use_pred,
+                  px, py, pz, pocc):
+    """Model the occupancy bytes `occ` of one level's nodes (the mirror of _decode_level):
+    append each coded bit and its probability to bits / probs from index t; returns the new t.
+    The range coder runs afterwards over the whole payload (rc.enc_run).
+
+    Every bit is known here, so the contexts are formed LOOKAHEAD bits ahead of their use, into
+    a ring, and their model rows prefetched: the loop then rarely waits for memory."""
+    n = occ.shape[0]
     ptable = hash_build(px, py, pz)
-    ctx = np.zeros(N_INPUTS_PRED, np.int64)
+    ring = np.zeros((LOOKAHEAD, N_INPUTS_PRED), np.int64)
+    ring_sel = np.zeros(LOOKAHEAD, np.int64)
+    ring_bit = np.zeros(LOOKAHEAD, np.int64)
     s = np.zeros(N_MIX_INPUTS, np.int64)
     n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
     pm = np.uint64(0)
-    for j in range(occ.shape[0]):
-        k1, u, n27 = node_window(nbr, occ, j)
-        if use_pred:
-            pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
-        o8 = np.int64(occ[j])
-        for i in range(8):
+    k1 = u = n27 = np.uint64(0)
+    j = 0                          # the producer's node and child
+    i = 0
+    produced = 0
+    consumed = 0
+    while True:
+        while j < n and produced - consumed < LOOKAHEAD:
+            if i == 0:
+                k1, u, n27 = node_window(nbr, occ, j)
+                if use_pred:
+                    pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
+            o8 = np.int64(occ[j])
             bit = (o8 >> i) & 1
             if i != 7 or (o8 & 0x7F) != 0:   # child 7 of an otherwise empty node is inferred
-                sel = child_contexts(k1, u, n27, o8 & ((1 << i) - 1), pm, i, band, use_pred,
-                                     ctx)
-                p12, sel = predict(model, weights, ctx, sel, s, n_in)
-                actx = apm_context(ctx)
-                p16, knot = refine(apm, actx, p12)
-                rc.enc_bit_p(st, buf, p16, bit)
-                apm_update(apm, actx, knot, bit)
-                learn(model, weights, ctx, sel, s, n_in, p12, bit)
+                r = produced % LOOKAHEAD
+                ctx = ring[r]
+                ring_sel[r] = child_contexts(k1, u, n27, o8 & ((1 << i) - 1), pm, i, band,
+                                             use_pred, ctx)
+                ring_bit[r] = bit
+                for m in range(n_in):
+                    prefetch(model, ctx[m])
+                prefetch(apm, apm_context(ctx))
+                produced += 1
             if bit:
                 k1 |= OWN[i]
             u &= ~OWN[i]
+            i += 1
+            if i == 8:
+                i = 0
+                j += 1
+        if consumed == produced:
+            break
+        r = consumed % LOOKAHEAD
+        ctx = ring[r]
+        bit = ring_bit[r]
+        p12, sel = predict(model, weights, ctx, ring_sel[r], s, n_in)
+        actx = apm_context(ctx)
+        p16, knot = refine(apm, actx, p12)
+        probs[t] = p16
+        bits[t] = bit
+        t += 1
+        apm_update(apm, actx, knot, bit)
+        learn(model, weights, ctx, sel, s, n_in, p12, bit)
+        consumed += 1
+    return t
 
 
 # Both modes go through wrappers that inline _encode_level with use_pred constant (faster, and
 # numba 0.68 miscompiled the predicted variant with a runtime use_pred once model E was
 # added; the reference tests catch such breakage: see docs/geometry-coding.md).
 @njit(cache=True)
-def _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band):
+def _encode_level_intra(probs, bits, t, model, weights, apm, nbr, occ, band):
     e = np.zeros(0, np.int64)
-    _encode_level(st, buf, model, weights, apm, e, e, e, nbr, occ, band, False, e, e, e,
-                  np.zeros(0, np.uint8))
+    return _encode_level(probs, bits, t, model, weights, apm, e, e, e, nbr, occ, band, False, e,
+                         e, e, np.zeros(0, np.uint8))
 
 
 @njit(cache=True)
-def _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, px, py, pz,
-                       pocc):
-    _encode_level(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band, True, px, py, pz,
-                  pocc)
+def _encode_level_pred(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, band, px,
+                       py, pz, pocc):
+    return _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, band, True,
+                         px, py, pz, pocc)
 
 
 def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
@@ -97,25 +135,30 @@ def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | Non
     if vs.shape[0] == 0 or depth == 0:
         return header, order
     levels = build_levels(vs, depth)
+    n_bits = 8 * sum(lv[0].shape[0] for lv in levels)
+    probs = np.empty(n_bits, dtype=np.uint16)
+    bits = np.empty(n_bits, dtype=np.uint8)
+    model = rc.new_model(N_CONTEXTS)
+    weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
+    apm = new_apm(N_APM)
+    nx = ny = nz = np.zeros(1, dtype=np.int64)
+    nbr = ROOT_NEIGHBOURS
+    t = 0
+    for level in range(depth):
+        occ = levels[level][3]
+        band = min(depth - 1 - level, 2)
+        if plev is None:
+            t = _encode_level_intra(probs, bits, t, model, weights, apm, nbr, occ, band)
+        else:
+            t = _encode_level_pred(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ,
+                                   band, *plev[level])
+        if level + 1 < depth:
+            nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ)
     cap = 2 * vs.shape[0] + 64
     while True:
         buf = np.zeros(cap, dtype=np.uint8)
         st = rc.new_encoder_state()
-        model = rc.new_model(N_CONTEXTS)
-        weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
-        apm = new_apm(N_APM)
-        nx = ny = nz = np.zeros(1, dtype=np.int64)
-        nbr = ROOT_NEIGHBOURS
-        for level in range(depth):
-            occ = levels[level][3]
-            band = min(depth - 1 - level, 2)
-            if plev is None:
-                _encode_level_intra(st, buf, model, weights, apm, nbr, occ, band)
-            else:
-                _encode_level_pred(st, buf, model, weights, apm, nx, ny, nz, nbr, occ, band,
-                                   *plev[level])
-            if level + 1 < depth:
-                nx, ny, nz, nbr = expand_level(nx, ny, nz, nbr, occ, True)
+        rc.enc_run(st, buf, probs, bits, t)
         size = rc.enc_finish(st, buf)
         if size <= cap:
             return header + buf[:size].tobytes(), order

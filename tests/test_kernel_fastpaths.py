@@ -1,0 +1,173 @@
+"""The speed paths of the entropy and geometry kernels give the same results as the plain forms
+they replace: a range coder run with its state in registers, the decoder's speculative
+contexts, the PEXT cube extraction, and the 16-bit storage of model and APM rows."""
+import numpy as np
+import pytest
+from numba import njit
+
+from pccodec.entropy import rangecoder as rc
+from pccodec.entropy.mixer import apm_update, new_apm
+from pccodec.entropy.model_common import COUNT_MAX, PROB_HALF, PROB_MAX, PROB_MIN
+from pccodec.geometry import octree_common as oc
+from pccodec.intrinsics import HAS_FAST_PEXT, _pext_loop, pext64
+
+
+@njit(cache=True)
+def _encode_bit_by_bit(st, probs, bits, buf):
+    for t in range(bits.shape[0]):
+        rc.enc_bit_p(st, buf, np.int64(probs[t]), np.int64(bits[t]))
+    return rc.enc_finish(st, buf)
+
+
+def _random_run(seed, n):
+    rng = np.random.default_rng(seed)
+    probs = rng.integers(PROB_MIN, PROB_MAX + 1, n).astype(np.uint16)
+    # bits that mostly follow their probability, with stretches that do not
+    bits = (rng.integers(0, 65536, n) < probs).astype(np.uint8)
+    bits[rng.random(n) < 0.05] ^= 1
+    return probs, bits
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_enc_run_writes_the_bytes_of_bit_by_bit_coding(seed):
+    probs, bits = _random_run(seed, 20000)
+    a = np.zeros(8192, np.uint8)
+    na = _encode_bit_by_bit(rc.new_encoder_state(), probs, bits, a)
+    b = np.zeros(8192, np.uint8)
+    st = rc.new_encoder_state()
+    rc.enc_run(st, b, probs, bits, bits.shape[0])
+    nb = rc.enc_finish(st, b)
+    assert na == nb and np.array_equal(a[:na], b[:nb])
+    small = np.zeros(16, np.uint8)                   # too small: the needed size is reported
+    st = rc.new_encoder_state()
+    rc.enc_run(st, small, probs, bits, bits.shape[0])
+    assert rc.enc_finish(st, small) == na
+
+
+@njit(cache=True)
+def _decode_both_ways(data, probs, end):
+    st = rc.dec_init(data, 0, end)
+    st2 = st.copy()
+    n = probs.shape[0]
+    a = np.empty(n, np.int64)
+    b = np.empty(n, np.int64)
+    for t in range(n):
+        a[t] = rc.dec_bit_p(st, data, np.int64(probs[t]))
+    code, rng, pos, e, over = rc.dec_state_load(st2)
+    for t in range(n):
+        b[t], code, rng, pos, over = rc.dec_bit_local(data, code, rng, pos, e, over,
+                                                      np.int64(probs[t]))
+    rc.dec_state_store(st2, code, rng, pos, over)
+    return a, b, st, st2
+
+
+@pytest.mark.parametrize("cut", [0, 7, 200])
+def test_local_state_decoder_matches_state_array_decoder(cut):
+    probs, bits = _random_run(4, 5000)
+    buf = np.zeros(4096, np.uint8)
+    st = rc.new_encoder_state()
+    rc.enc_run(st, buf, probs, bits, bits.shape[0])
+    size = rc.enc_finish(st, buf)
+    a, b, s1, s2 = _decode_both_ways(buf[:size], probs, size - cut)
+    assert np.array_equal(a, b) and np.array_equal(s1, s2)
+    if cut == 0:
+        assert np.array_equal(a, bits)
+    else:
+        assert s1[rc.D_OVER] > 0                     # reading past the end is counted
+
+
+@njit(cache=True)
+def _update_runs(model_a, model_b, apm_a, apm_b, ctxs, bits):
+    for t in range(bits.shape[0]):
+        rc.model_update(model_a, ctxs[t], bits[t])
+        rc.model_update(model_b, ctxs[t], bits[t])
+        knot = ctxs[t] % 33
+        apm_update(apm_a, ctxs[t], knot, bits[t])
+        apm_update(apm_b, ctxs[t], knot, bits[t])
+
+
+def test_sixteen_bit_rows_hold_every_state_exactly():
+    """Long runs of one bit drive probabilities to their extremes: uint16 rows must track an
+    int64 copy exactly (no wrap-around at 0 or 65536)."""
+    rng = np.random.default_rng(5)
+    n_ctx = 8
+    runs = [np.full(rng.integers(1, 3000), rng.integers(0, 2)) for _ in range(60)]
+    mixed = np.concatenate(runs)
+    # context 0 sees only zeros, 1 only ones (to the extremes), 2..7 runs of both
+    bits = np.concatenate([np.zeros(3000), np.ones(3000), mixed]).astype(np.int64)
+    ctxs = np.concatenate([np.zeros(3000), np.ones(3000),
+                           2 + rng.integers(0, 6, mixed.shape[0])]).astype(np.int64)
+    m16 = rc.new_model(n_ctx)
+    m64 = m16.astype(np.int64)
+    a16 = new_apm(n_ctx)
+    a64 = a16.astype(np.int64)
+    _update_runs(m16, m64, a16, a64, ctxs, bits)
+    assert np.array_equal(m16, m64) and np.array_equal(a16, a64)
+    assert m64[0, 0] == m64[0, 1] == 0 and m64[1, 0] >= 65521 and m64[1, 1] >= 65409
+    assert np.all(m64[:2, 2] == COUNT_MAX)
+    assert a64[0].min() == 0 and a64[1].max() > 65400
+    fresh = rc.new_model(3)
+    assert fresh.dtype == np.uint16 and np.all(fresh[:, 0] == PROB_HALF)
+    assert np.all(fresh[:, 1] == PROB_HALF) and np.all(fresh[:, 2:] == 0)
+
+
+@njit(cache=True)
+def _pext_jit(x, mask):
+    return pext64(x, mask)
+
+
+def test_cube_extraction_paths_agree():
+    rng = np.random.default_rng(6)
+    masks = rng.integers(0, 2 ** 63, 3000, dtype=np.int64).astype(np.uint64) * np.uint64(2) \
+        + rng.integers(0, 2, 3000).astype(np.uint64)
+    sel = np.uint64(oc.CUBE_CELLS)
+    for m in masks[:300]:
+        for child in range(8):
+            rows = oc._cube_rows(m, child)
+            shifted = m >> np.uint64((child >> 2) * 16 + ((child >> 1) & 1) * 4 + (child & 1))
+            assert _pext_loop(shifted, sel) == rows
+            assert oc._cube27(m, child) == rows
+            if HAS_FAST_PEXT:
+                assert _pext_jit(shifted, sel) == rows
+
+
+def _random_level(seed, n=400, depth=6):
+    rng = np.random.default_rng(seed)
+    v = np.unique(rng.integers(0, 1 << depth, (n, 3)), axis=0)
+    v = v[oc.morton_order(v, depth)]
+    levels = oc.build_levels(v, depth)
+    nx = ny = nz = np.zeros(1, np.int64)
+    nbr = oc.ROOT_NEIGHBOURS
+    for level in range(depth - 1):
+        nx, ny, nz, nbr = oc.expand_level(nx, ny, nz, nbr, levels[level][3])
+    return nbr, levels[depth - 1][3]
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_speculative_windows_and_contexts_match_direct_ones(seed):
+    nbr, occ = _random_level(seed)
+    ctx = np.zeros(oc.N_INPUTS_PRED, np.int64)
+    c0 = np.zeros_like(ctx)
+    c1 = np.zeros_like(ctx)
+    pm = np.uint64(0x0123456789ABCDEF)
+    for j in range(1, occ.shape[0]):
+        k1, u, n27 = map(np.uint64, oc.node_window(nbr, occ, j))   # numba returns plain ints
+        ks, us, ns, op = oc.node_window_split(nbr, occ, j, j - 1)
+        full = np.uint64(ks) | (oc.CONTRIB[op, occ[j - 1]] if op >= 0 else np.uint64(0))
+        assert (full, us, ns) == (k1, u, n27)
+        o8 = 0
+        for i in range(1, 8):                      # child i given sibling i - 1 both ways
+            prev = i - 1
+            ku = u & ~oc.OWN[prev]
+            for use_pred in (False, True):
+                n = oc.N_INPUTS_PRED if use_pred else oc.N_INPUTS_INTRA
+                s0, s1 = oc.sibling_contexts(k1, ku, n27, o8, pm, i, 2, use_pred, c0, c1)
+                assert s0 == oc.child_contexts(k1, ku, n27, o8, pm, i, 2, use_pred, ctx)
+                assert np.array_equal(c0[:n], ctx[:n])
+                assert s1 == oc.child_contexts(k1 | oc.OWN[prev], ku, n27, o8 | (1 << prev),
+                                               pm, i, 2, use_pred, ctx)
+                assert np.array_equal(c1[:n], ctx[:n])
+            if (occ[j] >> prev) & 1:
+                o8 |= 1 << prev
+                k1 |= oc.OWN[prev]
+            u = ku
