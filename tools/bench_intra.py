@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Intra (key-frame) benchmark on the real loot frames: pccodec geometry-only and with colour,
 DracoPy on the same grid, and the TMC13 anchors, in one table: bits per point (by component),
-encode/decode frames/s after warm-up, peak memory while decoding.
+encode/decode frames/s after warm-up (median of --repeat runs per frame), peak memory while
+decoding.
 
 Every frame is coded as a key frame (`--intra-only`). Needs ../shared (the loot frames)."""
 from __future__ import annotations
@@ -22,7 +23,8 @@ from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 
-def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path) -> list[dict]:
+def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path,
+                  repeat: int) -> list[dict]:
     rows = []
     # Warm-up: compile or load every kernel once on a small frame.
     small = (clouds[0].positions[:5000], clouds[0].colours[:5000])
@@ -32,14 +34,20 @@ def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path) -> lis
     list(pccodec.open(tmp / "warm.spc"))
     for k, c in enumerate(clouds):
         path = tmp / f"f{k}.spc"
-        t0 = time.perf_counter()
-        s = pccodec.encode([c], path, **opts)
-        enc = time.perf_counter() - t0
-        with peak_rss() as mem:
+        encs, decs = [], []
+        for _ in range(repeat):
             t0 = time.perf_counter()
-            with pccodec.open(path) as r:
-                f = r[0]
-            dec = time.perf_counter() - t0
+            s = pccodec.encode([c], path, **opts)
+            encs.append(time.perf_counter() - t0)
+        for rep in range(repeat):
+            with peak_rss() as m:
+                t0 = time.perf_counter()
+                with pccodec.open(path) as r:
+                    f = r[0]
+                decs.append(time.perf_counter() - t0)
+            if rep == 0:
+                mem = m
+        enc, dec = float(np.median(encs)), float(np.median(decs))
         ok = len(f) == len(c)
         if ok and not colour_qp:
             a = np.lexsort(np.asarray(f.positions).T)
@@ -145,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", default="1:4", help="loot frames, e.g. 1:4 (1..3) or 1,5,9")
     ap.add_argument("--colour-qp", type=int, nargs="*", default=[],
                     help="also measure lossy colour at these qps")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="time each encode and decode this many times and report the median "
+                         "(default 3: a shared machine's load comes and goes)")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="no per-frame table")
@@ -159,10 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        rows += bench_pccodec(clouds, True, 0, tmp)
-        rows += bench_pccodec(clouds, False, 0, tmp)
+        rows += bench_pccodec(clouds, True, 0, tmp, a.repeat)
+        rows += bench_pccodec(clouds, False, 0, tmp, a.repeat)
         for qp in a.colour_qp:
-            rows += bench_pccodec(clouds, False, qp, tmp)
+            rows += bench_pccodec(clouds, False, qp, tmp, a.repeat)
     if not a.no_draco:
         rows += bench_draco(clouds, False) + bench_draco(clouds, True)
     rows += anchor_rows(frames, bool(a.colour_qp))
