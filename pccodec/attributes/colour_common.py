@@ -36,6 +36,12 @@ WEIGHT_BY_D2 = np.array([0, 144, 36, 16, 9, 5, 4, 2, 2, 1, 1, 1, 1], dtype=np.in
 N_ACT = 10                        # activity classes from the neighbours' residual magnitudes
 N_CROSS = 6                       # classes of the already-coded channels' residual magnitudes
 N_CTX_Y = N_ACT
+# Bit lengths capped at the class counts, by table: ACT_CLASS[v] = min(bitlen(v), N_ACT - 1) and
+# CROSS_CLASS[v] = min(bitlen(v), N_CROSS - 1); larger v take the last entry (same class).
+ACT_CLASS = np.array([min(v.bit_length(), N_ACT - 1) for v in range(1 << (N_ACT - 1))],
+                     dtype=np.int64)
+CROSS_CLASS = np.array([min(v.bit_length(), N_CROSS - 1) for v in range(1 << (N_CROSS - 1))],
+                       dtype=np.int64)
 N_CTX_C = N_ACT * N_CROSS
 N_CTX = N_CTX_Y + 2 * N_CTX_C     # per binarisation step: Y, Co, Cg
 UNARY_BINS = 14                   # magnitude bins coded in unary with their own contexts
@@ -322,8 +328,7 @@ def activity_class(absres, qs, m, ch):
     s = 0
     for t in range(m):
         s += absres[qs[t], ch]
-    c = _bitlen((2 * s) // m)
-    return c if c < N_ACT else N_ACT - 1
+    return ACT_CLASS[min((2 * s) // m, ACT_CLASS.shape[0] - 1)]
 
 
 @njit(cache=True, inline="always")
@@ -331,9 +336,7 @@ def residual_context(act, cross, ch):
     """Context index of channel ch from its activity class and the earlier channels' |residual|."""
     if ch == 0:
         return act
-    c = _bitlen(cross)
-    if c >= N_CROSS:
-        c = N_CROSS - 1
+    c = CROSS_CLASS[min(cross, CROSS_CLASS.shape[0] - 1)]
     return N_CTX_Y + (ch - 1) * N_CTX_C + act * N_CROSS + c
 
 

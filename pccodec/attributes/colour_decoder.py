@@ -14,22 +14,34 @@ from . import colour_common as cc
 
 
 @njit(cache=True, inline="always")
-def dec_residual(st, data, model, ctx, ch):
-    """Inverse of the encoder's binarisation (§5); a value beyond VALUE_LIMIT marks an error."""
-    if not rc.dec_bit(st, data, model, cc.CTX_ZERO + ctx):
-        return 0
-    neg = rc.dec_bit(st, data, model, cc.CTX_SIGN + ch)
+def dec_residual(st, data, model, ctx, ch, code, rng, pos, end, over):
+    """Inverse of the encoder's binarisation (§5); a value beyond VALUE_LIMIT marks an error.
+    The range decoder's state travels in (code, rng, pos, end, over), kept in registers by the
+    caller; st is only used for the rare Exp-Golomb escape. Returns (value, code, rng, pos,
+    over)."""
+    bit, code, rng, pos, over = rc.dec_bit_ctx_local(data, code, rng, pos, end, over, model,
+                                                     cc.CTX_ZERO + ctx)
+    if not bit:
+        return 0, code, rng, pos, over
+    neg, code, rng, pos, over = rc.dec_bit_ctx_local(data, code, rng, pos, end, over, model,
+                                                     cc.CTX_SIGN + ch)
     base = cc.CTX_MAG + ctx * cc.UNARY_BINS
     m = 0
-    while m < cc.UNARY_BINS and rc.dec_bit(st, data, model, base + m):
+    while m < cc.UNARY_BINS:
+        bit, code, rng, pos, over = rc.dec_bit_ctx_local(data, code, rng, pos, end, over, model,
+                                                         base + m)
+        if not bit:
+            break
         m += 1
     if m == cc.UNARY_BINS:
+        rc.dec_state_store(st, code, rng, pos, over)
         t = rc.dec_uint(st, data, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
                         cc.MAX_RESIDUAL_BITS)
+        code, rng, pos, end, over = rc.dec_state_load(st)
         if t < 0:
-            return 4 * cc.VALUE_LIMIT
+            return 4 * cc.VALUE_LIMIT, code, rng, pos, over
         m += t
-    return -(m + 1) if neg else m + 1
+    return (-(m + 1) if neg else m + 1), code, rng, pos, over
 
 
 @njit(cache=True)
@@ -37,6 +49,7 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
     """Decode N×3 values in Morton order; returns (values, overrun, ok)."""
     n = nb.shape[0]
     st = rc.dec_init(data, start, data.shape[0])
+    code, rng, pos, end, over = rc.dec_state_load(st)
     sig = np.zeros((n, 3), dtype=np.int32)
     absres = np.zeros((n, 3), dtype=np.int32)
     qs = np.empty(nb.shape[1], dtype=np.int64)
@@ -51,15 +64,17 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
             else:
                 pred = 0
             act = cc.activity_class(absres, qs, m, ch)
-            r = dec_residual(st, data, model, cc.residual_context(act, cross, ch), ch)
+            r, code, rng, pos, over = dec_residual(st, data, model,
+                                                   cc.residual_context(act, cross, ch), ch,
+                                                   code, rng, pos, end, over)
             v = pred + r
             if v < -cc.VALUE_LIMIT or v > cc.VALUE_LIMIT:
-                return sig, st[4], False
+                return sig, over, False
             sig[i, ch] = v
             a = r if r >= 0 else -r
             absres[i, ch] = a
             cross += a
-    return sig, st[4], True
+    return sig, over, True
 
 
 @njit(cache=True, inline="always")

@@ -34,7 +34,9 @@ def new_encoder_state() -> np.ndarray:
 
 @njit(cache=True, inline="always")
 def model_p1(model, ctx):
-    p = (model[ctx, F_FAST] + model[ctx, F_SLOW]) >> 1
+    # int64 first: with uint16 rows numba would otherwise type the sum unsigned, and an
+    # unsigned times a signed integer as a float
+    p = (np.int64(model[ctx, F_FAST]) + np.int64(model[ctx, F_SLOW])) >> 1
     if p < PROB_MIN:
         p = PROB_MIN
     elif p > PROB_MAX:
@@ -44,7 +46,7 @@ def model_p1(model, ctx):
 
 @njit(cache=True, inline="always")
 def model_update(model, ctx, bit):
-    n = model[ctx, F_COUNT]
+    n = np.int64(model[ctx, F_COUNT])
     sf = n + 1 if n + 1 < FAST_SHIFT else FAST_SHIFT
     ss = n + 1 if n + 1 < SLOW_SHIFT else SLOW_SHIFT
     target = bit << PROB_BITS
@@ -212,6 +214,15 @@ def dec_bit_local(data, code, rng, pos, end, over, p1):
             over += 1
         pos += 1
         code = ((code << 8) | byte) & 0xFFFFFFFF
+    return bit, code, rng, pos, over
+
+
+@njit(cache=True, inline="always")
+def dec_bit_ctx_local(data, code, rng, pos, end, over, model, ctx):
+    """dec_bit on local state (see dec_bit_local): returns (bit, code, rng, pos, over)."""
+    bit, code, rng, pos, over = dec_bit_local(data, code, rng, pos, end, over,
+                                              model_p1(model, ctx))
+    model_update(model, ctx, bit)
     return bit, code, rng, pos, over
 
 
