@@ -342,7 +342,7 @@ def node_window_split(nbr, occ, j, prev):
     return k1, u, n27, op
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pred_window(ptable, px, py, pz, pocc, x, y, z):
     """Child-level window of predicted occupancy around the node at (x, y, z)."""
     m = np.uint64(0)
@@ -355,6 +355,20 @@ def pred_window(ptable, px, py, pz, pocc, x, y, z):
                     m |= CONTRIB[o, pocc[k]]
                 o += 1
     return m
+
+
+@njit(cache=True)
+def pred_windows(px, py, pz, pocc, nx, ny, nz):
+    """pred_window of every node (nx, ny, nz) of a level, given the prediction's nodes at that
+    level (px, py, pz, pocc). Done before the level is coded, since the prediction is known:
+    these lookups are independent of each other and overlap in memory, where inside the coding
+    loop each would wait for the one before."""
+    table = hash_build(px, py, pz)
+    n = nx.shape[0]
+    pm = np.zeros(n, np.uint64)
+    for j in range(n):
+        pm[j] = pred_window(table, px, py, pz, pocc, nx[j], ny[j], nz[j])
+    return pm
 
 
 @njit(cache=True, inline="always")

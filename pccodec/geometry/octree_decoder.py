@@ -19,9 +19,8 @@ from ..intrinsics import prefetch
 from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM,
                             N_CONTEXTS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS,
                             OWN, ROOT_NEIGHBOURS, apm_context, child_contexts, child_voxels,
-                            expand_level, hash_build, learn, node_window, node_window_split,
-                            popcount64, pred_window, predict, prediction_levels, refine,
-                            sibling_contexts)
+                            expand_level, learn, node_window, node_window_split, popcount64,
+                            pred_windows, predict, prediction_levels, refine, sibling_contexts)
 
 _E_TOO_MANY = -1
 _E_OVERRUN = -2
@@ -49,15 +48,15 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
     occ = np.zeros(n, np.uint8)
     if n == 0:
         return occ, 0
-    ptable = hash_build(px, py, pz)
     cb = np.zeros((3, N_INPUTS_PRED), np.int64)    # current contexts and the two candidates
     s = np.zeros(N_MIX_INPUTS, np.int64)
     n_in = N_INPUTS_PRED if use_pred else N_INPUTS_INTRA
     children = 0
     pm = np.uint64(0)
     pm_next = np.uint64(0)
+    pms = pred_windows(px, py, pz, pocc, nx, ny, nz) if use_pred else np.zeros(0, np.uint64)
     if use_pred:
-        pm = pred_window(ptable, px, py, pz, pocc, nx[0], ny[0], nz[0])
+        pm = pms[0]
     k1, u, n27 = node_window(nbr, occ, 0)
     cur = 0
     sel = child_contexts(k1, u, n27, 0, pm, 0, band, use_pred, cb[0])
@@ -81,8 +80,7 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
                     k1_next0 |= CONTRIB[op, o8]
                     k1_next1 |= CONTRIB[op, o8 | 128]
                 if use_pred:
-                    pm_next = pred_window(ptable, px, py, pz, pocc, nx[j + 1], ny[j + 1],
-                                          nz[j + 1])
+                    pm_next = pms[j + 1]
                 sel0 = child_contexts(k1_next0, u_next, n27_next, 0, pm_next, 0, band, use_pred,
                                       cb[a0])
                 sel1 = child_contexts(k1_next1, u_next, n27_next, 0, pm_next, 0, band, use_pred,

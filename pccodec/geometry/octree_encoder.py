@@ -11,8 +11,8 @@ from ..intrinsics import prefetch
 from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
                             N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
                             ROOT_NEIGHBOURS, apm_context, build_levels, child_contexts,
-                            expand_level, hash_build, learn, morton_order, node_window,
-                            pred_window, predict, prediction_levels, refine)
+                            expand_level, learn, morton_order, node_window, pred_windows,
+                            predict, prediction_levels, refine)
 
 
 LOOKAHEAD = 8                   # bits whose model rows are being fetched ahead of coding
@@ -28,7 +28,7 @@ def _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, ban
     Every bit is known here, so the contexts are formed LOOKAHEAD bits ahead of their use, into
     a ring, and their model rows prefetched: the loop then rarely waits for memory."""
     n = occ.shape[0]
-    ptable = hash_build(px, py, pz)
+    pms = pred_windows(px, py, pz, pocc, nx, ny, nz) if use_pred else np.zeros(0, np.uint64)
     ring = np.zeros((LOOKAHEAD, N_INPUTS_PRED), np.int64)
     ring_sel = np.zeros(LOOKAHEAD, np.int64)
     ring_bit = np.zeros(LOOKAHEAD, np.int64)
@@ -45,7 +45,7 @@ def _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, ban
             if i == 0:
                 k1, u, n27 = node_window(nbr, occ, j)
                 if use_pred:
-                    pm = pred_window(ptable, px, py, pz, pocc, nx[j], ny[j], nz[j])
+                    pm = pms[j]
             o8 = np.int64(occ[j])
             bit = (o8 >> i) & 1
             if i != 7 or (o8 & 0x7F) != 0:   # child 7 of an otherwise empty node is inferred
