@@ -8,13 +8,7 @@ from pccodec.entropy.reference import RefDecoder, RefEncoder, RefModel
 
 
 @njit(cache=True)
-def _encode_kernel(ctxs, bits, uints, n_ctx, buf):
-    st = np.zeros(5, dtype=np.int64)
-    st[1] = 0xFFFFFFFF
-    st[3] = 1
-    model = np.zeros((n_ctx, 3), dtype=np.int32)
-    model[:, 0] = 32768
-    model[:, 1] = 32768
+def _encode_kernel(ctxs, bits, uints, model, st, buf):
     for i in range(bits.shape[0]):
         rc.enc_bit(st, buf, model, ctxs[i], bits[i])
         if i % 7 == 0:
@@ -25,11 +19,9 @@ def _encode_kernel(ctxs, bits, uints, n_ctx, buf):
 
 
 @njit(cache=True)
-def _decode_kernel(data, n, n_ctx):
+def _decode_kernel(data, n, model):
+    n_ctx = model.shape[0]
     st = rc.dec_init(data, 0, data.shape[0])
-    model = np.zeros((n_ctx, 3), dtype=np.int32)
-    model[:, 0] = 32768
-    model[:, 1] = 32768
     ctxs = np.empty(n, dtype=np.int64)
     bits = np.empty(n, dtype=np.int64)
     uints = np.zeros(n, dtype=np.int64)
@@ -45,6 +37,11 @@ def _decode_kernel(data, n, n_ctx):
         if i % 11 == 0:
             rc.dec_bypass(st, data, 10)
     return bits, uints, st[4]
+
+
+def _encode(ctxs, bits, uints, n_ctx, buf):
+    """The kernels run on the codec's own model layout (rc.new_model)."""
+    return _encode_kernel(ctxs, bits, uints, rc.new_model(n_ctx), rc.new_encoder_state(), buf)
 
 
 def _make_symbols(seed, n, n_ctx):
@@ -79,11 +76,12 @@ def test_kernel_matches_reference(seed):
     n, n_ctx = 3000, 24
     ctxs, bits, uints = _make_symbols(seed, n, n_ctx)
     buf = np.zeros(n * 4 + 64, dtype=np.uint8)
-    size = _encode_kernel(ctxs, bits, uints, n_ctx, buf)
+    size = _encode(ctxs, bits, uints, n_ctx, buf)
     ref = _reference_encode(ctxs, bits, uints, n_ctx)
     assert bytes(buf[:size]) == ref
 
-    dbits, duints, overrun = _decode_kernel(np.frombuffer(ref, dtype=np.uint8), n, n_ctx)
+    dbits, duints, overrun = _decode_kernel(np.frombuffer(ref, dtype=np.uint8), n,
+                                           rc.new_model(n_ctx))
     assert np.array_equal(dbits, bits)
     assert np.array_equal(duints[::7], uints[::7])
     assert overrun == 0
@@ -112,10 +110,10 @@ def test_skewed_source_compresses_near_entropy():
 def test_small_buffer_reports_needed_size():
     ctxs, bits, uints = _make_symbols(0, 2000, 8)
     small = np.zeros(16, dtype=np.uint8)
-    need = _encode_kernel(ctxs, bits, uints, 8, small)
+    need = _encode(ctxs, bits, uints, 8, small)
     assert need > 16
     big = np.zeros(need, dtype=np.uint8)
-    assert _encode_kernel(ctxs, bits, uints, 8, big) == need
+    assert _encode(ctxs, bits, uints, 8, big) == need
     assert bytes(big[:16]) == bytes(small)
 
 
