@@ -56,24 +56,29 @@ def model_update(model, ctx, bit):
         model[ctx, F_COUNT] = n + 1
 
 
-@njit(cache=True)
-def _shift_low(st, buf):
-    low = st[E_LOW]
+@njit(cache=True, inline="always")
+def _shift_low_local(low, cache, csize, pos, buf):
+    """Move the top byte of `low` out (through the carry cache) on local state: returns
+    (low, cache, csize, pos)."""
     if low < 0xFF000000 or low >= 0x100000000:
         carry = low >> 32
-        temp = st[E_CACHE]
+        temp = cache
         while True:
-            pos = st[E_POS]
             if pos < buf.shape[0]:
                 buf[pos] = (temp + carry) & 0xFF
-            st[E_POS] = pos + 1
+            pos += 1
             temp = 0xFF
-            st[E_CSIZE] -= 1
-            if st[E_CSIZE] == 0:
+            csize -= 1
+            if csize == 0:
                 break
-        st[E_CACHE] = (low >> 24) & 0xFF
-    st[E_CSIZE] += 1
-    st[E_LOW] = (low & 0x00FFFFFF) << 8
+        cache = (low >> 24) & 0xFF
+    return (low & 0x00FFFFFF) << 8, cache, csize + 1, pos
+
+
+@njit(cache=True)
+def _shift_low(st, buf):
+    st[E_LOW], st[E_CACHE], st[E_CSIZE], st[E_POS] = _shift_low_local(
+        st[E_LOW], st[E_CACHE], st[E_CSIZE], st[E_POS], buf)
 
 
 @njit(cache=True, inline="always")
@@ -114,7 +119,6 @@ def enc_run(st, buf, probs, bits, n):
     cache = st[E_CACHE]
     csize = st[E_CSIZE]
     pos = st[E_POS]
-    cap = buf.shape[0]
     for t in range(n):
         bound = (rng >> PROB_BITS) * np.int64(probs[t])
         if bits[t]:
@@ -122,22 +126,9 @@ def enc_run(st, buf, probs, bits, n):
         else:
             low += bound
             rng -= bound
-        while rng < RANGE_TOP:            # renormalise: _shift_low on the local state
+        while rng < RANGE_TOP:
             rng <<= 8
-            if low < 0xFF000000 or low >= 0x100000000:
-                carry = low >> 32
-                temp = cache
-                while True:
-                    if pos < cap:
-                        buf[pos] = (temp + carry) & 0xFF
-                    pos += 1
-                    temp = 0xFF
-                    csize -= 1
-                    if csize == 0:
-                        break
-                cache = (low >> 24) & 0xFF
-            csize += 1
-            low = (low & 0x00FFFFFF) << 8
+            low, cache, csize, pos = _shift_low_local(low, cache, csize, pos, buf)
     st[E_LOW] = low
     st[E_RANGE] = rng
     st[E_CACHE] = cache
