@@ -33,7 +33,7 @@ bench: $(STAMP)
 # numba's on-disk cache checks only the changed function's own file: after editing a module that
 # kernels elsewhere call into, drop the cache.
 clean-cache:
-	find pccodec -name '*.nbi' -o -name '*.nbc' | xargs rm -f
+	find pccodec tests tools -name '*.nbi' -o -name '*.nbc' | xargs rm -f
 
 clean-venv:
 	rm -rf $(VENV)

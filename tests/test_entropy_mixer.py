@@ -7,10 +7,9 @@ from pccodec.entropy.reference import RefApm, RefMixer
 
 
 @njit(cache=True)
-def _run_kernels(p_in, sels, actx, bits, n_sets, n_apm):
+def _run_kernels(p_in, sels, actx, bits, n_sets, apm):
     n, k = p_in.shape
     w = np.full((n_sets, k), mx.W_INIT, dtype=np.int64)
-    apm = mx.new_apm_kernel(n_apm)
     s = np.zeros(k, np.int64)
     out = np.zeros((n, 2), np.int64)
     for t in range(n):
@@ -49,7 +48,7 @@ def test_mixer_and_apm_match_reference():
     p_in[:, 4] = rng.integers(0, 64, n)
     sels = rng.integers(0, n_sets, n)
     actx = rng.integers(0, n_apm, n)
-    out, w = _run_kernels(p_in, sels, actx, bits, n_sets, n_apm)
+    out, w = _run_kernels(p_in, sels, actx, bits, n_sets, mx.new_apm(n_apm))
     mix, apm = RefMixer(n_sets, k), RefApm(n_apm)
     for t in range(n):
         s = [RefMixer.stretch(int(p)) for p in p_in[t]]
