@@ -48,6 +48,7 @@ class Params:
     # Proportions along chains (body heights), after standard anthropometry.
     head_frac: float = 0.34       # Head joint at this fraction of the top-to-neck distance
     cshoulder_below_neck: float = -0.02
+    deep_neck: float = 0.28       # a neck base deeper than this (typical: 0.18-0.22) is checked
     shoulder_band: float = 0.10   # geodesic depth of the CShoulder patch below the neck
     shoulder_band_above: float = 0.0
     hand_from_tip: float = 0.035
@@ -300,23 +301,24 @@ def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> n
 
 
 def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
-    """Geodesic depth of the base of the neck on the trunk: after the head's widest ring and
-    the narrowest ring below it, the first depth where the trunk is 1.3 × that narrow."""
+    """Geodesic depth of the base of the neck on the trunk: going down from the head's widest
+    ring, the first depth where the trunk is 1.3 × as wide as the narrowest ring so far.
+    `radius` is any width per trunk ring at geodesic depths `td` (mean radius, point count)."""
     # The head's widest ring: the first local maximum (over +-2 rings) from the top.
     cand = [k for k in range(len(td)) if 0.03 < td[k] < 0.3 and
             radius[k] >= radius[max(0, k - 2):k + 3].max()]
     if not cand:
         return None
     i = cand[0]
-    neck = np.flatnonzero((td > td[i]) & (td < td[i] + 0.25))
-    if len(neck) == 0:
-        return None
-    k0 = int(neck[np.argmin(radius[neck])])
-    rmin = radius[k0]
-    for k in range(k0 + 1, len(td)):
-        if td[k] > td[k0] + 0.2:
+    # The narrowest ring *so far*, not over a fixed window: below the shoulders the chest,
+    # once the arms have left it, can be narrower than the neck of a hunched body.
+    rmin = radius[i]
+    for k in range(i + 1, len(td)):
+        if td[k] > td[i] + 0.45:
             return None
-        if radius[k] >= 1.3 * rmin:
+        if radius[k] < rmin:
+            rmin = radius[k]
+        elif radius[k] >= 1.3 * rmin:
             r0, r1 = radius[k - 1], radius[k]
             f = (1.3 * rmin - r0) / (r1 - r0) if r1 > r0 else 1.0
             return float(td[k - 1] + f * (td[k] - td[k - 1]))
@@ -386,6 +388,14 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     radius = np.array([np.mean(np.linalg.norm(q[pg.labels == n] - pg.centroid[n], axis=1))
                        for n in trunk])
     d_sh = _neck_base(td, radius)
+    if d_sh is None or d_sh > p.deep_neck:
+        # A head bent forward cuts the neck's rings obliquely and they hardly narrow, so the
+        # shoulders pass for the head; the rings' point counts (their areas) still dip at the
+        # neck. Used when they find it clearly higher (a big head, CesiumMan's, is deep in
+        # both).
+        d_area = _neck_base(td, pg.size[trunk].astype(np.float64))
+        if d_area is not None and (d_sh is None or d_area < d_sh - 0.05):
+            d_sh = d_area
     if d_sh is None:
         d_sh = 0.2
         warns.append("no neck found on the trunk: head and shoulders placed by proportion")
