@@ -63,8 +63,7 @@ class FrameExtractor:
         q = pre.voxel_downsample(fn.forward(pts), self.params.grid)
         warns: list[str] = []
         try:
-            prev = fn.forward(sn.inverse(self.prev)) if self.prev is not None else None
-            fs = initial_skeleton(q, self.params, self.forward, prev)
+            fs = initial_skeleton(q, self.params, self.forward)
             joints, found = fs.joints, fs.found
             warns += fs.warnings
             self.forward = fs.forward

@@ -334,12 +334,11 @@ def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.
 
 
 def initial_skeleton(q: np.ndarray, p: Params | None = None,
-                     forward_hint: np.ndarray | None = None,
-                     previous: np.ndarray | None = None) -> FrameSkeleton:
+                     forward_hint: np.ndarray | None = None) -> FrameSkeleton:
     """Initial skeleton of one downsampled, normalised frame `q` (M×3).
 
-    `forward_hint` and `previous` (the previous frame's facing and joints, in this frame's
-    normalised coordinates) keep ambiguous choices the same from frame to frame."""
+    `forward_hint` (the previous frame's facing) keeps left and right the same from frame to
+    frame."""
     p = p or Params()
     warns: list[str] = []
     g = seg.knn_graph(q, p.k, p.max_edge)
@@ -457,21 +456,18 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         s_elb = p.wrist_from_tip + p.forearm
         elbow = _chain_at(hp, hs, s_elb)
         shoulder = out[J[side + "Shoulder"]]
-        cands = [elbow]
         if hs[-1] < s_elb:
             # The forearm ran into the body before the elbow: put the elbow at arm's length
-            # from shoulder and wrist, bent the way it bent a frame ago or else toward the
-            # extended forearm, whichever lands on the body.
-            hints = ([previous[J[side + "Elbow"]]] if previous is not None else []) + [elbow]
-            cands = [_two_bone(shoulder, wrist, p.upper_arm, p.forearm, h) for h in hints]
+            # from shoulder and wrist, behind and below the line between them (an elbow bends
+            # only one way, and an arm bent against the body hangs from the shoulder).
+            elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
+                              shoulder - fwd - np.array([0.0, 1.0, 0.0]))
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
         # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
         reach = np.linalg.norm(wrist - shoulder)
         off_hand = float(np.max(kd.query(np.stack([hand, wrist]))[0]))
-        off_elbow = kd.query(np.stack(cands))[0]
-        ok = np.flatnonzero(off_elbow <= p.max_off_surface)
-        elbow = cands[int(ok[0]) if len(ok) else int(np.argmin(off_elbow))]
-        if max(off_hand, float(off_elbow.min())) > p.max_off_surface or \
+        off_elbow = float(kd.query(elbow)[0])
+        if max(off_hand, off_elbow) > p.max_off_surface or \
                 reach > 1.15 * (p.upper_arm + p.forearm):
             warns.append(f"{side} arm not found clearly (on the body?): carried over")
             continue
