@@ -123,17 +123,14 @@ def test_loot_frames_joints_inside_body():
     clouds = [read_ply(p).positions for p in paths]
     seq, warns = extract_skeletons(clouds, units_per_metre=1 / 0.0018, up_axis="y")
     cm = 0.18   # cm per voxel
-    # Arm and lower-leg joints within 5 cm of the surface. Joints in thick parts sit deeper
-    # (the generated ground truth has its Waist and hips 6 cm in; loot's jeans are 5-6 cm in
-    # radius at the knee, its head 9 cm), so for those: inside the body's cross-section at
-    # their height and within 15 cm of the surface.
+    # Every joint inside the body: within 5 cm of the nearest point, and the thick parts'
+    # joints (moved toward the surface, pccodec.skeleton.initial.onto_body) still inside the
+    # body's cross-section at their height.
     torso = [J[n] for n in ("CShoulder", "Spine", "Waist", "LHip", "RHip", "LKnee", "RKnee",
                             "Head")]
-    limbs = [j for j in range(20) if j not in torso]
     for t in range(3):
         d = metrics.distance_to_points(seq.positions[t], clouds[t]) * cm
-        assert d[limbs].max() <= 5.0, d
-        assert d[torso].max() <= 15.0, d
+        assert d.max() <= 5.0, d
         for j in torso:
             assert metrics.inside_slice(seq.positions[t, j], clouds[t], half=10, reach=140)
     # Long bones (bone b ends at joint b + 1) stay within 10 % over three frames; the

@@ -1,7 +1,8 @@
 """Pieces of the initial skeleton (pccodec/skeleton/initial.py) on hand-made inputs."""
 import numpy as np
+from scipy.spatial import cKDTree
 
-from pccodec.skeleton.initial import _neck_base
+from pccodec.skeleton.initial import _neck_base, _toward_surface
 
 TD = 0.01 + 0.02 * np.arange(25)     # ring depths below the top of the head
 
@@ -27,3 +28,31 @@ def test_narrow_chest_below_the_shoulders_is_not_the_neck():
 def test_no_widening_means_no_neck():
     width = np.linspace(0.01, 0.07, 8).tolist() + [0.07] * 17
     assert _neck_base(TD, np.array(width)) is None
+
+
+def _cylinder(radius: float, n: int = 4000, seed: int = 0) -> np.ndarray:
+    # A vertical tube around the y axis, height 0.4: a stand-in for a thick trunk.
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0, 2 * np.pi, n)
+    return np.stack([radius * np.cos(a), rng.uniform(0, 0.4, n), radius * np.sin(a)], axis=1)
+
+
+def test_deep_joint_moves_to_max_depth_inside():
+    q = _cylinder(0.08)
+    kd = cKDTree(q)
+    centre = np.array([0.0, 0.2, 0.0])
+    moved = _toward_surface(q, kd, centre, 0.026)
+    assert abs(kd.query(moved)[0] - 0.026) < 0.003
+    assert np.hypot(moved[0], moved[2]) < 0.08 and abs(moved[1] - 0.2) < 0.01
+    # Along a given direction: toward the back (-z) only.
+    back = _toward_surface(q, kd, centre, 0.026, back=np.array([0.0, 0.0, -1.0]))
+    assert abs(back[0]) < 1e-9 and -0.08 < back[2] < -0.05
+    # Square to a bone along x: no movement along x.
+    sq = _toward_surface(q, kd, centre + [0.01, 0, 0], 0.026, across=np.array([1.0, 0, 0]))
+    assert abs(sq[0] - 0.01) < 1e-9 and kd.query(sq)[0] <= 0.0261
+
+
+def test_shallow_joint_stays():
+    q = _cylinder(0.03)
+    j = np.array([0.0, 0.2, 0.01])
+    assert np.array_equal(_toward_surface(q, cKDTree(q), j, 0.026), j)

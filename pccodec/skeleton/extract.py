@@ -10,13 +10,14 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import InputError, PccodecError
 from ..motion.skeleton_io import SkeletonSequence
 from ..motion.skeleton_model import COMPONENTS, JOINT_INDEX
 from . import preprocess as pre
 from .adjustment import AdjustParams, adjust
-from .initial import Params, initial_skeleton, template
+from .initial import Params, initial_skeleton, onto_body, template
 from .matching import match_to, order_warnings
 
 NOMINAL_HEIGHT_M = 1.75   # assumed body height when units_per_metre is not given
@@ -49,6 +50,9 @@ class FrameExtractor:
         self.prev: np.ndarray | None = None      # previous matched joints, sequence coords
         self.forward: np.ndarray | None = None
         self.index = 0
+        # Per frame: its downsampled points (float32), normalisation and facing, so that
+        # joints moved later (by the adjustment) can be put back inside the body.
+        self.bodies: list[tuple[np.ndarray, pre.Normalisation, np.ndarray]] = []
 
     def push(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(initial joints, matched joints) in input coordinates, and warnings, for one frame."""
@@ -79,6 +83,8 @@ class FrameExtractor:
                 prev_f = fn.forward(sn.inverse(self.prev))
                 joints = prev_f - prev_f.mean(axis=0) + joints.mean(axis=0)
                 found = set(_ATTACH)
+        self.bodies.append((q.astype(np.float32), fn, self.forward if self.forward is not None
+                            else np.array([0.0, 0.0, 1.0])))
         initial = sn.forward(fn.inverse(joints))
         seq = initial.copy()
         if self.prev is not None:
@@ -91,6 +97,16 @@ class FrameExtractor:
                     seq[idx] = self.prev[idx] - self.prev[a] + seq[a]
         self.prev = seq
         return sn.inverse(initial), sn.inverse(seq), [f"frame {i}: {w}" for w in warns]
+
+    def keep_inside(self, joints: np.ndarray) -> np.ndarray:
+        """Joints (F×20×3, input coordinates, one per pushed frame) with the thick parts'
+        joints moved back to at most `max_depth` below their frame's surface."""
+        out = np.array(joints, dtype=np.float64, copy=True)
+        for t, (q, fn, fwd) in enumerate(self.bodies):
+            qd = q.astype(np.float64)
+            out[t] = fn.inverse(onto_body(qd, cKDTree(qd), fn.forward(out[t]), fwd,
+                                          self.params.max_depth))
+        return out
 
     def to_sequence_coords(self, joints: np.ndarray) -> np.ndarray:
         assert self.seq_norm is not None
@@ -117,7 +133,9 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
         raise InputError("no frames to extract skeletons from")
     m_seq = fx.to_sequence_coords(np.stack(matched))
     warns += order_warnings(m_seq)
-    adjusted = fx.from_sequence_coords(adjust(m_seq, adjust_params))
+    # The adjustment averages a joint's positions over time; in a thick part (the trunk, a
+    # knee) that can take it deeper than any one frame put it, so it is brought back.
+    adjusted = fx.keep_inside(fx.from_sequence_coords(adjust(m_seq, adjust_params)))
     swaps = _swaps(np.stack(init), np.stack(matched))
     return Stages(np.stack(init), np.stack(matched), adjusted, warns, swaps)
 

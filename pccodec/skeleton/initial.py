@@ -64,6 +64,11 @@ class Params:
     waist_above_crotch: float = 0.085
     spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
     trunk_back: float = 0.02      # spine and skull joints lie behind the trunk's centroids
+    # Joints of thick parts end at most max_depth below the surface (4.5 cm on a 1.75 m body;
+    # inf turns this off); each frame puts them at most frame_depth deep, leaving room for
+    # the adjustment's averaging over time.
+    max_depth: float = 0.026
+    frame_depth: float = 0.021
     shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
 
 
@@ -166,6 +171,62 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
     v = (hint - a) - u * ((hint - a) @ u)
     nv = float(np.linalg.norm(v))
     return a + u * x + (v / nv * h if nv > 1e-9 else 0.0)
+
+
+# Joints found as centroids of rings (inside the body) that can lie deeper than max_depth in a
+# thick part; of those, the spine's and the skull's move toward the back.
+_DEEP_JOINTS = ("Head", "CShoulder", "Spine", "Waist", "LShoulder", "RShoulder", "LHip", "RHip",
+                "LKnee", "RKnee")
+_BACK_JOINTS = ("Head", "CShoulder", "Spine", "Waist")
+
+
+def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: float,
+                    back: np.ndarray | None = None, across: np.ndarray | None = None,
+                    ) -> np.ndarray:
+    """`joint` (inside the body), when deeper than `max_depth` below the surface, moved toward
+    the surface until it is `max_depth` from it: straight toward its nearest point (across the
+    body's thin direction); along `back` when given (the spine lies near the back, and one
+    direction every frame keeps the trunk's bone lengths steady); or toward the nearest point
+    but square to the direction `across` (a bone that must keep its length)."""
+    d0 = float(kd.query(joint)[0])
+    if d0 <= max_depth:
+        return joint
+    near = q[kd.query_ball_point(joint, d0 + 0.1)]
+    rel = near - joint
+    dist = np.linalg.norm(rel, axis=1)
+    if back is None:
+        back = rel[int(np.argmin(dist))]
+        if across is None:
+            return joint + back * (1.0 - max_depth / float(dist.min()))
+        a = across / max(float(np.linalg.norm(across)), 1e-12)
+        back = back - a * (back @ a)
+    back = back / max(float(np.linalg.norm(back)), 1e-12)
+    along = rel @ back
+    off = np.linalg.norm(rel - np.outer(along, back), axis=1)
+    # The first place along `back` where a surface point is max_depth away.
+    ok = (along > 0) & (off < max_depth)
+    if not ok.any():
+        return joint
+    t = along[ok] - np.sqrt(max_depth ** 2 - off[ok] ** 2)
+    return joint + back * max(float(t.min()), 0.0)
+
+
+def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarray,
+              max_depth: float) -> np.ndarray:
+    """`joints` (20×3) with the thick parts' joints no deeper than `max_depth` below the
+    surface of the frame `q` (kd: its tree); spine and skull joints move backwards."""
+    out = joints.copy()
+    for name in _DEEP_JOINTS:
+        j = out[J[name]]
+        if name in _BACK_JOINTS:
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward)
+        elif name.endswith("Hip"):
+            # Across the short Waist-hip bone, which a few millimetres along it would
+            # lengthen by several per cent.
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J["Waist"]])
+        else:
+            out[J[name]] = _toward_surface(q, kd, j, max_depth)
+    return out
 
 
 def template(forward: np.ndarray) -> np.ndarray:
@@ -473,4 +534,4 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
         found.add(side + "Arm")
-    return FrameSkeleton(out, fwd, warns, found)
+    return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found)
