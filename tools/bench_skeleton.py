@@ -37,6 +37,7 @@ from pccodec.ply import read_ply  # noqa: E402
 from pccodec.sequence_input import resolve_input  # noqa: E402
 from pccodec.skeleton import extract_stages  # noqa: E402
 from pccodec.skeleton.adjustment import AdjustParams, adjust  # noqa: E402
+from pccodec.skeleton.initial import Params  # noqa: E402
 from pccodec.skeleton import metrics  # noqa: E402
 
 NAME = "bench_skeleton"
@@ -49,14 +50,14 @@ def _progress(quiet: bool, desc: str):
     return wrap
 
 
-def run_generated(path: Path, up: str | None, quiet: bool) -> dict:
+def run_generated(path: Path, up: str | None, quiet: bool, params: Params) -> dict:
     gt = read_skeleton_json(path / "skeleton.json")
     files = resolve_input(str(path))
     clouds = [read_ply(f).positions for f in files]
     if len(clouds) != len(gt):
         raise PccodecError(f"{path}: {len(clouds)} frames but {len(gt)} skeletons")
     t0, c0 = time.perf_counter(), time.process_time()
-    st = extract_stages(clouds, up, progress=_progress(quiet, path.name))
+    st = extract_stages(clouds, up, params, progress=_progress(quiet, path.name))
     spf = (time.perf_counter() - t0) / len(clouds)
     cpf = (time.process_time() - c0) / len(clouds)
     cm = 100.0 / gt.units_per_metre
@@ -76,7 +77,7 @@ def run_generated(path: Path, up: str | None, quiet: bool) -> dict:
             "warnings": st.warnings, "stages": rows}
 
 
-def run_loot(frames: list[int], quiet: bool, png: Path | None) -> dict:
+def run_loot(frames: list[int], quiet: bool, png: Path | None, params: Params) -> dict:
     paths = [loot_frame(i) for i in frames]
     if any(p is None for p in paths):
         raise PccodecError("loot frames not available (no shared data folder)")
@@ -86,7 +87,7 @@ def run_loot(frames: list[int], quiet: bool, png: Path | None) -> dict:
         clouds.append(read_ply(p).positions)
         read_s += time.perf_counter() - t
     t0, c0 = time.perf_counter(), time.process_time()
-    st = extract_stages(clouds, "y", progress=_progress(quiet, "loot"))
+    st = extract_stages(clouds, "y", params, progress=_progress(quiet, "loot"))
     spf = (time.perf_counter() - t0) / len(clouds)
     cpf = (time.process_time() - c0) / len(clouds)
     cm = 100.0 / LOOT_UPM
@@ -182,20 +183,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--png", type=Path, metavar="DIR", help="draw the loot skeletons here")
     ap.add_argument("--units-sweep", action="store_true",
                     help="also run the adjustment-units experiment (synthetic, no data needed)")
+    ap.add_argument("--completion", choices=("proportions", "merge_split"),
+                    default="proportions", help="limb completion rule (default proportions)")
     ap.add_argument("--json", action="store_true", help="print all results as JSON")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
     if not a.seq and not a.loot and not a.units_sweep:
         ap.error("give --seq DIR, --loot A:B and/or --units-sweep")
     res: dict = {"generated": [], "loot": None, "units_sweep": None}
+    params = Params(completion=a.completion)
     try:
         for s in a.seq:
-            res["generated"].append(run_generated(s, a.up, a.quiet or a.json))
+            res["generated"].append(run_generated(s, a.up, a.quiet or a.json, params))
             if not a.json:
                 _print_generated(res["generated"][-1])
         if a.loot:
             lo, hi = (int(v) for v in a.loot.split(":"))
-            res["loot"] = run_loot(list(range(lo, hi)), a.quiet or a.json, a.png)
+            res["loot"] = run_loot(list(range(lo, hi)), a.quiet or a.json, a.png, params)
             if not a.json:
                 _print_loot(res["loot"])
         if a.units_sweep:
