@@ -17,7 +17,11 @@ Steps, after the STC paper's section 3.2, adapted to a level-set segmentation:
 6. Completion: each component's chain of patch centroids is resampled at the standard model's
    proportions (arc length measured along the chain), which fixes the joint count per
    component. Where a limb touches the torso its chain ends early; the chain's straight end
-   (a forearm, a shin) is then extended to the standard length.
+   (a forearm, a shin) is then extended to the standard length, or an elbow is put at arm's
+   length behind and below the shoulder-wrist line. The paper's own rule (merge the shortest
+   edge, split the longest) is `Params.completion = "merge_split"`.
+7. Inside the body: joints of thick parts (trunk, head, hips, knees) deeper than a few
+   centimetres below the surface are moved toward it (onto_body).
 
 Every step that can fail falls back to a proportional template and records a warning.
 """
