@@ -231,6 +231,11 @@ def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarra
             # Across the short Waist-hip bone, which a few millimetres along it would
             # lengthen by several per cent.
             out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J["Waist"]])
+        elif name.endswith("Knee"):
+            # Square to the leg's axis (hip to ankle), which keeps thigh and shin lengths.
+            side = name[0]
+            out[J[name]] = _toward_surface(q, kd, j, max_depth,
+                                           across=out[J[side + "Ankle"]] - out[J[side + "Hip"]])
         else:
             out[J[name]] = _toward_surface(q, kd, j, max_depth)
     return out
