@@ -64,6 +64,7 @@ class Params:
     toe_depth: float = 0.06
     ankle_from_tip: float = 0.077
     shin: float = 0.235
+    knee_forward: float = 0.015   # knee joint in front of the leg chain (all three test bodies)
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
     spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
@@ -527,7 +528,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         ankle = _chain_at(fp, fs, s_ank)
         foot = _end_centroid(q, tree, f, fp, fs, s_ank, p.toe_depth, p.foot_from_tip)
         s_knee = s_ank + p.shin
-        knee = _chain_at(fp, fs, s_knee)
+        # The rings' centroids cut a bent knee's corner on the inside, behind the joint.
+        knee = _chain_at(fp, fs, s_knee) + fwd * p.knee_forward
         if p.completion == "merge_split":
             foot, ankle, knee, _ = merge_split(np.vstack([fp, hip]), 4)
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
