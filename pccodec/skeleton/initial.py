@@ -17,7 +17,11 @@ Steps, after the STC paper's section 3.2, adapted to a level-set segmentation:
 6. Completion: each component's chain of patch centroids is resampled at the standard model's
    proportions (arc length measured along the chain), which fixes the joint count per
    component. Where a limb touches the torso its chain ends early; the chain's straight end
-   (a forearm, a shin) is then extended to the standard length.
+   (a forearm, a shin) is then extended to the standard length, or an elbow is put at arm's
+   length behind and below the shoulder-wrist line. The paper's own rule (merge the shortest
+   edge, split the longest) is `Params.completion = "merge_split"`.
+7. Inside the body: joints of thick parts (trunk, head, hips, knees) deeper than a few
+   centimetres below the surface are moved toward it (onto_body).
 
 Every step that can fail falls back to a proportional template and records a warning.
 """
@@ -48,6 +52,7 @@ class Params:
     # Proportions along chains (body heights), after standard anthropometry.
     head_frac: float = 0.34       # Head joint at this fraction of the top-to-neck distance
     cshoulder_below_neck: float = -0.02
+    deep_neck: float = 0.28       # a neck base deeper than this (typical: 0.18-0.22) is checked
     shoulder_band: float = 0.10   # geodesic depth of the CShoulder patch below the neck
     shoulder_band_above: float = 0.0
     hand_from_tip: float = 0.035
@@ -59,11 +64,20 @@ class Params:
     toe_depth: float = 0.06
     ankle_from_tip: float = 0.077
     shin: float = 0.235
+    knee_forward: float = 0.015   # knee joint in front of the leg chain (all three test bodies)
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
     spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
     trunk_back: float = 0.02      # spine and skull joints lie behind the trunk's centroids
+    # Joints of thick parts end at most max_depth below the surface (4.5 cm on a 1.75 m body;
+    # inf turns this off); each frame puts them at most frame_depth deep, leaving room for
+    # the adjustment's averaging over time.
+    max_depth: float = 0.026
+    frame_depth: float = 0.021
     shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
+    # Limb completion: "proportions" (resample each chain at standard lengths) or
+    # "merge_split" (the paper's rule; measured in docs/skeleton-extraction.md).
+    completion: str = "proportions"
 
 
 @dataclass
@@ -165,6 +179,85 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
     v = (hint - a) - u * ((hint - a) @ u)
     nv = float(np.linalg.norm(v))
     return a + u * x + (v / nv * h if nv > 1e-9 else 0.0)
+
+
+# Joints found as centroids of rings (inside the body) that can lie deeper than max_depth in a
+# thick part; of those, the spine's and the skull's move toward the back.
+_DEEP_JOINTS = ("Head", "CShoulder", "Spine", "Waist", "LShoulder", "RShoulder", "LHip", "RHip",
+                "LKnee", "RKnee")
+_BACK_JOINTS = ("Head", "CShoulder", "Spine", "Waist")
+
+
+def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: float,
+                    back: np.ndarray | None = None, across: np.ndarray | None = None,
+                    ) -> np.ndarray:
+    """`joint` (inside the body), when deeper than `max_depth` below the surface, moved toward
+    the surface until it is `max_depth` from it: straight toward its nearest point (across the
+    body's thin direction); along `back` when given (the spine lies near the back, and one
+    direction every frame keeps the trunk's bone lengths steady); or toward the nearest point
+    but square to the direction `across` (a bone that must keep its length)."""
+    d0 = float(kd.query(joint)[0])
+    if d0 <= max_depth:
+        return joint
+    near = q[kd.query_ball_point(joint, d0 + 0.1)]
+    rel = near - joint
+    dist = np.linalg.norm(rel, axis=1)
+    if back is None:
+        back = rel[int(np.argmin(dist))]
+        if across is None:
+            return joint + back * (1.0 - max_depth / float(dist.min()))
+        a = across / max(float(np.linalg.norm(across)), 1e-12)
+        back = back - a * (back @ a)
+    back = back / max(float(np.linalg.norm(back)), 1e-12)
+    along = rel @ back
+    off = np.linalg.norm(rel - np.outer(along, back), axis=1)
+    # The first place along `back` where a surface point is max_depth away.
+    ok = (along > 0) & (off < max_depth)
+    if not ok.any():
+        return joint
+    t = along[ok] - np.sqrt(max_depth ** 2 - off[ok] ** 2)
+    return joint + back * max(float(t.min()), 0.0)
+
+
+def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarray,
+              max_depth: float) -> np.ndarray:
+    """`joints` (20×3) with the thick parts' joints no deeper than `max_depth` below the
+    surface of the frame `q` (kd: its tree); spine and skull joints move backwards."""
+    out = joints.copy()
+    for name in _DEEP_JOINTS:
+        j = out[J[name]]
+        if name in _BACK_JOINTS:
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward)
+        elif name.endswith("Hip"):
+            # Across the short Waist-hip bone, which a few millimetres along it would
+            # lengthen by several per cent.
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J["Waist"]])
+        elif name.endswith("Knee"):
+            # Square to the leg's axis (hip to ankle), which keeps thigh and shin lengths.
+            side = name[0]
+            out[J[name]] = _toward_surface(q, kd, j, max_depth,
+                                           across=out[J[side + "Ankle"]] - out[J[side + "Hip"]])
+        else:
+            out[J[name]] = _toward_surface(q, kd, j, max_depth)
+    return out
+
+
+def merge_split(nodes: np.ndarray, count: int) -> np.ndarray:
+    """The paper's completion of one component: merge the shortest edge of the chain `nodes`
+    (K×3, from the limb's tip to where it hangs) into its midpoint, or split the longest
+    edge at its midpoint, until the chain has `count` nodes. The last node (the attachment:
+    a shoulder, a hip) never moves."""
+    pts = [np.asarray(v, dtype=np.float64) for v in nodes]
+    while len(pts) != count:
+        edge = np.array([np.linalg.norm(pts[k + 1] - pts[k]) for k in range(len(pts) - 1)])
+        if len(pts) > count:
+            k = int(np.argmin(edge))
+            mid = pts[k + 1] if k + 1 == len(pts) - 1 else (pts[k] + pts[k + 1]) / 2
+            pts[k:k + 2] = [mid]
+        else:
+            k = int(np.argmax(edge))
+            pts.insert(k + 1, (pts[k] + pts[k + 1]) / 2)
+    return np.stack(pts)
 
 
 def template(forward: np.ndarray) -> np.ndarray:
@@ -300,23 +393,24 @@ def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> n
 
 
 def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
-    """Geodesic depth of the base of the neck on the trunk: after the head's widest ring and
-    the narrowest ring below it, the first depth where the trunk is 1.3 × that narrow."""
+    """Geodesic depth of the base of the neck on the trunk: going down from the head's widest
+    ring, the first depth where the trunk is 1.3 × as wide as the narrowest ring so far.
+    `radius` is any width per trunk ring at geodesic depths `td` (mean radius, point count)."""
     # The head's widest ring: the first local maximum (over +-2 rings) from the top.
     cand = [k for k in range(len(td)) if 0.03 < td[k] < 0.3 and
             radius[k] >= radius[max(0, k - 2):k + 3].max()]
     if not cand:
         return None
     i = cand[0]
-    neck = np.flatnonzero((td > td[i]) & (td < td[i] + 0.25))
-    if len(neck) == 0:
-        return None
-    k0 = int(neck[np.argmin(radius[neck])])
-    rmin = radius[k0]
-    for k in range(k0 + 1, len(td)):
-        if td[k] > td[k0] + 0.2:
+    # The narrowest ring *so far*, not over a fixed window: below the shoulders the chest,
+    # once the arms have left it, can be narrower than the neck of a hunched body.
+    rmin = radius[i]
+    for k in range(i + 1, len(td)):
+        if td[k] > td[i] + 0.45:
             return None
-        if radius[k] >= 1.3 * rmin:
+        if radius[k] < rmin:
+            rmin = radius[k]
+        elif radius[k] >= 1.3 * rmin:
             r0, r1 = radius[k - 1], radius[k]
             f = (1.3 * rmin - r0) / (r1 - r0) if r1 > r0 else 1.0
             return float(td[k - 1] + f * (td[k] - td[k - 1]))
@@ -332,12 +426,11 @@ def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.
 
 
 def initial_skeleton(q: np.ndarray, p: Params | None = None,
-                     forward_hint: np.ndarray | None = None,
-                     previous: np.ndarray | None = None) -> FrameSkeleton:
+                     forward_hint: np.ndarray | None = None) -> FrameSkeleton:
     """Initial skeleton of one downsampled, normalised frame `q` (M×3).
 
-    `forward_hint` and `previous` (the previous frame's facing and joints, in this frame's
-    normalised coordinates) keep ambiguous choices the same from frame to frame."""
+    `forward_hint` (the previous frame's facing) keeps left and right the same from frame to
+    frame."""
     p = p or Params()
     warns: list[str] = []
     g = seg.knn_graph(q, p.k, p.max_edge)
@@ -386,6 +479,14 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     radius = np.array([np.mean(np.linalg.norm(q[pg.labels == n] - pg.centroid[n], axis=1))
                        for n in trunk])
     d_sh = _neck_base(td, radius)
+    if d_sh is None or d_sh > p.deep_neck:
+        # A head bent forward cuts the neck's rings obliquely and they hardly narrow, so the
+        # shoulders pass for the head; the rings' point counts (their areas) still dip at the
+        # neck. Used when they find it clearly higher (a big head, CesiumMan's, is deep in
+        # both).
+        d_area = _neck_base(td, pg.size[trunk].astype(np.float64))
+        if d_area is not None and (d_sh is None or d_area < d_sh - 0.05):
+            d_sh = d_area
     if d_sh is None:
         d_sh = 0.2
         warns.append("no neck found on the trunk: head and shoulders placed by proportion")
@@ -427,7 +528,10 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         ankle = _chain_at(fp, fs, s_ank)
         foot = _end_centroid(q, tree, f, fp, fs, s_ank, p.toe_depth, p.foot_from_tip)
         s_knee = s_ank + p.shin
-        knee = _chain_at(fp, fs, s_knee)
+        # The rings' centroids cut a bent knee's corner on the inside, behind the joint.
+        knee = _chain_at(fp, fs, s_knee) + fwd * p.knee_forward
+        if p.completion == "merge_split":
+            foot, ankle, knee, _ = merge_split(np.vstack([fp, hip]), 4)
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
         out[J[side + "Ankle"]], out[J[side + "Foot"]] = ankle, foot
         found.add(side + "Leg")
@@ -447,24 +551,23 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         s_elb = p.wrist_from_tip + p.forearm
         elbow = _chain_at(hp, hs, s_elb)
         shoulder = out[J[side + "Shoulder"]]
-        cands = [elbow]
         if hs[-1] < s_elb:
             # The forearm ran into the body before the elbow: put the elbow at arm's length
-            # from shoulder and wrist, bent the way it bent a frame ago or else toward the
-            # extended forearm, whichever lands on the body.
-            hints = ([previous[J[side + "Elbow"]]] if previous is not None else []) + [elbow]
-            cands = [_two_bone(shoulder, wrist, p.upper_arm, p.forearm, h) for h in hints]
+            # from shoulder and wrist, behind and below the line between them (an elbow bends
+            # only one way, and an arm bent against the body hangs from the shoulder).
+            elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
+                              shoulder - fwd - np.array([0.0, 1.0, 0.0]))
+        if p.completion == "merge_split":
+            hand, wrist, elbow, _ = merge_split(np.vstack([hp, shoulder]), 4)
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
         # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
         reach = np.linalg.norm(wrist - shoulder)
         off_hand = float(np.max(kd.query(np.stack([hand, wrist]))[0]))
-        off_elbow = kd.query(np.stack(cands))[0]
-        ok = np.flatnonzero(off_elbow <= p.max_off_surface)
-        elbow = cands[int(ok[0]) if len(ok) else int(np.argmin(off_elbow))]
-        if max(off_hand, float(off_elbow.min())) > p.max_off_surface or \
+        off_elbow = float(kd.query(elbow)[0])
+        if max(off_hand, off_elbow) > p.max_off_surface or \
                 reach > 1.15 * (p.upper_arm + p.forearm):
             warns.append(f"{side} arm not found clearly (on the body?): carried over")
             continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
         found.add(side + "Arm")
-    return FrameSkeleton(out, fwd, warns, found)
+    return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found)
