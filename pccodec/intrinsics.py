@@ -7,7 +7,7 @@ import llvmlite.binding as llvm
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
-from numba.core import cgutils
+from numba.core import cgutils, config
 from numba.extending import intrinsic
 
 
@@ -41,10 +41,17 @@ def prefetch(typingctx, arr, row):
 
 
 def _fast_pext() -> bool:
-    # AMD before Zen 3 implements PEXT in microcode (hundreds of cycles): use the loop there.
-    name = llvm.get_host_cpu_name()
-    return bool(llvm.get_host_cpu_features().get("bmi2")) and not name.startswith(
-        ("znver1", "znver2", "bdver", "btver"))
+    """Whether the CPU numba compiles for has a fast PEXT. numba targets this host unless
+    NUMBA_CPU_NAME / NUMBA_CPU_FEATURES name another CPU (portable caches use 'generic'): then
+    only features given there count. AMD before Zen 3 implements PEXT in microcode (hundreds
+    of cycles): the loop is faster there."""
+    if config.CPU_NAME or config.CPU_FEATURES:
+        name = config.CPU_NAME or ""
+        has_bmi2 = "+bmi2" in (config.CPU_FEATURES or "").split(",")
+    else:
+        name = llvm.get_host_cpu_name()
+        has_bmi2 = bool(llvm.get_host_cpu_features().get("bmi2"))
+    return has_bmi2 and not name.startswith(("znver1", "znver2", "bdver", "btver"))
 
 
 HAS_FAST_PEXT = _fast_pext()

@@ -171,3 +171,22 @@ def test_speculative_windows_and_contexts_match_direct_ones(seed):
                 o8 |= 1 << prev
                 k1 |= oc.OWN[prev]
             u = ku
+
+
+def test_pext_is_not_used_when_numba_targets_a_generic_cpu():
+    """With NUMBA_CPU_NAME=generic (portable caches) LLVM cannot emit PEXT: the loop must be
+    chosen, whatever this host has."""
+    import os
+    import subprocess
+    import sys
+    code = "from pccodec.intrinsics import HAS_FAST_PEXT; print(HAS_FAST_PEXT)"
+    env = dict(os.environ, NUMBA_CPU_NAME="generic")
+    env.pop("NUMBA_CPU_FEATURES", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
+    env["NUMBA_CPU_FEATURES"] = "+bmi2,+popcnt"
+    env["NUMBA_CPU_NAME"] = "skylake"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "True"
