@@ -4,11 +4,45 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .bitstream.ids import MAX_GRID_BITS
 from .errors import InputError
 
 DEFAULT_BITS = 10
+
+
+@njit(cache=True)
+def _quantise_kernel(positions, origin, voxel_size):
+    """floor((p - origin) / voxel_size + 0.5) per coordinate, and the least and greatest
+    result, in one pass (the numpy form is the reference: tests/test_ply_input.py)."""
+    n = positions.shape[0]
+    q = np.empty((n, 3), np.int64)
+    lo = np.int64(1) << 62
+    hi = -lo
+    for i in range(n):
+        for a in range(3):
+            v = np.int64(np.floor((positions[i, a] - origin[a]) / voxel_size + 0.5))
+            q[i, a] = v
+            lo = min(lo, v)
+            hi = max(hi, v)
+    return q, lo, hi
+
+
+@njit(cache=True)
+def _bounds_kernel(positions):
+    """Per-axis minimum and maximum, and whether every coordinate is an integer, in one pass."""
+    lo = positions[0].copy()
+    hi = positions[0].copy()
+    integer = True
+    for i in range(positions.shape[0]):
+        for a in range(3):
+            v = positions[i, a]
+            lo[a] = min(lo[a], v)
+            hi[a] = max(hi[a], v)
+            if integer and v != np.floor(v):
+                integer = False
+    return lo, hi, integer
 
 
 @dataclass(frozen=True)
@@ -20,12 +54,13 @@ class Grid:
 
     def quantise(self, positions: np.ndarray) -> np.ndarray:
         """Input positions → integer voxel coordinates (nearest voxel centre)."""
-        q = np.floor((positions - np.asarray(self.origin)) / self.voxel_size + 0.5)
-        hi = (1 << self.bits) - 1
-        if q.size and (q.min() < 0 or q.max() > hi):
+        p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+        q, qmin, qmax = _quantise_kernel(p, np.asarray(self.origin, dtype=np.float64),
+                                         float(self.voxel_size))
+        if q.size and (qmin < 0 or qmax > (1 << self.bits) - 1):
             raise InputError(f"coordinates fall outside the {self.bits}-bit grid "
                              f"(voxel size {self.voxel_size:g}); use a larger --voxel-size or --bits")
-        return q.astype(np.int64)
+        return q
 
 
 def choose_grid(frames: list[np.ndarray], voxel_size: float | None = None,
@@ -34,14 +69,15 @@ def choose_grid(frames: list[np.ndarray], voxel_size: float | None = None,
     all-integer input, else a 10-bit grid fitted to the sequence's bounding box)."""
     if voxel_size is not None and bits is not None:
         raise InputError("give either --voxel-size or --bits, not both")
-    nonempty = [f for f in frames if len(f)]
+    nonempty = [np.ascontiguousarray(f, dtype=np.float64) for f in frames if len(f)]
+    scans = [_bounds_kernel(f) for f in nonempty]
     if nonempty:
-        lo = np.min([f.min(axis=0) for f in nonempty], axis=0)
-        hi = np.max([f.max(axis=0) for f in nonempty], axis=0)
+        lo = np.min([b[0] for b in scans], axis=0)
+        hi = np.max([b[1] for b in scans], axis=0)
     else:
         lo = hi = np.zeros(3)
     if voxel_size is None and bits is None:
-        if all(np.array_equal(f, np.round(f)) for f in nonempty):
+        if all(b[2] for b in scans):
             voxel_size, reason = 1.0, "input coordinates are integers: voxel size 1 (lossless)"
         else:
             bits, reason = DEFAULT_BITS, f"non-integer input: fitted to a {DEFAULT_BITS}-bit grid"

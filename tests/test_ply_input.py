@@ -138,3 +138,18 @@ def test_merge_duplicates_averages_colour():
     assert c.tolist() == [[5, 5, 5], [11, 0, 255]]        # (33+1)//3=11, (1+1)//3=0, 764→255
     u, c = merge_duplicates(np.zeros((0, 3), dtype=np.int64), None)
     assert u.shape == (0, 3) and c is None
+
+
+def test_grid_kernels_match_their_numpy_forms():
+    from pccodec.voxelize import _bounds_kernel, _quantise_kernel
+    rng = np.random.default_rng(3)
+    for pos in (rng.normal(0, 50, (5000, 3)),                    # floats
+                rng.integers(-300, 300, (5000, 3)).astype(np.float64),
+                np.round(rng.normal(0, 20, (5000, 3)) * 2) / 2):  # exact halves: rounding ties
+        lo, hi, integer = _bounds_kernel(pos)
+        assert np.array_equal(lo, pos.min(axis=0)) and np.array_equal(hi, pos.max(axis=0))
+        assert integer == np.array_equal(pos, np.round(pos))
+        origin, vs = pos.min(axis=0) - 0.25, 0.5
+        q, qmin, qmax = _quantise_kernel(pos, origin, vs)
+        ref = np.floor((pos - origin) / vs + 0.5).astype(np.int64)
+        assert np.array_equal(q, ref) and (qmin, qmax) == (ref.min(), ref.max())
