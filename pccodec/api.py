@@ -182,6 +182,8 @@ def _skeleton_joints(skeleton, clouds, grid, notes, names):
     return lambda i: vox[i]
 
 
-def open(path: str | Path | bytes, max_depth: int | None = None) -> SpcReader:  # noqa: A001
-    """Open a .spc stream for decoding: `len()`, iteration, `reader[i]`, `reader.fps`."""
-    return SpcReader(path, max_depth=max_depth)
+def open(path: str | Path | bytes, max_depth: int | None = None,  # noqa: A001
+         threads: int = 1) -> SpcReader:
+    """Open a .spc stream for decoding: `len()`, iteration, `reader[i]`, `reader.fps`.
+    threads > 1 decodes that many frames at once while iterating (same frames, more memory)."""
+    return SpcReader(path, max_depth=max_depth, threads=threads)

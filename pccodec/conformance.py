@@ -22,7 +22,7 @@ from . import errors
 from .errors import InputError, PccodecError
 from .morton import morton_codes
 from .sequence_common import DecodedFrame
-from .sequence_decoder import SpcReader
+from .sequence_decoder import MAX_FRAME_THREADS, SpcReader
 
 DEFAULT_DIR = Path(__file__).resolve().parent.parent / "conformance"
 PROG = "spc-conformance"
@@ -60,20 +60,24 @@ def _order_problem(frame: DecodedFrame) -> str | None:
 
 # --- decoding procedures ------------------------------------------------------------------
 def decode_frames(source: str | Path | bytes, max_depth: int | None = None,
-                  frames: list[int] | None = None) -> list[DecodedFrame]:
-    """Decode front to back, or with frames = [a, b] by random access `reader[i]`, a <= i < b."""
-    with SpcReader(source, max_depth=max_depth) as reader:
+                  frames: list[int] | None = None, threads: int = 1) -> list[DecodedFrame]:
+    """Decode front to back, or with frames = [a, b] by random access `reader[i]`, a <= i < b
+    (with threads > 1: `reader.frames(a, b)`, frame threads from the nearest key frame)."""
+    with SpcReader(source, max_depth=max_depth, threads=threads) as reader:
         if frames is None:
             return list(reader)
         a, b = frames
+        if threads > 1:
+            return list(reader.frames(a, b))
         return [reader[i] for i in range(a, b)]
 
 
-def decode_everything(source: str | Path | bytes, max_depth: int | None = None) -> int:
+def decode_everything(source: str | Path | bytes, max_depth: int | None = None,
+                      threads: int = 1) -> int:
     """What an invalid stream must fail: open, decode every frame front to back, then every
     frame again by random access when the stream has a frame index. Returns frames decoded."""
     n = 0
-    with SpcReader(source, max_depth=max_depth) as reader:
+    with SpcReader(source, max_depth=max_depth, threads=threads) as reader:
         for _ in reader:
             n += 1
         if reader.index is not None:
@@ -110,11 +114,11 @@ def _decode_options(desc: dict) -> tuple[int | None, list[int] | None]:
     return max_depth, frames
 
 
-def check_valid(spc: Path, desc: dict) -> str | None:
+def check_valid(spc: Path, desc: dict, threads: int = 1) -> str | None:
     """None when the stream decodes to its recorded frames, else what differs."""
     max_depth, frames = _decode_options(desc)
     want = desc["frames"]
-    got = decode_frames(spc, max_depth, frames)
+    got = decode_frames(spc, max_depth, frames, threads)
     if len(got) != len(want):
         return f"decoded {len(got)} frames, the description lists {len(want)}"
     for f, w in zip(got, want):
@@ -130,7 +134,7 @@ def check_valid(spc: Path, desc: dict) -> str | None:
     return None
 
 
-def check_invalid(spc: Path, desc: dict) -> str | None:
+def check_invalid(spc: Path, desc: dict, threads: int = 1) -> str | None:
     """None when decoding raises exactly the expected error class, else what happened."""
     want = desc["error"]
     if not (isinstance(getattr(errors, want, None), type)
@@ -138,7 +142,7 @@ def check_invalid(spc: Path, desc: dict) -> str | None:
         raise ValueError(f"'error' must name a class of pccodec.errors, not {want!r}")
     max_depth, _ = _decode_options(desc)
     try:
-        n = decode_everything(spc, max_depth)
+        n = decode_everything(spc, max_depth, threads)
     except PccodecError as e:
         if type(e).__name__ == want:
             return None
@@ -148,7 +152,7 @@ def check_invalid(spc: Path, desc: dict) -> str | None:
     return f"decoded {n} frames without error, expected {want}"
 
 
-def run_one(json_path: Path, root: Path) -> Result:
+def run_one(json_path: Path, root: Path, threads: int = 1) -> Result:
     name = str(json_path.relative_to(root).with_suffix(""))
     spc = json_path.with_suffix(".spc")
     kind = "?"
@@ -160,7 +164,8 @@ def run_one(json_path: Path, root: Path) -> Result:
         kind = "invalid" if "error" in desc else "valid"
         if not spc.is_file():
             raise ValueError(f"{spc.name} is missing")
-        problem = check_invalid(spc, desc) if kind == "invalid" else check_valid(spc, desc)
+        check = check_invalid if kind == "invalid" else check_valid
+        problem = check(spc, desc, threads)
     except (OSError, ValueError, KeyError, TypeError) as e:
         problem = f"bad description: {_describe(e)}"
     except Exception as e:  # noqa: BLE001 - a valid stream that fails to decode is a finding
@@ -176,7 +181,7 @@ def find_descriptions(root: Path) -> list[Path]:
             + [p for p in found if "invalid" in p.relative_to(root).parts])
 
 
-def run(root: Path, on_result=None) -> list[Result]:
+def run(root: Path, on_result=None, threads: int = 1) -> list[Result]:
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: not a directory")
@@ -185,7 +190,7 @@ def run(root: Path, on_result=None) -> list[Result]:
         raise InputError(f"{root}: no stream descriptions (*.json) found")
     results = []
     for p in descs:
-        results.append(run_one(p, root))
+        results.append(run_one(p, root, threads))
         if on_result:
             on_result(results[-1])
     return results
@@ -204,6 +209,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"conformance directory (default: {DEFAULT_DIR})")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quiet", action="store_true", help="print only failures and the summary")
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help="decode with N frame threads (the results must not change)")
     p.add_argument("--max-seconds", type=float, default=None, metavar="S",
                    help="also fail any invalid stream whose rejection takes longer than S "
                         "seconds (reported either way; the format asks for under 1 s)")
@@ -224,7 +231,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{status} {r.kind:7s} {r.name} ({r.seconds:.2f} s){detail}", flush=True)
 
     try:
-        results = run(args.dir, show)
+        if not 1 <= args.threads <= MAX_FRAME_THREADS:
+            raise InputError(f"--threads must be 1..{MAX_FRAME_THREADS}")
+        results = run(args.dir, show, args.threads)
     except PccodecError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 1

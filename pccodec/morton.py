@@ -23,7 +23,7 @@ def spread3(v):
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _codes(vox):
     out = np.empty(vox.shape[0], dtype=np.int64)
     for i in range(vox.shape[0]):

@@ -1,6 +1,8 @@
 """What the sequence encoder and decoder share: decoded frames, grid mapping, frame layout."""
 from __future__ import annotations
 
+import threading
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,12 +94,14 @@ class KeyFramePredictor:
                  joints_q: np.ndarray | None, depth: int) -> None:
         self.voxels, self.colours, self.joints_q, self.depth = voxels, colours, joints_q, depth
         self._skin: KeyFrameSkin | None = None
+        self._skin_lock = threading.Lock()       # frame threads share a GOP's predictor
 
     @property
     def skin(self) -> KeyFrameSkin:
-        if self._skin is None:
-            self._skin = key_frame_skin(self.voxels, self.joints_q, self.depth)
-        return self._skin
+        with self._skin_lock:
+            if self._skin is None:
+                self._skin = key_frame_skin(self.voxels, self.joints_q, self.depth)
+            return self._skin
 
     def predict(self, motion: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         """Predicted voxels (Morton order) and colours; motion None = the key frame as is."""

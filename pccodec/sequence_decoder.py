@@ -5,9 +5,13 @@ Decoder side: imports only numpy/numba code (no encoder module, scipy, open3d or
 from __future__ import annotations
 
 import io
+import threading
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO, Callable, Iterator
 
 import numpy as np
 
@@ -18,7 +22,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
                                read_end, read_frame_header, read_frame_index,
                                read_sequence_header)
 from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
-                     TruncatedStreamError)
+                     PccodecError, TruncatedStreamError)
 from .geometry.octree_decoder import decode_geometry
 from .motion.motion_syntax import read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
@@ -44,12 +48,59 @@ def _parse_metadata(payload: bytes) -> dict:
     return obj if isinstance(obj, dict) else {}
 
 
+class _Once:
+    """A result computed once, by the first thread that asks; later askers wait for it (a
+    failure is raised to each of them)."""
+
+    def __init__(self, fn: Callable[[], object]) -> None:
+        self._fn: Callable[[], object] | None = fn
+        self._lock = threading.Lock()
+        self._value: object = None
+        self._error: BaseException | None = None
+
+    def get(self):
+        with self._lock:
+            if self._fn is not None:
+                fn, self._fn = self._fn, None
+                try:
+                    self._value = fn()
+                except BaseException as e:  # noqa: BLE001 - handed to every asker
+                    self._error = e
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def _run_now(job: Callable[[], DecodedFrame]) -> Future:
+    f: Future = Future()
+    try:
+        f.set_result(job())
+    except PccodecError as e:
+        f.set_exception(e)
+    return f
+
+
+def _failed(error: Exception) -> Future:
+    f: Future = Future()
+    f.set_exception(error)
+    return f
+
+
+@contextmanager
+def _frame_errors(frame: int) -> Iterator[None]:
+    """Label a bitstream error with the frame being decoded when it does not say."""
+    try:
+        yield
+    except BitstreamError as e:
+        if e.frame is None:
+            e.frame = frame
+        raise
+
+
 @dataclass
 class _KeyState:
     index: int
-    voxels: np.ndarray
-    colours: np.ndarray | None
-    predictor: KeyFramePredictor | None
+    decoded: _Once                             # -> (voxels, colours, KeyFramePredictor)
     prev_motion: np.ndarray | None = None     # last decoded bone motion of this GOP
     motion_frame: int = -1                     # the frame prev_motion belongs to
 
@@ -70,11 +121,19 @@ class FrameChunks:
         return out
 
 
+MAX_FRAME_THREADS = 64
+
+
 class SpcReader:
     """A .spc stream. `len()`, iteration (front to back), `reader[i]` (random access through
-    the frame index), `reader.fps`, `reader.header`, `reader.frame_info(i)`."""
+    the frame index), `reader.fps`, `reader.header`, `reader.frame_info(i)`.
 
-    def __init__(self, source: str | Path | BinaryIO | bytes, max_depth: int | None = None):
+    threads > 1: iteration decodes up to that many frames at once (key frames, and the
+    predicted frames of a GOP once its key frame is decoded), with the same output. Memory
+    grows by about one frame decoder (~300 MB for a 780k-point frame) per extra thread."""
+
+    def __init__(self, source: str | Path | BinaryIO | bytes, max_depth: int | None = None,
+                 threads: int = 1):
         if isinstance(source, (bytes, bytearray)):
             self._f: BinaryIO = io.BytesIO(source)
             self._owned = True
@@ -94,6 +153,9 @@ class SpcReader:
         self.header: SequenceHeader = read_sequence_header(first.payload, first.offset + 8)
         if max_depth is not None and not 0 <= max_depth:
             raise InputError("max_depth must be >= 0")
+        if not 1 <= threads <= MAX_FRAME_THREADS:
+            raise InputError(f"threads must be 1..{MAX_FRAME_THREADS}")
+        self.threads = threads
         self.max_depth = None if max_depth is None or max_depth >= self.header.grid_bits \
             else max_depth
         self.metadata: dict = {}
@@ -202,39 +264,56 @@ class SpcReader:
         return FrameChunks(fh, chunks, c.offset, self._reader.pos - c.offset, c.size)
 
     # --- decoding --------------------------------------------------------------------------
+    # A frame is decoded in two steps. _prepare runs in stream order: it checks the frame
+    # against the GOP, reads the (tiny, time-differential) bone motion and returns a job for
+    # the heavy part (octree, colour, skinning). The job depends only on the frame's own
+    # chunks and on its key frame, so with frame threads the jobs of several frames run at
+    # once (as dav1d's frame threads do); without, _decode runs each job at once.
     def _decode(self, fc: FrameChunks) -> DecodedFrame:
-        fh = fc.header
-        try:
-            if fh.frame_type == ids.FRAME_KEY:
-                return self._decode_key(fc)
-            return self._decode_predicted(fc)
-        except BitstreamError as e:
-            if e.frame is None:
-                e.frame = fh.frame_index
-            raise
+        return self._prepare(fc)()
 
-    def _decode_key(self, fc: FrameChunks) -> DecodedFrame:
+    def _prepare(self, fc: FrameChunks) -> Callable[[], DecodedFrame]:
+        fh = fc.header
+        with _frame_errors(fh.frame_index):
+            job = (self._prepare_key(fc) if fh.frame_type == ids.FRAME_KEY
+                   else self._prepare_predicted(fc))
+
+        def run() -> DecodedFrame:
+            with _frame_errors(fh.frame_index):
+                return job()
+        return run
+
+    def _prepare_key(self, fc: FrameChunks) -> Callable[[], DecodedFrame]:
         fh, seq = fc.header, self.header
         g = fc.chunks[ids.CHUNK_GEOMETRY]
         _check_budget(fh, len(g.payload), 0)
         full = self.max_depth is None or seq.tools & ids.TOOL_PREDICTED_FRAMES
-        voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
-                                 max_depth=None if full else self.max_depth)
-        colours = None
-        if seq.has_colour and full:
-            colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload, seq.grid_bits)
-        predictor = None
+        joints = None
         if ids.CHUNK_KEY_SKELETON in fc.chunks:
             joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
-            predictor = KeyFramePredictor(voxels, colours, joints, seq.grid_bits)
-        elif seq.tools & ids.TOOL_PREDICTED_FRAMES:
-            predictor = KeyFramePredictor(voxels, colours, None, seq.grid_bits)
-        if seq.tools & ids.TOOL_PREDICTED_FRAMES:
-            self._key = _KeyState(fh.frame_index, voxels, colours, predictor,
-                                  motion_frame=fh.frame_index)
-        return self._finish(fh, voxels, colours, full)
 
-    def _decode_predicted(self, fc: FrameChunks) -> DecodedFrame:
+        def decode() -> tuple[np.ndarray, np.ndarray | None, KeyFramePredictor | None]:
+            voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
+                                     max_depth=None if full else self.max_depth)
+            colours = None
+            if seq.has_colour and full:
+                colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
+                                         seq.grid_bits)
+            predictor = None
+            if seq.tools & ids.TOOL_PREDICTED_FRAMES:
+                predictor = KeyFramePredictor(voxels, colours, joints, seq.grid_bits)
+            return voxels, colours, predictor
+
+        key = _Once(decode)
+        if seq.tools & ids.TOOL_PREDICTED_FRAMES:
+            self._key = _KeyState(fh.frame_index, key, motion_frame=fh.frame_index)
+
+        def finish() -> DecodedFrame:
+            voxels, colours, _ = key.get()
+            return self._finish(fh, voxels, colours, full)
+        return finish
+
+    def _prepare_predicted(self, fc: FrameChunks) -> Callable[[], DecodedFrame]:
         fh, seq = fc.header, self.header
         key = self._key
         if key is None or key.index != fh.ref_index:
@@ -247,16 +326,20 @@ class SpcReader:
             motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion)
             key.prev_motion = motion
         key.motion_frame = fh.frame_index
-        pred_voxels, pred_colours = key.predictor.predict(motion)
-        _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
-        voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
-                                 fh.num_points, prediction=pred_voxels)
-        colours = None
-        if seq.has_colour:
-            ref = carry_colours(voxels, pred_voxels, pred_colours)
-            colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload, seq.grid_bits,
-                                     reference=ref)
-        return self._finish(fh, voxels, colours, True)
+        reference = key.decoded
+
+        def decode() -> DecodedFrame:
+            pred_voxels, pred_colours = reference.get()[2].predict(motion)
+            _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
+            voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
+                                     fh.num_points, prediction=pred_voxels)
+            colours = None
+            if seq.has_colour:
+                ref = carry_colours(voxels, pred_voxels, pred_colours)
+                colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
+                                         seq.grid_bits, reference=ref)
+            return self._finish(fh, voxels, colours, True)
+        return decode
 
     def _finish(self, fh: FrameHeader, voxels: np.ndarray, colours: np.ndarray | None,
                 full: bool) -> DecodedFrame:
@@ -273,14 +356,63 @@ class SpcReader:
 
     # --- public access ---------------------------------------------------------------------
     def __iter__(self) -> Iterator[DecodedFrame]:
-        self._reader.seek(self._frames_start)
+        return self.frames()
+
+    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[DecodedFrame]:
+        """Frames start .. stop-1 in order. Decoding begins at the nearest key frame at or
+        before `start` (found through the frame index); with `threads` > 1, up to that many
+        frames decode at once. A whole-stream pass also checks the index and end chunks. An
+        error found while reading frame i is raised after the frames before it are yielded."""
+        n = len(self)
+        stop = n if stop is None else max(0, min(stop, n))
+        start = max(0, start)
+        first = self._key_at_or_before(start) if 0 < start < stop else 0
+        whole = first == 0 and stop == n
+        self._reader.seek(self._entry(first).offset if first else self._frames_start)
         self._key = None
-        seen = []
-        for i in range(self.header.frame_count):
-            fc = self._read_frame_chunks(i)
-            seen.append((fc.offset, fc.size, fc.header.frame_type, fc.header.pts))
-            yield self._decode(fc)
-        self._check_tail(seen)
+        seen: list[tuple[int, int, int, int]] = []
+        pool = (ThreadPoolExecutor(self.threads, thread_name_prefix="spc-frame")
+                if self.threads > 1 else None)
+        pending: deque[Future] = deque()
+        try:
+            for i in range(first, stop):
+                try:
+                    fc = self._read_frame_chunks(i)
+                    seen.append((fc.offset, fc.size, fc.header.frame_type, fc.header.pts))
+                    if not whole:
+                        self._check_entry(i, seen[-1])
+                    job = self._prepare(fc)
+                    if i >= start:
+                        pending.append(pool.submit(job) if pool else _run_now(job))
+                except PccodecError as e:
+                    pending.append(_failed(e))
+                    break
+                while len(pending) > (self.threads if pool else 0):
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
+        if whole:
+            self._check_tail(seen)
+
+    def _key_at_or_before(self, i: int) -> int:
+        entries = self._index.entries if self._index is not None else None
+        if entries is None:
+            return 0                    # no index (a stream still arriving): scan from the start
+        k = i
+        while k > 0 and entries[k].frame_type != ids.FRAME_KEY:
+            k -= 1
+        return k
+
+    def _check_entry(self, i: int, got: tuple[int, int, int, int]) -> None:
+        if self._index is None:
+            return
+        e = self._index.entries[i]
+        if got != (e.offset, e.size, e.frame_type, e.pts):
+            raise CorruptStreamError("frame index entry disagrees with the frame's chunks",
+                                     offset=e.offset, frame=i)
 
     def _check_tail(self, seen: list[tuple[int, int, int, int]]) -> None:
         """After the last frame: the frame index, matching the frames just read, then the end
@@ -316,10 +448,7 @@ class SpcReader:
         entry = self._entry(i)
         self._reader.seek(entry.offset)
         fc = self._read_frame_chunks(i)
-        if (fc.size, fc.header.frame_type, fc.header.pts) != (entry.size, entry.frame_type,
-                                                               entry.pts):
-            raise CorruptStreamError("frame index entry disagrees with the frame's chunks",
-                                     offset=entry.offset, frame=i)
+        self._check_entry(i, (fc.offset, fc.size, fc.header.frame_type, fc.header.pts))
         return fc
 
     def _entry(self, i: int) -> IndexEntry:

@@ -12,7 +12,7 @@ from .errors import InputError
 DEFAULT_BITS = 10
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _quantise_kernel(positions, origin, voxel_size):
     """floor((p - origin) / voxel_size + 0.5) per coordinate, and the least and greatest
     result, in one pass (the numpy form is the reference: tests/test_ply_input.py)."""
@@ -29,7 +29,7 @@ def _quantise_kernel(positions, origin, voxel_size):
     return q, lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bounds_kernel(positions):
     """Per-axis minimum and maximum, and whether every coordinate is an integer, in one pass."""
     lo = positions[0].copy()

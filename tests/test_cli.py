@@ -72,6 +72,17 @@ def test_decode_range_and_lod(plydir, tmp_path, capsys):
     assert len(read_ply(out / "cap_0002.ply")) <= 8 ** 3
 
 
+def test_decode_threads_write_the_same_files(plydir, tmp_path):
+    spc = tmp_path / "s.spc"
+    assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--gop-threshold", "1"]) == 0
+    outs = []
+    for threads in ("1", "3"):
+        out = tmp_path / f"t{threads}"
+        assert spc_decode.main([str(spc), "-o", str(out), "-q", "--threads", threads]) == 0
+        outs.append({p.name: p.read_bytes() for p in out.iterdir()})
+    assert len(outs[0]) == 3 and outs[0] == outs[1]
+
+
 @pytest.mark.parametrize("module, args, needle", [
     ("spc_encode", ["{tmp}/nothing", "-o", "{tmp}/x.spc"], "no such file"),
     ("spc_encode", ["{tmp}/bad.ply", "-o", "{tmp}/x.spc"], "not a PLY"),

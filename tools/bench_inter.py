@@ -3,7 +3,8 @@
 skeleton-driven, and at several tolerances), on loot frames and/or generated sequences, in one
 table: bits per input point by component (geometry, colour, skeleton side information), D1 PSNR,
 the residual |target XOR prediction| with and without skeletal deformation, GOP structure, and
-encode/decode frames/s.
+encode/decode frames/s (decode also with --threads frame threads: a GOP's predicted frames
+decode at once once its key frame is decoded).
 
 Loot frames get skeletons from the encoder's own extractor; generated sequences
 (tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
@@ -36,7 +37,7 @@ def configs(tolerances: list[int]) -> list[tuple[str, dict]]:
 
 
 def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool, peak: float,
-        tmp: Path, metrics: bool, quiet: bool) -> dict:
+        tmp: Path, metrics: bool, quiet: bool, threads: int) -> dict:
     path = tmp / "b.spc"
     o = dict(opts)
     if skeleton is not None and o.get("motion") != "none":
@@ -55,6 +56,13 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
            "gop": "".join("K" if r.frame_type == 0 else "p" for r in s.reports),
            "residual": sum(r.residual_voxels or 0 for r in s.reports if r.frame_type == 1),
            "enc_fps": len(files) / s.seconds, "dec_fps": len(files) / dt}
+    if threads > 1:
+        t0 = time.perf_counter()
+        with pccodec.open(path, threads=threads) as r:
+            same = all(np.array_equal(f.voxels, g.voxels) for f, g in zip(r, dec))
+        row["dec_fps_thr"] = len(files) / (time.perf_counter() - t0)
+        if not same:
+            raise SystemExit(f"bench_inter: {name}: frame threads changed the output")
     if metrics and opts.get("tolerance"):
         d1 = [compute_metrics(c.positions, f.positions, peak=peak, point_to_plane=False).d1_psnr
               for c, f in zip(clouds, dec)]
@@ -79,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tolerances", default="1,2,4", help="tolerances to run (default 1,2,4)")
     ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
     ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
+    ap.add_argument("--threads", type=int, default=2,
+                    help="also decode with this many frame threads (default 2; 1 = skip)")
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="only the final table")
     a = ap.parse_args(argv)
@@ -107,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{label}: {len(files)} frames", file=sys.stderr)
             for name, opts in configs(tols):
                 row = run(name, files, clouds, skel, opts, a.colour, peak, Path(td),
-                          not a.no_metrics, a.quiet)
+                          not a.no_metrics, a.quiet, a.threads)
                 row["source"] = label
                 rows.append(row)
     for label in dict.fromkeys(r["source"] for r in rows):
@@ -123,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                          ("colour_bpp", "colour", ".4f"), ("skel_bpp", "skeleton", ".4f"),
                          ("d1_psnr", "D1 dB", ".2f"), ("residual", "residual vox", ",d"),
                          ("residual_vs_none", "÷ none", ".3f"), ("enc_fps", "enc f/s", ".2f"),
-                         ("dec_fps", "dec f/s", ".2f"), ("gop", "GOPs", "")])
+                         ("dec_fps", "dec f/s", ".2f"),
+                         ("dec_fps_thr", f"dec f/s {a.threads} thr", ".2f"), ("gop", "GOPs", "")])
     dump_json(rows, a.json)
     return 0
 

@@ -2,7 +2,7 @@
 """Intra (key-frame) benchmark on the real loot frames: pccodec geometry-only and with colour,
 DracoPy on the same grid, and the TMC13 anchors, in one table: bits per point (by component),
 encode/decode frames/s after warm-up (median of --repeat runs per frame), peak memory while
-decoding.
+decoding, and the throughput of decoding the frames as one sequence with frame threads.
 
 Every frame is coded as a key frame (`--intra-only`). Needs ../shared (the loot frames)."""
 from __future__ import annotations
@@ -23,8 +23,22 @@ from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 
+def sequence_decode(path: Path, threads: int, repeat: int) -> tuple[float, float]:
+    """(frames/s, peak MiB) of iterating a whole stream with `threads` frame threads, the
+    median of `repeat` passes: a player's throughput rather than one frame's latency."""
+    times, mem = [], None
+    for _ in range(repeat):
+        with peak_rss() as m:
+            t0 = time.perf_counter()
+            with pccodec.open(path, threads=threads) as r:
+                n = sum(1 for _ in r)
+            times.append(time.perf_counter() - t0)
+        mem = mem or m
+    return n / float(np.median(times)), mem["peak"] / 2**20
+
+
 def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path,
-                  repeat: int) -> list[dict]:
+                  repeat: int, threads: int) -> list[dict]:
     rows = []
     # Warm-up: compile or load every kernel once on a small frame.
     small = (clouds[0].positions[:5000], clouds[0].colours[:5000])
@@ -69,6 +83,12 @@ def bench_pccodec(clouds, geometry_only: bool, colour_qp: int, tmp: Path,
                      "enc_fps": 1 / enc, "dec_fps": 1 / dec, "dec_peak_mib": mem["peak"] / 2**20,
                      "dec_delta_mib": mem["delta"] / 2**20,
                      "exact": ok if not colour_qp else None})
+    if threads > 1:
+        seq = tmp / "seq.spc"
+        pccodec.encode(list(clouds), seq, **opts)
+        fps, peak = sequence_decode(seq, threads, repeat)
+        for r in rows:
+            r["seq_dec_fps"], r["seq_dec_peak_mib"] = fps, peak
     return rows
 
 
@@ -136,8 +156,9 @@ def summarise(rows: list[dict]) -> list[dict]:
         for k in ("enc_fps", "dec_fps"):
             if all(r.get(k) for r in rs):
                 row[k] = len(rs) / sum(1 / r[k] for r in rs)
-        if all("dec_peak_mib" in r for r in rs):
-            row["dec_peak_mib"] = max(r["dec_peak_mib"] for r in rs)
+        for k in ("dec_peak_mib", "seq_dec_peak_mib", "seq_dec_fps"):
+            if all(k in r for r in rs):
+                row[k] = max(r[k] for r in rs)
         for k in ("y_psnr", "u_psnr", "v_psnr"):
             if all(r.get(k) is not None for r in rs):
                 row[k] = float(np.mean([r[k] for r in rs]))
@@ -156,6 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3,
                     help="time each encode and decode this many times and report the median "
                          "(default 3: a shared machine's load comes and goes)")
+    ap.add_argument("--threads", type=int, default=2,
+                    help="also decode the frames as one intra-only sequence with this many frame "
+                         "threads and report its frames/s (default 2; 1 = skip)")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="no per-frame table")
@@ -170,10 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        rows += bench_pccodec(clouds, True, 0, tmp, a.repeat)
-        rows += bench_pccodec(clouds, False, 0, tmp, a.repeat)
+        rows += bench_pccodec(clouds, True, 0, tmp, a.repeat, a.threads)
+        rows += bench_pccodec(clouds, False, 0, tmp, a.repeat, a.threads)
         for qp in a.colour_qp:
-            rows += bench_pccodec(clouds, False, qp, tmp, a.repeat)
+            rows += bench_pccodec(clouds, False, qp, tmp, a.repeat, a.threads)
     if not a.no_draco:
         rows += bench_draco(clouds, False) + bench_draco(clouds, True)
     rows += anchor_rows(frames, bool(a.colour_qp))
@@ -192,7 +216,11 @@ def main(argv: list[str] | None = None) -> int:
                           ("colour_bpp", "colour bpp", ".4f"), ("y_psnr", "Y dB", ".2f"),
                           ("enc_fps", "enc f/s", ".2f"),
                           ("dec_fps", "dec f/s", ".2f"), ("dec_peak_mib", "dec peak MiB", ".0f"),
-                          ("exact", "lossless", "")])
+                          ("seq_dec_fps", f"dec f/s {a.threads} thr", ".2f"),
+                          ("seq_dec_peak_mib", "peak MiB", ".0f"), ("exact", "lossless", "")])
+    if a.threads > 1:
+        print(f"dec f/s: one frame at a time (latency); 'dec f/s {a.threads} thr': the frames "
+              f"as one sequence, {a.threads} frames decoding at once (throughput)")
     dump_json({"frames": frames, "rows": rows, "summary": summary}, a.json)
     return 0
 

@@ -6,6 +6,8 @@ weights, the context formulas and the quantiser. Changing any of it changes the 
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numba import njit, prange
 
@@ -116,7 +118,7 @@ def rgb_to_ycocg(rgb: np.ndarray) -> np.ndarray:
 
 
 # --- Causal neighbour search (§4) -----------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _morton3(x, y, z, nbits):
     code = np.int64(0)
     for b in range(nbits):
@@ -125,7 +127,7 @@ def _morton3(x, y, z, nbits):
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _find_block(bcodes, hi, key):
     """Index of `key` in the sorted bcodes[0:hi], or -1."""
     lo = 0
@@ -156,7 +158,7 @@ WINDOW = (1 << BLOCK_BITS) + 2 * SEARCH_RADIUS
 OFF_LIN, OFF_D2 = _window_offsets()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _blocks(codes):
     """First voxel index of each BLOCK_BITS block (and n at the end) and the blocks' codes."""
     n = codes.shape[0]
@@ -179,7 +181,7 @@ def _blocks(codes):
     return starts, bcodes
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _search_blocks(coords, starts, bcodes, depth, off_lin, off_d2, j0, j1, nb, nd):
     """Neighbours of the voxels of blocks j0..j1-1 (rows of nb, nd that no other call writes)."""
     k = K_NEIGHBOURS
@@ -255,9 +257,10 @@ def _search_blocks(coords, starts, bcodes, depth, off_lin, off_d2, j0, j1, nb, n
 # Blocks are searched independently, in chunks spread over the CPU's threads; the result does
 # not depend on the split.
 N_SEARCH_CHUNKS = 16
+_SEARCH_LOCK = threading.Lock()
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _find_neighbours(coords, codes, depth, off_lin, off_d2):
     n = coords.shape[0]
     nb = np.full((n, K_NEIGHBOURS), -1, dtype=np.int32)
@@ -279,8 +282,11 @@ def find_neighbours(coords: np.ndarray, codes: np.ndarray,
 
     Returns (nb int32 N×K, d2 int32 N×K); unused slots hold nb = -1, d2 = 0.
     """
-    return _find_neighbours(np.ascontiguousarray(coords, dtype=np.int64), codes, depth,
-                            OFF_LIN, OFF_D2)
+    # One search at a time: it already uses every core, and numba's workqueue threading
+    # layer aborts when two threads launch parallel kernels at once (frame threads).
+    with _SEARCH_LOCK:
+        return _find_neighbours(np.ascontiguousarray(coords, dtype=np.int64), codes, depth,
+                                OFF_LIN, OFF_D2)
 
 
 # --- Prediction and contexts of the predictive (lossless) method (§5) -----------------------
@@ -419,7 +425,7 @@ def yuv_fixed_to_rgb(yuv: np.ndarray) -> np.ndarray:
     return np.clip((c @ YUV_TO_RGB.T + (1 << (s - 1))) >> s, 0, 255).astype(np.uint8)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raht_pairs(codes, depth):
     """The merges of the binary RAHT tree over Morton codes, bottom-up.
 
@@ -457,7 +463,7 @@ def raht_pairs(codes, depth):
     return pairs, level_start
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def isqrt(x):
     """floor(sqrt(x)) for 0 <= x < 2^62, exact (the float guess is corrected in integers)."""
     if x <= 0:
@@ -522,7 +528,7 @@ PRED_ONE = 2
 _AXIS_MASK = 0x4924924924924924   # key bits 2, 5, 8, ...: the split axis in parent-level keys
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _find_node(ncodes, m, shift, key):
     """Index of the node with parent-level key `key` among the m current nodes, or -1."""
     lo = 0
@@ -538,7 +544,7 @@ def _find_node(ncodes, m, shift, key):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raht_buffers(codes, pairs):
     """Working arrays of the top-down RAHT pass, the same for encoder and decoder: parent pair
     of each node, last coded |q| per pair, node starts and codes of the current level, scratch,
@@ -556,7 +562,7 @@ def raht_buffers(codes, pairs):
     return par, aq, nodes, ncodes, tmp, hpred, m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
     along the axis of Morton bit b, from the means of that level (before any is split)."""
@@ -588,7 +594,7 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
                 hpred[p - ps, ch] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp):
     """The node list after the pairs ps..pe-1 split their nodes (both lists in Morton order)."""
     k = 0

@@ -44,7 +44,7 @@ def dec_residual(st, data, model, ctx, ch, code, rng, pos, end, over):
     return (-(m + 1) if neg else m + 1), code, rng, pos, over
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
     """Decode N×3 values in Morton order; returns (values, overrun, ok)."""
     n = nb.shape[0]
@@ -98,7 +98,7 @@ def dec_coef(st, data, model, ctx, mctx, sctx, ch):
     return -a if neg else a
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, model):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
     synthesise the leaf values as they come.
@@ -150,7 +150,7 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
     return mean, st[4], True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ycocg_to_rgb8(ycc):
     """Inverse YCoCg-R (§3) to uint8; ok is False when a channel leaves 0..255."""
     n = ycc.shape[0]

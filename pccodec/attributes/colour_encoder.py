@@ -33,7 +33,7 @@ def enc_residual(st, buf, model, ctx, ch, r):
                 m - cc.UNARY_BINS)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
     """Code the N×3 values `sig` (Morton order) predictively; returns the bytes needed."""
     n = sig.shape[0]
@@ -77,7 +77,7 @@ def _encode_predictive(sig: np.ndarray, nb: np.ndarray, nd: np.ndarray, ref_mode
     return _run_coder(encode_predictive_kernel, sig, nb, nd, use_nb, default, cc.N_MODEL_DPCM)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raht_forward(sig, pairs):
     """Bottom-up RAHT analysis: per pair, h = mean(right) − mean(left); the parent keeps the
     weighted mean. Returns (h (N-1)×3, dc 3)."""
@@ -128,7 +128,7 @@ def _bit_cost(model, ctx, bit):
     return -np.log2(p if bit else 1.0 - p)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _coef_cost(model, ctx, mctx, sctx, a):
     """Estimated bits of coding magnitude a (> 0 includes the sign) with the current model."""
     if a == 0:
@@ -146,7 +146,7 @@ def _coef_cost(model, ctx, mctx, sctx, a):
     return bits
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, model, st, buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
     h − prediction, code q, reconstruct. Returns the bytes needed.

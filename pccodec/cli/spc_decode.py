@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,6 +16,8 @@ DESCRIPTION = """\
 Decode a .spc stream into binary PLY frames (named after the encoder's input frames when the
 stream records them), in the input's units. --frames A:B decodes a range, starting from the
 nearest key frame; --max-depth D stops the octree at level D (a coarser preview).
+--threads N decodes N frames at once (default: the CPU count, at most 4); the output is the
+same for any N, and each extra thread needs about one more frame's decoding memory.
 """
 EPILOG = """\
 examples:
@@ -30,9 +33,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the PLYs")
     p.add_argument("--frames", metavar="A:B", help="frame range, Python-style (B exclusive)")
     p.add_argument("--max-depth", type=int, metavar="D", help="octree level of detail")
+    p.add_argument("--threads", type=int, metavar="N", default=default_threads(),
+                   help="frames decoded at once (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
+
+
+def default_threads() -> int:
+    return max(1, min(os.cpu_count() or 1, 4))
 
 
 def parse_range(spec: str | None, n: int) -> range:
@@ -54,7 +63,7 @@ def parse_range(spec: str | None, n: int) -> range:
 
 def body(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    with SpcReader(a.input, max_depth=a.max_depth) as r:
+    with SpcReader(a.input, max_depth=a.max_depth, threads=a.threads) as r:
         frames = parse_range(a.frames, len(r))
         out = Path(a.output)
         try:
@@ -63,9 +72,7 @@ def body(a: argparse.Namespace) -> int:
             raise InputError(f"{out}: cannot create: {e.strerror}") from None
         prog = Progress(a.quiet or a.json)
         points, written = 0, []
-        whole = frames.start == 0 and frames.stop == len(r)
-        source = iter(r) if whole else (r[i] for i in frames)
-        for k, f in enumerate(source):
+        for k, f in enumerate(r.frames(frames.start, frames.stop)):
             name = r.frame_name(f.index)
             write_ply(out / name, f.positions, f.colours)
             points += len(f)

@@ -75,7 +75,7 @@ def _shift_low_local(low, cache, csize, pos, buf):
     return (low & 0x00FFFFFF) << 8, cache, csize + 1, pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _shift_low(st, buf):
     st[E_LOW], st[E_CACHE], st[E_CSIZE], st[E_POS] = _shift_low_local(
         st[E_LOW], st[E_CACHE], st[E_CSIZE], st[E_POS], buf)
@@ -102,14 +102,14 @@ def enc_bit(st, buf, model, ctx, bit):
     model_update(model, ctx, bit)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def enc_bypass(st, buf, value, nbits):
     """Code the low `nbits` of `value`, most significant first, at probability 1/2."""
     for i in range(nbits - 1, -1, -1):
         enc_bit_p(st, buf, PROB_HALF, (value >> i) & 1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def enc_run(st, buf, probs, bits, n):
     """Code bits[0:n], bit t with probability probs[t]/65536 of being 1: the same bytes as n
     enc_bit_p calls, with the coder state held in registers (a caller that knows its bits and
@@ -136,7 +136,7 @@ def enc_run(st, buf, probs, bits, n):
     st[E_POS] = pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def enc_finish(st, buf):
     """Flush; returns the number of bytes the stream needs (may exceed len(buf): retry)."""
     for _ in range(5):
@@ -144,7 +144,7 @@ def enc_finish(st, buf):
     return st[E_POS]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _next_byte(st, data):
     pos = st[D_POS]
     st[D_POS] = pos + 1
@@ -154,7 +154,7 @@ def _next_byte(st, data):
     return np.int64(0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dec_init(data, start, end):
     """Decoder state reading data[start:end]."""
     st = np.zeros(5, dtype=np.int64)
@@ -238,7 +238,7 @@ def dec_bit(st, data, model, ctx):
     return bit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dec_bypass(st, data, nbits):
     v = 0
     for _ in range(nbits):
@@ -248,7 +248,7 @@ def dec_bypass(st, data, nbits):
 
 # Adaptive Exp-Golomb for unsigned integers: the unary prefix (number of suffix bits) is coded
 # with contexts ctx0 + min(i, n_prefix_ctx - 1); the suffix bits are bypass-coded.
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def enc_uint(st, buf, model, ctx0, n_prefix_ctx, value):
     v = value + 1
     nb = 0
@@ -260,7 +260,7 @@ def enc_uint(st, buf, model, ctx0, n_prefix_ctx, value):
     enc_bypass(st, buf, v, nb)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dec_uint(st, data, model, ctx0, n_prefix_ctx, max_bits):
     """Inverse of enc_uint; a prefix longer than `max_bits` marks the stream corrupt (returns -1)."""
     nb = 0

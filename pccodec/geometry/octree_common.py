@@ -193,7 +193,7 @@ def hash_slot(x, y, z, mask):
     return h & mask
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hash_build(nx, ny, nz):
     """Open-addressing table (linear probing) of node indices keyed by coordinates."""
     n = nx.shape[0]
@@ -235,7 +235,7 @@ ROOT_NEIGHBOURS = np.full((1, 27), -1, dtype=np.int32)
 ROOT_NEIGHBOURS[0, 13] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def expand_level(nx, ny, nz, nbr, occ):
     """Children of a level's nodes (Morton order): coordinates and neighbour lists.
 
@@ -278,7 +278,7 @@ def expand_level(nx, ny, nz, nbr, occ):
     return cx, cy, cz, cnbr
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def child_voxels(nx, ny, nz, occ):
     """The occupied children of a level's nodes as an M x 3 array (Morton order): the decoder's
     output, made directly rather than through per-axis arrays."""
@@ -357,7 +357,7 @@ def pred_window(ptable, px, py, pz, pocc, x, y, z):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pred_windows(px, py, pz, pocc, nx, ny, nz):
     """pred_window of every node (nx, ny, nz) of a level, given the prediction's nodes at that
     level (px, py, pz, pocc). Done before the level is coded, since the prediction is known:
@@ -497,7 +497,7 @@ def learn(model, weights, ctx, sel, s, n, p12, bit):
     mix_update(weights, sel, s, 2 * n + 1, p12, bit)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def parent_level(cx, cy, cz):
     """The nodes one level up from Morton-ordered nodes (cx, cy, cz), with their child
     occupancy bytes (bit i = child i). Duplicate children merge."""
@@ -519,7 +519,7 @@ def parent_level(cx, cy, cz):
     return px[:m].copy(), py[:m].copy(), pz[:m].copy(), occ[:m].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _morton_keys(v, lo, hi):
     n = v.shape[0]
     k = np.zeros(n, np.int64)

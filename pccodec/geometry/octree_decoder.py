@@ -124,14 +124,14 @@ def _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, use_pred
 # Both modes go through wrappers that inline _decode_level with use_pred constant (faster, and
 # numba 0.68 miscompiled the predicted variant with a runtime use_pred once model E was
 # added; the reference tests catch such breakage: see docs/geometry-coding.md).
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _decode_level_intra(st, data, model, weights, apm, nbr, band, limit):
     e = np.zeros(0, np.int64)
     return _decode_level(st, data, model, weights, apm, e, e, e, nbr, band, False, e, e, e,
                          np.zeros(0, np.uint8), limit)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band, px, py, pz, pocc,
                        limit):
     return _decode_level(st, data, model, weights, apm, nx, ny, nz, nbr, band, True, px, py, pz,

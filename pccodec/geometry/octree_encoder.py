@@ -85,14 +85,14 @@ def _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, ban
 # Both modes go through wrappers that inline _encode_level with use_pred constant (faster, and
 # numba 0.68 miscompiled the predicted variant with a runtime use_pred once model E was
 # added; the reference tests catch such breakage: see docs/geometry-coding.md).
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _encode_level_intra(probs, bits, t, model, weights, apm, nbr, occ, band):
     e = np.zeros(0, np.int64)
     return _encode_level(probs, bits, t, model, weights, apm, e, e, e, nbr, occ, band, False, e,
                          e, e, np.zeros(0, np.uint8))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _encode_level_pred(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, band, px,
                        py, pz, pocc):
     return _encode_level(probs, bits, t, model, weights, apm, nx, ny, nz, nbr, occ, band, True,

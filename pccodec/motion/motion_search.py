@@ -16,7 +16,7 @@ from .skinning_common import ROT_BITS, WEIGHT_BITS
 from ..morton import spread3
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def split_blend(vox, bones, weights, rot, off, b):
     """Per voxel: the blend accumulator without bone b (int64 N×3) and b's weight (int64 N)."""
     n = vox.shape[0]
@@ -41,7 +41,7 @@ def _slot(code, mask):
     return ((code ^ (code >> 29)) * np.int64(0x9E3779B97F4A7C1)) >> 20 & mask
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cell_table(codes):
     """Open-addressing hash set of Morton codes (-1 marks an empty slot)."""
     size = 1
@@ -57,7 +57,7 @@ def cell_table(codes):
     return table
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bone_score(vox, acc, wb, rot_b, off_b, depth, target, seen_keys, seen_tags, tag):
     """|predicted cells| − 2 |predicted cells that are target cells| for these voxels with bone
     b's fixed-point affine (rot_b, off_b). `target` is a cell_table of the target voxels near

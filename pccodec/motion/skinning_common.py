@@ -113,7 +113,7 @@ def _seg_dist2(vx, vy, vz, px, py, pz, qx, qy, qz, ex, ey, ez, ln, bound):
     return num // ln
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _weights_kernel(vox, seg_p, seg_j, shift, k, bones_out, weights_out):
     nb = seg_p.shape[0]
     ex = seg_j[:, 0] - seg_p[:, 0]
@@ -237,13 +237,13 @@ def skinning_weights(voxels: np.ndarray, joints_q: np.ndarray, depth: int,
 
 # --- fixed-point bone transforms and blending -----------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _round_div(a, b):
     """a / b rounded half up (b > 0), with floor division: exact for any sign of a."""
     return (2 * a + b) // (2 * b)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rotation_matrix_q(w, x, y, z):
     """The rotation of quaternion (w, x, y, z) as a 3×3 int64 matrix with ROT_BITS fraction bits.
 
@@ -266,7 +266,7 @@ def rotation_matrix_q(w, x, y, z):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bone_affines_kernel(transforms, pivots_xyz, rot, off):
     for b in range(transforms.shape[0]):
         m = rotation_matrix_q(transforms[b, 0], transforms[b, 1], transforms[b, 2],
@@ -290,7 +290,7 @@ def bone_affines(transforms_q: np.ndarray, joints_q: np.ndarray) -> tuple[np.nda
     return rot, off
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _skin_kernel(vox, bones, weights, rot, off, out):
     shift = ROT_BITS + WEIGHT_BITS
     half = np.int64(1) << (shift - 1)

@@ -25,7 +25,7 @@ def _compact3(v):
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grid_codes(pts, depth):
     """Morton codes of the points on the 2^depth grid, and their indices."""
     lim = np.int64(1) << depth
@@ -43,7 +43,7 @@ def _grid_codes(pts, depth):
     return codes[:m], idx[:m]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _merge_kernel(codes, idx, cols, has_colour):
     """Sorted codes (with the index of the point each came from) -> unique voxels, colours."""
     m = codes.shape[0]
