@@ -85,13 +85,15 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            colour: str = "lossless", colour_qp: int | None = None,
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
            skeleton: object = None, tolerance: int = 0, gop_threshold: float = 0.98,
-           max_gop: int = 32, progress: Callable[[str, int, int], None] | None = None
-           ) -> EncodeSummary:
+           max_gop: int = 32, threads: int = 1,
+           progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
+    threads: > 1 runs the motion searches of the next `threads` frames while a frame is
+    coded (same stream, more memory).
     progress: called as progress(stage, done, total).
     """
     from .sequence_encoder import EncoderOptions, SequenceEncoder
@@ -109,6 +111,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("lossy colour needs --colour-qp > 0")
     if tolerance < 0 or max_gop < 1 or not gop_threshold >= 0:
         raise InputError("tolerance >= 0, max_gop >= 1 and gop_threshold >= 0 are required")
+    if not 1 <= threads <= 64:
+        raise InputError("threads must be 1..64")
     frames = list(frames)
     if not frames:
         raise InputError("no frames to encode")
@@ -127,7 +131,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
     opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
                           motion=motion, tolerance=int(tolerance), gop_threshold=gop_threshold,
-                          max_gop=max_gop)
+                          max_gop=max_gop, threads=threads)
     path = Path(path)
     summary = EncodeSummary(path, grid, notes=notes)
     try:
@@ -137,14 +141,29 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     with out:
         enc = SequenceEncoder(out, grid, len(clouds), _fps_rational(fps), has_colour, opts,
                               joints_fn, _frame_names(frames))
-        for k, c in enumerate(clouds):
-            vox, col = merge_duplicates(grid.quantise(c.positions),
-                                        c.colours if has_colour else None)
-            summary.reports.append(enc.add_frame(vox, col, len(c)))
-            summary.input_points += len(c)
-            if progress:
-                progress("encode", k + 1, len(clouds))
-        enc.close()
+
+        def voxels(k: int) -> tuple[np.ndarray, np.ndarray | None]:
+            return merge_duplicates(grid.quantise(clouds[k].positions),
+                                    clouds[k].colours if has_colour else None)
+
+        ready: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
+        try:
+            for k, c in enumerate(clouds):
+                # The next frames are voxelised now so that their motion searches can start
+                # while this frame is coded (threads > 1).
+                for a in range(k, min(k + 1 + (threads if threads > 1 else 0), len(clouds))):
+                    if a not in ready:
+                        ready[a] = voxels(a)
+                    if a > k:
+                        enc.prefetch(a, ready[a][0])
+                vox, col = ready.pop(k)
+                summary.reports.append(enc.add_frame(vox, col, len(c)))
+                summary.input_points += len(c)
+                if progress:
+                    progress("encode", k + 1, len(clouds))
+            enc.close()
+        finally:
+            enc.shutdown()
     summary.bytes = path.stat().st_size
     summary.seconds = time.perf_counter() - t0
     return summary

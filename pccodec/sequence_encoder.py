@@ -6,6 +6,7 @@ Mirrors sequence_decoder.py step for step; the encoder runs the decoder's own pr
 from __future__ import annotations
 
 import json
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import BinaryIO, Callable
 
@@ -35,6 +36,7 @@ class EncoderOptions:
     gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
+    threads: int = 1                    # > 1: motion searches of later frames run meanwhile
 
 
 @dataclass
@@ -94,6 +96,37 @@ class SequenceEncoder:
         self._index = FrameIndex()
         self._key: _Key | None = None
         self._n = 0
+        # Motion searches started ahead (prefetch): frame -> (key frame index, voxels, future).
+        self._pool = (ThreadPoolExecutor(options.threads, thread_name_prefix="spc-motion")
+                      if options.threads > 1 and self._joints is not None else None)
+        self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
+
+    def prefetch(self, i: int, voxels: np.ndarray) -> None:
+        """Start the motion search of frame i against the current key frame in the background
+        (with threads > 1). add_frame(i, voxels) — the same array object — then uses it if frame
+        i is still tried against that key frame; otherwise it searches again. The result is the
+        same either way: the search depends only on the key frame and frame i."""
+        key = self._key
+        if self._pool is None or key is None:
+            return
+        old = self._ahead.get(i)
+        if old is not None:
+            if old[0] == key.index and old[1] is voxels:
+                return
+            old[2].cancel()             # started against an earlier key frame
+        self._ahead[i] = (key.index, voxels, self._pool.submit(self._search, key, i, voxels))
+
+    def _search(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
+        return estimate_motion(key.voxels, key.joints, voxels, self._joints(i),
+                               self.seq.grid_bits, skin=key.predictor.skin)
+
+    def _motion(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
+        ahead = self._ahead.pop(i, None)
+        if ahead is not None and ahead[0] == key.index and ahead[1] is voxels:
+            return ahead[2].result()
+        if ahead is not None:
+            ahead[2].cancel()
+        return self._search(key, i, voxels)
 
     # --- frame decisions ----------------------------------------------------------------------
     def add_frame(self, voxels: np.ndarray, colours: np.ndarray | None,
@@ -150,10 +183,9 @@ class SequenceEncoder:
         seq, key = self.seq, self._key
         motion = None
         if self._joints is not None:
-            motion = estimate_motion(key.voxels, key.joints, target, self._joints(i),
-                                     seq.grid_bits, skin=key.predictor.skin)
+            motion = self._motion(key, i, target)
         pred_voxels, pred_colours = key.predictor.predict(motion)
-        in_pred = np.isin(_keys(target), _keys(pred_voxels))
+        in_pred = _member(_keys(target), _keys(pred_voxels))
         missed = float(1.0 - in_pred.mean()) if len(target) else 0.0
         residual = int((~in_pred).sum() + len(pred_voxels) - in_pred.sum())
         if self.opt.tolerance:
@@ -186,10 +218,19 @@ class SequenceEncoder:
         return chunks, report
 
     def close(self) -> None:
+        self.shutdown()
         if self._n != self.seq.frame_count:
             raise ValueError(f"{self._n} frames coded, {self.seq.frame_count} announced")
         idx_off = self._w.chunk(ids.CHUNK_FRAME_INDEX, write_frame_index(self._index))
         self._w.chunk(ids.CHUNK_END, write_end(idx_off))
+
+
+    def shutdown(self) -> None:
+        """Stop the background searches (close() does it; call it when abandoning)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._ahead.clear()
 
 
 def _report(i, ftype, points, npts, chunks) -> FrameReport:
@@ -207,6 +248,15 @@ def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: i
     if points > point_budget(geometry_bytes, prediction_points):
         raise InputError(f"frame {i}: {points} points in {geometry_bytes} bytes of geometry is "
                          "beyond the format's point budget (docs/bitstream.md §9)")
+
+
+def _member(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.isin(a, b) by a sorted search (numpy 2's hashing isin took ~0.5 s on 780k keys)."""
+    if b.size == 0:
+        return np.zeros(a.shape, dtype=bool)
+    b = np.sort(b)
+    pos = np.minimum(np.searchsorted(b, a), b.size - 1)
+    return b[pos] == a
 
 
 def _keys(v: np.ndarray) -> np.ndarray:

@@ -142,3 +142,31 @@ def test_corrupt_stream_is_typed(tmp_path, rng):
     with pytest.raises(BitstreamError):
         with pccodec.open(bytes(data)) as r:
             list(r)
+
+
+def test_membership_helper_matches_numpy_isin():
+    from pccodec.sequence_encoder import _member
+    r = np.random.default_rng(0)
+    for n, m in ((0, 5), (5, 0), (1000, 300), (10, 10000)):
+        a, b = r.integers(0, 2000, n), r.integers(0, 2000, m)
+        assert np.array_equal(_member(a, b), np.isin(a, b))
+
+
+@pytest.mark.parametrize("max_gop, gop_threshold", [(2, 1.0), (32, 1.0), (32, 0.0)])
+def test_encoder_threads_write_the_same_stream(small_walk, tmp_path, max_gop, gop_threshold):
+    # Motion searches run ahead against the key frame of their time; when a frame turns into
+    # a key frame (max_gop, or a threshold that makes every frame a key frame) they are
+    # stale and searched again. The stream must not change.
+    out = []
+    for threads in (1, 3):
+        path = tmp_path / f"t{threads}.spc"
+        s = pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
+                           gop_threshold=gop_threshold, max_gop=max_gop, threads=threads)
+        out.append((path.read_bytes(), [r.frame_type for r in s.reports]))
+    assert out[0] == out[1]
+    assert (ids.FRAME_KEY in out[0][1][1:]) == (max_gop == 2 or gop_threshold == 0.0)
+
+
+def test_encoder_thread_count_is_checked(tmp_path):
+    with pytest.raises(InputError):
+        pccodec.encode([np.zeros((1, 3))], tmp_path / "x.spc", threads=0)

@@ -190,3 +190,33 @@ def test_pext_is_not_used_when_numba_targets_a_generic_cpu():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "True"
+
+
+def _plain_window(pred: dict, x: int, y: int, z: int) -> int:
+    m, o = 0, 0
+    for a in (-1, 0, 1):
+        for b in (-1, 0, 1):
+            for c in (-1, 0, 1):
+                m |= int(oc.CONTRIB[o, pred.get((x + a, y + b, z + c), 0)])
+                o += 1
+    return m
+
+
+@pytest.mark.parametrize("seed, span", [(0, 6), (1, 40), (2, 1 << 12), (3, 1)])
+def test_dense_prediction_windows_match_hashed_and_plain(seed, span, monkeypatch):
+    # Dense grid (small boxes), the hash fallback (a box over the limit), nodes outside the
+    # prediction's box, and an empty prediction.
+    rng = np.random.default_rng(seed)
+    p = np.unique(rng.integers(0, span, size=(300, 3)), axis=0)
+    px, py, pz = (np.ascontiguousarray(p[:, i]) for i in range(3))
+    pocc = rng.integers(1, 256, size=len(p)).astype(np.uint8)
+    n = rng.integers(-2, span + 2, size=(200, 3))
+    nx, ny, nz = (np.ascontiguousarray(n[:, i]) for i in range(3))
+    dense = oc.pred_windows(px, py, pz, pocc, nx, ny, nz)
+    hashed = oc.pred_windows_hashed(px, py, pz, pocc, nx, ny, nz)
+    pred = {tuple(map(int, c)): int(o) for c, o in zip(p, pocc)}
+    plain = [_plain_window(pred, *map(int, c)) for c in n]
+    assert [int(v) for v in dense] == plain and [int(v) for v in hashed] == plain
+    e = np.zeros(0, np.int64)
+    assert not oc.pred_windows(e, e, e, np.zeros(0, np.uint8), nx, ny, nz).any()
+    assert (span ** 3 > oc.DENSE_MAX_CELLS) == (seed == 2)

@@ -42,7 +42,8 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
     o = dict(opts)
     if skeleton is not None and o.get("motion") != "none":
         o["skeleton"] = skeleton
-    s = pccodec.encode(files, path, geometry_only=not colour, max_gop=len(files), **o)
+    s = pccodec.encode(files, path, geometry_only=not colour, max_gop=len(files),
+                       threads=threads, **o)
     t0 = time.perf_counter()
     with pccodec.open(path) as r:
         dec = list(r)
@@ -88,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
     ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
     ap.add_argument("--threads", type=int, default=2,
-                    help="also decode with this many frame threads (default 2; 1 = skip)")
+                    help="encode with this many motion threads, and also decode with this many "
+                         "frame threads (default 2; 1 = single-threaded)")
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="only the final table")
     a = ap.parse_args(argv)

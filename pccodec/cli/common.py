@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Callable
 
@@ -55,3 +56,8 @@ def print_json(obj: object) -> None:
 
 def formatter(prog: str) -> argparse.HelpFormatter:
     return argparse.RawDescriptionHelpFormatter(prog, max_help_position=32)
+
+
+def default_threads() -> int:
+    """Threads a CLI uses unless told: the CPU count, at most 4 (each costs a frame's memory)."""
+    return max(1, min(os.cpu_count() or 1, 4))

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -10,7 +9,7 @@ from pathlib import Path
 from ..errors import InputError
 from ..ply import write_ply
 from ..sequence_decoder import SpcReader
-from .common import Progress, formatter, print_json, run
+from .common import Progress, default_threads, formatter, print_json, run
 
 DESCRIPTION = """\
 Decode a .spc stream into binary PLY frames (named after the encoder's input frames when the
@@ -38,10 +37,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
-
-
-def default_threads() -> int:
-    return max(1, min(os.cpu_count() or 1, 4))
 
 
 def parse_range(spec: str | None, n: int) -> range:

@@ -7,7 +7,7 @@ import sys
 from ..api import encode
 from ..bitstream.ids import FRAME_TYPE_NAMES
 from ..sequence_input import resolve_input
-from .common import Progress, formatter, print_json, run
+from .common import Progress, default_threads, formatter, print_json, run
 
 DESCRIPTION = """\
 Encode a sequence of PLY point-cloud frames into a .spc stream.
@@ -58,6 +58,9 @@ def parser() -> argparse.ArgumentParser:
                         "times a key frame (the residual is too large); R >= 1: the residual "
                         "never forces a key frame, only --max-gop does (default 0.98)")
     m.add_argument("--max-gop", type=int, default=32, metavar="N", help="longest GOP (default 32)")
+    p.add_argument("--threads", type=int, metavar="N", default=default_threads(),
+                   help="search the motion of N later frames while a frame is coded; the "
+                        "stream is the same for any N (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
@@ -71,7 +74,7 @@ def body(a: argparse.Namespace) -> int:
                    colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
                    intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
                    tolerance=a.tolerance, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
-                   progress=prog)
+                   threads=a.threads, progress=prog)
     finally:
         prog.close()
     comp = s.component_bytes()

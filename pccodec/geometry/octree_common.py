@@ -17,6 +17,7 @@ from ..entropy.model_common import PROB_MAX, PROB_MIN
 from ..entropy.rangecoder import model_update
 from ..errors import InputError
 from ..intrinsics import HAS_FAST_PEXT, pext64
+from ..morton import spread3
 
 MAX_DEPTH = 24            # coordinates fit int32; hash keys mix x, y, z separately
 MAX_POINTS = 1 << 26      # decoder limit on num_points (~67 M)
@@ -358,16 +359,56 @@ def pred_window(ptable, px, py, pz, pocc, x, y, z):
 
 
 @njit(cache=True, nogil=True)
-def pred_windows(px, py, pz, pocc, nx, ny, nz):
+def pred_windows_hashed(px, py, pz, pocc, nx, ny, nz):
     """pred_window of every node (nx, ny, nz) of a level, given the prediction's nodes at that
-    level (px, py, pz, pocc). Done before the level is coded, since the prediction is known:
-    these lookups are independent of each other and overlap in memory, where inside the coding
-    loop each would wait for the one before."""
+    level (px, py, pz, pocc), through a hash table of the prediction's nodes."""
     table = hash_build(px, py, pz)
     n = nx.shape[0]
     pm = np.zeros(n, np.uint64)
     for j in range(n):
         pm[j] = pred_window(table, px, py, pz, pocc, nx[j], ny[j], nz[j])
+    return pm
+
+
+DENSE_MAX_CELLS = 1 << 25       # 32 MiB of occupancy bytes at most
+
+
+@njit(cache=True, nogil=True)
+def pred_windows(px, py, pz, pocc, nx, ny, nz):
+    """pred_windows_hashed, the same masks, done before the level is coded (the prediction is
+    known, so the lookups are independent and overlap in memory). When the prediction's
+    bounding box is small enough its occupancy bytes go in a dense grid: a node's 27 cells are
+    then 9 short runs in memory that the next nodes mostly share, instead of 27 scattered
+    hash probes."""
+    kp = px.shape[0]
+    if kp == 0:
+        return np.zeros(nx.shape[0], np.uint64)
+    x0, x1 = px.min(), px.max()
+    y0, y1 = py.min(), py.max()
+    z0, z1 = pz.min(), pz.max()
+    sx, sy, sz = x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1
+    if sx * sy * sz > DENSE_MAX_CELLS:
+        return pred_windows_hashed(px, py, pz, pocc, nx, ny, nz)
+    grid = np.zeros(sx * sy * sz, np.uint8)        # 0 = no node (a node has a child)
+    for k in range(kp):
+        grid[((px[k] - x0) * sy + (py[k] - y0)) * sz + (pz[k] - z0)] = pocc[k]
+    n = nx.shape[0]
+    pm = np.zeros(n, np.uint64)
+    for j in range(n):
+        m = np.uint64(0)
+        o = 0
+        for a in range(-1, 2):
+            x = nx[j] + a - x0
+            for b in range(-1, 2):
+                y = ny[j] + b - y0
+                for c in range(-1, 2):
+                    z = nz[j] + c - z0
+                    if 0 <= x < sx and 0 <= y < sy and 0 <= z < sz:
+                        v = grid[(x * sy + y) * sz + z]
+                        if v != 0:
+                            m |= CONTRIB[o, v]
+                    o += 1
+        pm[j] = m
     return pm
 
 
@@ -521,14 +562,13 @@ def parent_level(cx, cy, cz):
 
 @njit(cache=True, nogil=True)
 def _morton_keys(v, lo, hi):
+    """Morton keys of coordinate bits lo..hi-1 (hi - lo <= 21)."""
     n = v.shape[0]
     k = np.zeros(n, np.int64)
+    mask = (1 << (hi - lo)) - 1
     for t in range(n):
-        key = 0
-        for b in range(hi - 1, lo - 1, -1):
-            key = (key << 3) | (((v[t, 0] >> b) & 1) << 2) | (((v[t, 1] >> b) & 1) << 1) \
-                | ((v[t, 2] >> b) & 1)
-        k[t] = key
+        k[t] = ((spread3((v[t, 0] >> lo) & mask) << 2) | (spread3((v[t, 1] >> lo) & mask) << 1)
+                | spread3((v[t, 2] >> lo) & mask))
     return k
 
 
@@ -552,6 +592,19 @@ def build_levels(v_sorted: np.ndarray, depth: int) -> list:
     return levels
 
 
+@njit(cache=True, nogil=True)
+def _in_grid(p, depth):
+    """Which voxels lie in [0, 2^depth)^3, and whether they all do."""
+    side = 1 << depth
+    keep = np.ones(p.shape[0], np.bool_)
+    every = True
+    for t in range(p.shape[0]):
+        if not (0 <= p[t, 0] < side and 0 <= p[t, 1] < side and 0 <= p[t, 2] < side):
+            keep[t] = False
+            every = False
+    return keep, every
+
+
 def prediction_levels(prediction: np.ndarray | None, depth: int) -> list | None:
     """Octree levels of a prediction voxel set; voxels outside the grid are dropped."""
     if prediction is None:
@@ -561,9 +614,15 @@ def prediction_levels(prediction: np.ndarray | None, depth: int) -> list | None:
         p = np.zeros((0, 3), dtype=np.int64)
     if p.ndim != 2 or p.shape[1] != 3 or not np.issubdtype(p.dtype, np.integer):
         raise InputError(f"prediction must be K x 3 integer voxels, got {p.dtype} {p.shape}")
-    p = p.astype(np.int64)
-    keep = np.all((p >= 0) & (p < (1 << depth)), axis=1)
-    p = p[keep]
+    p = np.ascontiguousarray(p, dtype=np.int64)
+    keep, every = _in_grid(p, depth)
+    if not every:
+        p = p[keep]
     if p.shape[0] == 0:
         return [(np.zeros(0, np.int64),) * 3 + (np.zeros(0, np.uint8),)] * depth
+    if depth <= 21:
+        keys = _morton_keys(p, 0, depth)
+        if keys.shape[0] > 1 and not np.all(keys[1:] >= keys[:-1]):   # predictions come sorted
+            p = p[np.argsort(keys, kind="stable")]
+        return build_levels(p, depth)
     return build_levels(p[morton_order(p, depth)], depth)
