@@ -8,6 +8,7 @@ from numba import njit
 from pccodec.entropy import rangecoder as rc
 from pccodec.entropy.mixer import apm_update, new_apm
 from pccodec.entropy.model_common import COUNT_MAX, PROB_HALF, PROB_MAX, PROB_MIN
+from pccodec.entropy.reference import RefDecoder
 from pccodec.geometry import octree_common as oc
 from pccodec.intrinsics import HAS_FAST_PEXT, _pext_loop, pext64
 
@@ -45,31 +46,29 @@ def test_enc_run_writes_the_bytes_of_bit_by_bit_coding(seed):
 
 
 @njit(cache=True)
-def _decode_both_ways(data, probs, end):
+def _decode_local(data, probs, end):
     st = rc.dec_init(data, 0, end)
-    st2 = st.copy()
     n = probs.shape[0]
     a = np.empty(n, np.int64)
-    b = np.empty(n, np.int64)
+    code, rng, pos, e, over = rc.dec_state_load(st)
     for t in range(n):
-        a[t] = rc.dec_bit_p(st, data, np.int64(probs[t]))
-    code, rng, pos, e, over = rc.dec_state_load(st2)
-    for t in range(n):
-        b[t], code, rng, pos, over = rc.dec_bit_local(data, code, rng, pos, e, over,
+        a[t], code, rng, pos, over = rc.dec_bit_local(data, code, rng, pos, e, over,
                                                       np.int64(probs[t]))
-    rc.dec_state_store(st2, code, rng, pos, over)
-    return a, b, st, st2
+    rc.dec_state_store(st, code, rng, pos, over)
+    return a, st
 
 
 @pytest.mark.parametrize("cut", [0, 7, 200])
-def test_local_state_decoder_matches_state_array_decoder(cut):
+def test_local_state_decoder_matches_the_reference_decoder(cut):
     probs, bits = _random_run(4, 5000)
     buf = np.zeros(4096, np.uint8)
     st = rc.new_encoder_state()
     rc.enc_run(st, buf, probs, bits, bits.shape[0])
     size = rc.enc_finish(st, buf)
-    a, b, s1, s2 = _decode_both_ways(buf[:size], probs, size - cut)
-    assert np.array_equal(a, b) and np.array_equal(s1, s2)
+    a, s1 = _decode_local(buf[:size], probs, size - cut)
+    ref = RefDecoder(buf[:size - cut].tobytes())
+    assert a.tolist() == [ref.bit_p(int(p)) for p in probs]
+    assert (s1[rc.D_POS], s1[rc.D_OVER]) == (ref.pos, ref.overrun)
     if cut == 0:
         assert np.array_equal(a, bits)
     else:

@@ -170,17 +170,9 @@ def dec_init(data, start, end):
 
 @njit(cache=True, inline="always")
 def dec_bit_p(st, data, p1):
-    bound = (st[D_RANGE] >> PROB_BITS) * p1
-    if st[D_CODE] < bound:
-        st[D_RANGE] = bound
-        bit = 1
-    else:
-        st[D_CODE] -= bound
-        st[D_RANGE] -= bound
-        bit = 0
-    while st[D_RANGE] < RANGE_TOP:
-        st[D_RANGE] <<= 8
-        st[D_CODE] = ((st[D_CODE] << 8) | _next_byte(st, data)) & 0xFFFFFFFF
+    code, rng, pos, end, over = dec_state_load(st)
+    bit, code, rng, pos, over = dec_bit_local(data, code, rng, pos, end, over, p1)
+    dec_state_store(st, code, rng, pos, over)
     return bit
 
 

@@ -305,18 +305,7 @@ def node_window(nbr, occ, j):
     parent-level neighbours coded before j); U = cells whose parent is occupied but that are
     not coded yet (neighbours after j, and j's own children). Other cells are known empty.
     N27 = cube bits of the node's existing parent-level neighbours (bit 13 clear)."""
-    k1 = np.uint64(0)
-    u = SELF_CELLS
-    n27 = np.uint64(0)
-    for o in range(27):
-        k = nbr[j, o]
-        if k < 0 or o == 13:
-            continue
-        n27 |= np.uint64(1) << np.uint64(o)
-        if k < j:
-            k1 |= CONTRIB[o, occ[k]]
-        else:
-            u |= CONTRIB[o, 255]
+    k1, u, n27, _ = node_window_split(nbr, occ, j, -1)
     return k1, u, n27
 
 
