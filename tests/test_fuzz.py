@@ -43,9 +43,9 @@ def hang_guard():
     faulthandler.cancel_dump_traceback_later()
 
 
-def _decode(data: bytes, max_depth=None) -> None:
+def _decode(data: bytes, max_depth=None, threads: int = 1) -> None:
     try:
-        conformance.decode_everything(data, max_depth)
+        conformance.decode_everything(data, max_depth, threads)
     except PccodecError:
         pass          # a typed rejection is the right answer; anything else fails the test
 
@@ -95,6 +95,14 @@ def test_mutated_streams_decode_or_raise_a_pccodec_error(data):
 @given(mutated(fix_crc=True), st.sampled_from([None, 2]))
 def test_mutations_past_the_crc_reach_the_payload_decoders_safely(data, max_depth):
     _decode(data, max_depth)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(mutated(fix_crc=True))
+def test_mutated_streams_with_frame_threads(data):
+    # Errors raised in worker threads must come out as the same typed errors, in order.
+    _decode(data, threads=3)
 
 
 @settings(max_examples=200, deadline=None, derandomize=True, database=None)
