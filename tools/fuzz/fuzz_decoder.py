@@ -4,7 +4,8 @@ pccodec.errors.PccodecError, never another exception, a hang or a crash.
 
 Half of the mutations have their chunk CRCs recomputed (tools/spc_mutate.fix_crcs) so that the
 fuzzer reaches the payload decoders instead of stopping at the CRC check. Inputs whose length
-is a multiple of 3 are also decoded at level of detail 3.
+is a multiple of 3 are also decoded at level of detail 3, and inputs whose length is a multiple
+of 5 with three frame threads.
 
   mkdir -p /tmp/spc-corpus && cp conformance/valid/*.spc /tmp/spc-corpus/
   timeout 3700 .venv/bin/python tools/fuzz/fuzz_decoder.py /tmp/spc-corpus \\
@@ -41,7 +42,8 @@ with atheris.instrument_imports(include=["pccodec", "spc_mutate"]):
 
 def test_one_input(data: bytes) -> None:
     try:
-        decode_everything(data, max_depth=3 if len(data) % 3 == 0 else None)
+        decode_everything(data, max_depth=3 if len(data) % 3 == 0 else None,
+                          threads=3 if len(data) % 5 == 0 else 1)
     except PccodecError:
         pass
 
