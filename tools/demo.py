@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import pccodec  # noqa: E402
+from pccodec.cli.common import default_threads  # noqa: E402
 from pccodec.ply import read_ply  # noqa: E402
 from pccodec.synth.sequence import make_sequence  # noqa: E402
 
@@ -28,6 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "demo-out"), help="work folder (default demo-out/)")
     ap.add_argument("--frames", type=int, default=10, help="frames to generate (default 10)")
     ap.add_argument("--bits", type=int, default=9, help="grid bits of the sample (default 9)")
+    ap.add_argument("--threads", type=int, default=default_threads(),
+                    help="encoder motion threads and decoder frame threads (default: "
+                         "%(default)s; the streams do not depend on it)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     seq_dir = out / f"walk-{a.frames}f-{a.bits}b"
@@ -38,8 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     files = sorted(seq_dir.glob("frame_*.ply"))
     clouds = [read_ply(f) for f in files]
     points = sum(len(c) for c in clouds)
-    print(f"sample: {len(files)} frames, {points / len(files):,.0f} points per frame, colour\n"
-          "(first run compiles the numba kernels; they are cached afterwards)")
+    print(f"sample: {len(files)} frames, {points / len(files):,.0f} points per frame, colour, "
+          f"{a.threads} thread(s)\n(first run compiles the numba kernels; they are cached "
+          "afterwards)")
 
     rows = []
     for name, opts in (("intra-only", {"intra_only": True}),
@@ -47,9 +52,9 @@ def main(argv: list[str] | None = None) -> int:
                        ("predicted, tolerance 1", {"skeleton": seq_dir / "skeleton.json",
                                                    "tolerance": 1})):
         spc = out / f"demo-{name.split(',')[0]}{'-t1' if 'tolerance' in name else ''}.spc"
-        s = pccodec.encode(clouds, spc, **opts)
+        s = pccodec.encode(clouds, spc, threads=a.threads, **opts)
         t0 = time.perf_counter()
-        with pccodec.open(spc) as r:
+        with pccodec.open(spc, threads=a.threads) as r:
             decoded = list(r)
         dt = time.perf_counter() - t0
         exact = all(_voxel_set(d.positions) == _voxel_set(c.positions) and
