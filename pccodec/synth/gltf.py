@@ -23,19 +23,28 @@ _MAX_ACCESSOR = 50_000_000
 # CesiumMan's joints for the 20-joint model: (carrier node, rest point). The joint is a point
 # carried rigidly by the carrier; None means the carrier's origin, otherwise a weighted sum
 # of rest-pose anchors: node origins, or "centroid:NODE", the rest centroid of the vertices
-# that NODE drives most. This rig has no hand or head-centre joint. CShoulder and Waist are
-# pivots of the torso chain, so their bones stay rigid; Spine sits half way between the two
-# lower torso joints (the upper one is at shoulder height, ~8 cm from the skin), which lets
-# Spine-CShoulder vary by ~0.3 %. The head is big: its centroid is ~12 cm from the skin, so
-# Head sits 30 % of the way up from the skull base (~6 cm inside).
+# that NODE drives most. This rig has no hand or head-centre joint. The torso joints mean what
+# MakeHuman's do (makehuman.JOINT_POINTS), so that errors against either ground truth measure
+# the same thing (the rig's proportions are odd: hip joints 2 cm above the crotch, MakeHuman's
+# 12 cm; a head 21 % of the height, MakeHuman's 13 %):
+# - Waist: where the legs branch off the torso (the STC model's degree-3 joint), the origin of
+#   Skeleton_torso_joint_1, the node both leg chains hang from; 6.5 cm above the hip joints.
+#   MakeHuman's Waist is 0.5 cm from its node where the pelvis bones branch off the spine, 3 cm
+#   above its hip joints. (It was Skeleton_torso_joint_2, a lumbar joint 21 cm above the hips.)
+# - Spine: the one torso joint between pelvis and chest, Skeleton_torso_joint_2, 68 % of the
+#   way from CShoulder to Waist (MakeHuman's spine02 head: 60 %). (It was half way from
+#   there to torso_joint_3 at shoulder height: 41 % of the way to the new Waist.)
+# - Head: the skull's centre, the centroid of the vertices Skeleton_neck_joint_2 drives most,
+#   47 % of the way from the skull base (neck_joint_2's origin) to the crown, as MakeHuman's
+#   head-bone midpoint is (47 %). (It was 30 % of the way to that centroid, 14 % of the way to
+#   the crown, to keep it nearer the skin: the box head's centre is 12 cm from its skin.)
+#   Carried by neck_joint_1, like CShoulder, so the Head-CShoulder bone stays rigid.
 _Anchors = tuple[tuple[float, str], ...]
 CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
     "CShoulder": ("Skeleton_neck_joint_1", None),
-    "Head": ("Skeleton_neck_joint_1", ((0.7, "Skeleton_neck_joint_2"),
-                                       (0.3, "centroid:Skeleton_neck_joint_2"))),
-    "Spine": ("Skeleton_torso_joint_2", ((0.5, "Skeleton_torso_joint_2"),
-                                         (0.5, "torso_joint_3"))),
-    "Waist": ("Skeleton_torso_joint_2", None),
+    "Head": ("Skeleton_neck_joint_1", ((1.0, "centroid:Skeleton_neck_joint_2"),)),
+    "Spine": ("Skeleton_torso_joint_2", None),
+    "Waist": ("Skeleton_torso_joint_1", None),
     "LShoulder": ("Skeleton_arm_joint_L__4_", None),
     "LElbow": ("Skeleton_arm_joint_L__3_", None),
     "LWrist": ("Skeleton_arm_joint_L__2_", None),
