@@ -231,7 +231,9 @@ def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarra
         elif name.endswith("Hip"):
             # Across the short Waist-hip bone, which a few millimetres along it would
             # lengthen by several per cent.
-            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J["Waist"]])
+            a = j - out[J["Waist"]]
+            a = a / max(float(np.linalg.norm(a)), 1e-12)
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward + a * (forward @ a))
         elif name.endswith("Knee"):
             # Square to the leg's axis (hip to ankle), which keeps thigh and shin lengths.
             side = name[0]
@@ -512,6 +514,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     d_cs = d_sh + p.cshoulder_below_neck
     d_w = d_crotch - p.waist_above_crotch
     out[J["Spine"]] = _chain_at(tc, td, d_cs + p.spine_frac * (d_w - d_cs))
+    # The hips are level with the trunk's centroid, not with the spine behind it.
+    pelvis = out[J["Waist"]].copy()
     for name in ("Head", "CShoulder", "Spine", "Waist"):
         out[J[name]] -= fwd * p.trunk_back
 
@@ -519,8 +523,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     for f, side in _sides(feet, pg.centroid, out[J["Waist"]], left):
         fp, fs, _ = _limb_chain(tree, f, trunk_set)
         # Hip: beside the Waist, as far out as the thigh's axis where it leaves the trunk.
-        lat = (fp[-1] - out[J["Waist"]]) @ left
-        hip = out[J["Waist"]] + left * lat
+        lat = (fp[-1] - pelvis) @ left
+        hip = pelvis + left * lat
         hip[1] -= p.hip_below_waist
         # Ankle: a foot's length up the chain from the toes (arc length does not change when
         # the foot tilts, as a height above the toes would).
