@@ -62,8 +62,8 @@ class Params:
     max_off_surface: float = 0.035  # arm joints further than this from every point: a bad fit
     foot_from_tip: float = 0.012
     toe_depth: float = 0.06
-    ankle_from_tip: float = 0.077
-    shin: float = 0.235
+    ankle_from_tip: float = 0.09
+    shin: float = 0.222
     knee_forward: float = 0.015   # knee joint in front of the leg chain (all three test bodies)
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
@@ -222,15 +222,16 @@ def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: fl
 def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarray,
               max_depth: float) -> np.ndarray:
     """`joints` (20×3) with the thick parts' joints no deeper than `max_depth` below the
-    surface of the frame `q` (kd: its tree); spine and skull joints move backwards."""
+    surface of the frame `q` (kd: its tree); spine, skull and hip joints move backwards."""
     out = joints.copy()
     for name in _DEEP_JOINTS:
         j = out[J[name]]
         if name in _BACK_JOINTS:
             out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward)
         elif name.endswith("Hip"):
-            # Across the short Waist-hip bone, which a few millimetres along it would
-            # lengthen by several per cent.
+            # Backwards (the hip joints sit behind the groin), square to the short Waist-hip
+            # bone, which a few millimetres along it would lengthen by several per cent; the
+            # nearest point's direction changed from frame to frame (hips 5 cm jitter).
             a = j - out[J["Waist"]]
             a = a / max(float(np.linalg.norm(a)), 1e-12)
             out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward + a * (forward @ a))
