@@ -60,6 +60,10 @@ class Params:
     forearm: float = 0.135
     upper_arm: float = 0.15
     max_off_surface: float = 0.035  # arm joints further than this from every point: a bad fit
+    # An arm chain whose tip ring has this fraction of the next rings' size (a fingertip's has
+    # a tenth) and which spans less than this fraction of an arm starts at the wrist.
+    cut_tip_ratio: float = 0.5
+    cut_arm_frac: float = 0.72
     foot_from_tip: float = 0.012
     toe_depth: float = 0.06
     ankle_from_tip: float = 0.09
@@ -318,6 +322,17 @@ def _clean_chain(sizes: np.ndarray) -> int:
     return int(big[0]) if len(big) and big[0] >= 2 else len(sizes)
 
 
+def _cut_tip(sizes: np.ndarray, visible: float, p: Params) -> bool:
+    """Whether an arm's chain (ring sizes from the tip) ends in a cut, not a hand: its tip
+    ring is about as big as the rings above it (a fingertip's is a few points), and the arm
+    seen from its tip to the shoulder (`visible`) is short of a whole arm. Then the hand lies
+    on the body and the chain starts at the wrist."""
+    if len(sizes) < 4:
+        return False
+    return bool(sizes[0] >= p.cut_tip_ratio * np.median(sizes[1:6]) and
+                visible < p.cut_arm_frac * (p.wrist_from_tip + p.forearm + p.upper_arm))
+
+
 def _subtree(tree: _Tree, node: int) -> np.ndarray:
     """Mask of the patches at or below `node` in the tree."""
     inside = np.zeros(len(tree.d), dtype=bool)
@@ -547,15 +562,28 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         path = tree.path(h)[: len(hp)]
         n_ok = _clean_chain(pg.size[path])
         hp, hs = hp[:n_ok], hs[:n_ok]
-        wrist = _chain_at(hp, hs, p.wrist_from_tip)
-        # The hand is rigid: its direction from the chain, its length fixed (the chain bends
-        # differently through a thumb or through the fingers).
-        v = _chain_at(hp, hs, p.hand_from_tip) - wrist
-        nv = float(np.linalg.norm(v))
-        hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
-        s_elb = p.wrist_from_tip + p.forearm
-        elbow = _chain_at(hp, hs, s_elb)
         shoulder = out[J[side + "Shoulder"]]
+        s_elb = p.wrist_from_tip + p.forearm
+        if _cut_tip(pg.size[path[:n_ok]], hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
+            # The hand lies on the body (a hand on the buttock, on the thigh), and the
+            # geodesic reached it from there: the chain is the arm up from the wrist. The
+            # hand carries on the forearm's line.
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(hp, axis=0),
+                                                                  axis=1))])
+            hs = arc + p.wrist_from_tip
+            wrist = hp[0]
+            elbow = _chain_at(hp, hs, s_elb)
+            v = wrist - elbow
+            hand = wrist + v / max(float(np.linalg.norm(v)), 1e-12) * (
+                p.wrist_from_tip - p.hand_from_tip)
+        else:
+            wrist = _chain_at(hp, hs, p.wrist_from_tip)
+            # The hand is rigid: its direction from the chain, its length fixed (the chain
+            # bends differently through a thumb or through the fingers).
+            v = _chain_at(hp, hs, p.hand_from_tip) - wrist
+            nv = float(np.linalg.norm(v))
+            hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
+            elbow = _chain_at(hp, hs, s_elb)
         if hs[-1] < s_elb:
             # The forearm ran into the body before the elbow: put the elbow at arm's length
             # from shoulder and wrist, behind and below the line between them (an elbow bends
