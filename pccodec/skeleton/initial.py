@@ -188,7 +188,7 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
 # Joints found as centroids of rings (inside the body) that can lie deeper than max_depth in a
 # thick part; of those, the spine's and the skull's move toward the back.
 _DEEP_JOINTS = ("Head", "CShoulder", "Spine", "Waist", "LShoulder", "RShoulder", "LHip", "RHip",
-                "LKnee", "RKnee")
+                "LKnee", "RKnee", "LAnkle", "RAnkle")
 _BACK_JOINTS = ("Head", "CShoulder", "Spine", "Waist")
 
 
@@ -244,6 +244,10 @@ def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarra
             side = name[0]
             out[J[name]] = _toward_surface(q, kd, j, max_depth,
                                            across=out[J[side + "Ankle"]] - out[J[side + "Hip"]])
+        elif name.endswith("Ankle"):
+            # Square to the shin (a boot or a trouser leg is thick at the ankle).
+            side = name[0]
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J[side + "Knee"]])
         else:
             out[J[name]] = _toward_surface(q, kd, j, max_depth)
     return out
