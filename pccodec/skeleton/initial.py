@@ -53,7 +53,7 @@ class Params:
     head_frac: float = 0.34       # Head joint at this fraction of the top-to-neck distance
     cshoulder_below_neck: float = -0.02
     deep_neck: float = 0.28       # a neck base deeper than this (typical: 0.18-0.22) is checked
-    shoulder_band: float = 0.10   # geodesic depth of the CShoulder patch below the neck
+    shoulder_band: float = 0.08   # geodesic depth of the CShoulder patch below the neck
     shoulder_band_above: float = 0.0
     hand_from_tip: float = 0.035
     wrist_from_tip: float = 0.095
