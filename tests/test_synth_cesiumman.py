@@ -6,6 +6,7 @@ import pytest
 
 from pccodec.errors import InputError
 from pccodec.motion.skeleton_io import read_skeleton_json
+from pccodec.motion.skeleton_model import JOINT_INDEX
 from pccodec.ply import read_ply
 from pccodec.synth.checks import bone_length_spread, joint_surface_distances_m
 from pccodec.synth.gltf import load_gltf
@@ -34,8 +35,34 @@ def test_skin_reproduces_bind_pose_and_animates():
 
 def test_joints_inside_and_bones_rigid(walker):
     d = joint_surface_distances_m(walker.ply_paths, walker.skeleton_path)
-    assert d.max() < 0.08
+    head = JOINT_INDEX["Head"]
+    assert np.delete(d, head, axis=1).max() < 0.08
+    # Head is the skull's centre, and the box head's centre is ~13 cm from its skin: deep, but
+    # inside the head, between its front and back and its sides at that height.
+    assert 0.08 < d[:, head].max() < 0.15
+    skel = read_skeleton_json(walker.skeleton_path)
+    for ply, joints in zip(walker.ply_paths, skel.positions):
+        pts = read_ply(ply).positions
+        j = joints[head]
+        ring = pts[np.abs(pts[:, 1] - j[1]) < 0.01 * skel.units_per_metre]
+        assert np.all(ring[:, [0, 2]].min(axis=0) < j[[0, 2]])
+        assert np.all(j[[0, 2]] < ring[:, [0, 2]].max(axis=0))
     assert bone_length_spread(walker.skeleton_path).max() < 0.01
+
+
+def test_torso_joints_follow_the_makehuman_definitions():
+    # Waist where the legs branch off (a few cm above the hip joints, not 21 cm), Spine
+    # between Waist and CShoulder, Head half way up the skull.
+    ch = load_gltf(DEFAULT_GLB)
+    rest = ch.global_matrices_rest()
+    j = ch.joints20(rest)
+    hips = 0.5 * (j[JOINT_INDEX["LHip"], 1] + j[JOINT_INDEX["RHip"], 1])
+    assert 0.0 < j[JOINT_INDEX["Waist"], 1] - hips < 0.08
+    cs, sp, wa = (j[JOINT_INDEX[n], 1] for n in ("CShoulder", "Spine", "Waist"))
+    assert 0.5 < (cs - sp) / (cs - wa) < 0.75
+    skull_base = rest[ch.node("Skeleton_neck_joint_2")][1, 3]
+    crown = ch.skin(rest)[:, 1].max()
+    assert 0.4 < (j[JOINT_INDEX["Head"], 1] - skull_base) / (crown - skull_base) < 0.55
 
 
 def test_texture_colours_are_used(walker):
