@@ -337,6 +337,31 @@ def _cut_tip(sizes: np.ndarray, visible: float, p: Params) -> bool:
                 visible < p.cut_arm_frac * (p.wrist_from_tip + p.forearm + p.upper_arm))
 
 
+def _elbow_leaf(tree: _Tree, arm: list[int], k_wrist: int, shoulder: np.ndarray,
+                wrist: np.ndarray, below: float, p: Params) -> np.ndarray | None:
+    """The centroid of a leaf that can be the elbow: one whose branch does not join the arm's
+    chain (patches `arm`, from the hand's tip) below its wrist node `k_wrist` (that would be
+    another finger), geodesically deeper than `below` (past the shoulders: not the chin),
+    about an upper arm from the shoulder and a forearm from the wrist; the best fitting one."""
+    index = {n: i for i, n in enumerate(arm)}
+    best, out = np.inf, None
+    for leaf in tree.leaves():
+        c = tree.pg.centroid[leaf]
+        if tree.pg.dist[leaf] <= below:
+            continue
+        ru = np.linalg.norm(c - shoulder) / p.upper_arm
+        rf = np.linalg.norm(c - wrist) / p.forearm
+        if not (0.6 < ru < 1.3 and 0.6 < rf < 1.4):
+            continue
+        join = next((index[n] for n in tree.path(int(leaf)) if n in index), len(arm))
+        if join < k_wrist:
+            continue
+        res = (ru - 1.0) ** 2 + (rf - 1.0) ** 2
+        if res < best:
+            best, out = res, c.copy()
+    return out
+
+
 def _subtree(tree: _Tree, node: int) -> np.ndarray:
     """Mask of the patches at or below `node` in the tree."""
     inside = np.zeros(len(tree.d), dtype=bool)
@@ -589,11 +614,17 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
             elbow = _chain_at(hp, hs, s_elb)
         if hs[-1] < s_elb:
-            # The forearm ran into the body before the elbow: put the elbow at arm's length
-            # from shoulder and wrist, behind and below the line between them (an elbow bends
-            # only one way, and an arm bent against the body hangs from the shoulder).
-            elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
-                              shoulder - fwd - np.array([0.0, 1.0, 0.0]))
+            # The forearm ran into the body before the elbow. A bent elbow held off the body
+            # sticks out as a leaf of its own (the tree reaches it down the upper arm, the
+            # hand through the body): the elbow is that leaf. Otherwise put it at arm's
+            # length from shoulder and wrist, behind and below the line between them (an
+            # elbow bends only one way, and an arm bent against the body hangs).
+            k_wrist = int(np.searchsorted(hs, p.wrist_from_tip))
+            elbow = _elbow_leaf(tree, path[:n_ok], k_wrist, shoulder, wrist,
+                                d_sh + p.shoulder_band, p)
+            if elbow is None:
+                elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
+                                  shoulder - fwd - np.array([0.0, 1.0, 0.0]))
         if p.completion == "merge_split":
             hand, wrist, elbow, _ = merge_split(np.vstack([hp, shoulder]), 4)
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
