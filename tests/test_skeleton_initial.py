@@ -2,7 +2,9 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pccodec.skeleton.initial import _neck_base, _toward_surface, merge_split
+from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _neck_base, _toward_surface,
+                                      _Tree, merge_split)
+from pccodec.skeleton.segmentation import PatchGraph
 
 TD = 0.01 + 0.02 * np.arange(25)     # ring depths below the top of the head
 
@@ -69,3 +71,42 @@ def test_merge_split_reaches_the_count_and_keeps_the_attachment():
     # Too few nodes: the longest edge is split until the count matches.
     two = np.array([[0.0, 0, 0], [0.3, 0, 0]])
     assert np.allclose(merge_split(two, 4)[:, 0], [0.0, 0.075, 0.15, 0.3])
+
+
+def test_cut_tip_is_a_wrist_only_when_the_ring_is_big_and_the_arm_short():
+    p = Params()
+    cut = np.array([26, 31, 38, 34, 41, 34, 46])        # the arm ends where the hand touches
+    assert _cut_tip(cut, 0.22, p)
+    assert not _cut_tip(np.array([2, 17, 47, 56, 42, 34]), 0.22, p)   # a fingertip
+    assert not _cut_tip(cut, 0.33, p)                    # a whole arm's length: a fist
+
+
+def _arm_on_chest(with_elbow: bool) -> tuple[_Tree, list[int]]:
+    # Head top 0, neck 1, chest 2, trunk 3-4; a hand 5-9 lying on the chest (joined to it at
+    # 9); 10 branches off inside the hand (a finger), 11-12 an elbow branch off the forearm,
+    # 13 the chin (shallow).
+    c = [(0, 1.0, 0), (0, .9, 0), (0, .8, .05), (0, .7, .05), (0, .6, 0),
+         (0, .8, .25), (0, .8, .2), (-.02, .79, .15), (-.04, .78, .12), (-.06, .76, .1),
+         (-.11, .71, .08), (-.09, .74, .09), (-.12, .7, .07), (-.05, .9, .1)]
+    e = [(0, 1), (1, 2), (2, 3), (3, 4), (2, 9), (8, 9), (7, 8), (6, 7), (5, 6), (6, 10),
+         (9, 11), (11, 12), (1, 13)]
+    dist = [0, .1, .2, .3, .4, .5, .48, .43, .4, .37, .5, .42, .45, .15]
+    if not with_elbow:
+        c, dist, e = c[:11] + c[13:], dist[:11] + dist[13:], [(1, 11) if x == (1, 13) else x
+                                                              for x in e if 11 not in x]
+    n = len(c)
+    pg = PatchGraph(np.zeros(1, dtype=np.int64), np.array(c, dtype=np.float64),
+                    np.ones(n, dtype=np.int64), np.arange(n), np.array(dist, dtype=np.float64),
+                    np.array(e, dtype=np.int64), 0)
+    return _Tree(pg), [5, 6, 7, 8, 9]
+
+
+def test_elbow_leaf_is_the_branch_off_the_forearm():
+    tree, arm = _arm_on_chest(True)
+    shoulder, wrist = np.array([-0.1, 0.8, 0.0]), tree.pg.centroid[7]
+    got = _elbow_leaf(tree, arm, 2, shoulder, wrist, 0.3, Params())
+    # Not the finger (it fits the distances better but joins the hand below the wrist), not
+    # the chin (above the shoulders): the elbow branch's tip.
+    assert got is not None and np.allclose(got, tree.pg.centroid[12])
+    tree, arm = _arm_on_chest(False)
+    assert _elbow_leaf(tree, arm, 2, shoulder, wrist, 0.3, Params()) is None
