@@ -29,15 +29,16 @@ _MAX_ACCESSOR = 50_000_000
 # 12 cm; a head 21 % of the height, MakeHuman's 13 %):
 # - Waist: where the legs branch off the torso (the STC model's degree-3 joint), the origin of
 #   Skeleton_torso_joint_1, the node both leg chains hang from; 6.5 cm above the hip joints.
-#   MakeHuman's Waist is 0.5 cm from its node where the pelvis bones branch off the spine, 3 cm
-#   above its hip joints. (It was Skeleton_torso_joint_2, a lumbar joint 21 cm above the hips.)
+#   MakeHuman's Waist is level with its node where the pelvis bones branch off the spine
+#   (0.5 cm above it, 3 cm behind), 3 cm above its hip joints. (It was Skeleton_torso_joint_2,
+#   a lumbar joint 21 cm above the hip joints.)
 # - Spine: the one torso joint between pelvis and chest, Skeleton_torso_joint_2, 68 % of the
 #   way from CShoulder to Waist (MakeHuman's spine02 head: 60 %). (It was half way from
 #   there to torso_joint_3 at shoulder height: 41 % of the way to the new Waist.)
 # - Head: the skull's centre, the centroid of the vertices Skeleton_neck_joint_2 drives most,
 #   47 % of the way from the skull base (neck_joint_2's origin) to the crown, as MakeHuman's
 #   head-bone midpoint is (47 %). (It was 30 % of the way to that centroid, 14 % of the way to
-#   the crown, to keep it nearer the skin: the box head's centre is 12 cm from its skin.)
+#   the crown, to keep it nearer the skin: the box head's centre is 13 cm from its skin.)
 #   Carried by neck_joint_1, like CShoulder, so the Head-CShoulder bone stays rigid.
 _Anchors = tuple[tuple[float, str], ...]
 CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
