@@ -53,27 +53,31 @@ class Params:
     head_frac: float = 0.34       # Head joint at this fraction of the top-to-neck distance
     cshoulder_below_neck: float = -0.02
     deep_neck: float = 0.28       # a neck base deeper than this (typical: 0.18-0.22) is checked
-    shoulder_band: float = 0.10   # geodesic depth of the CShoulder patch below the neck
+    shoulder_band: float = 0.08   # geodesic depth of the CShoulder patch below the neck
     shoulder_band_above: float = 0.0
     hand_from_tip: float = 0.035
     wrist_from_tip: float = 0.095
     forearm: float = 0.135
     upper_arm: float = 0.15
     max_off_surface: float = 0.035  # arm joints further than this from every point: a bad fit
+    # An arm chain whose tip ring has this fraction of the next rings' size (a fingertip's has
+    # a tenth) and which spans less than this fraction of an arm starts at the wrist.
+    cut_tip_ratio: float = 0.5
+    cut_arm_frac: float = 0.72
     foot_from_tip: float = 0.012
     toe_depth: float = 0.06
-    ankle_from_tip: float = 0.077
-    shin: float = 0.235
+    ankle_from_tip: float = 0.09
+    shin: float = 0.222
     knee_forward: float = 0.015   # knee joint in front of the leg chain (all three test bodies)
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
     spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
     trunk_back: float = 0.02      # spine and skull joints lie behind the trunk's centroids
-    # Joints of thick parts end at most max_depth below the surface (4.5 cm on a 1.75 m body;
+    # Joints of thick parts end at most max_depth below the surface (4.4 cm on a 1.75 m body;
     # inf turns this off); each frame puts them at most frame_depth deep, leaving room for
     # the adjustment's averaging over time.
-    max_depth: float = 0.026
-    frame_depth: float = 0.021
+    max_depth: float = 0.025
+    frame_depth: float = 0.020
     shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
     # Limb completion: "proportions" (resample each chain at standard lengths) or
     # "merge_split" (the paper's rule; measured in docs/skeleton-extraction.md).
@@ -182,10 +186,12 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
 
 
 # Joints found as centroids of rings (inside the body) that can lie deeper than max_depth in a
-# thick part; of those, the spine's and the skull's move toward the back.
+# thick part; of those, the spine's and the skull's move toward the back. The Waist moves
+# toward its nearest point, the least move that satisfies the depth: moved backwards it was
+# 3-7 cm behind the pelvis centre on all three generated bodies.
 _DEEP_JOINTS = ("Head", "CShoulder", "Spine", "Waist", "LShoulder", "RShoulder", "LHip", "RHip",
-                "LKnee", "RKnee")
-_BACK_JOINTS = ("Head", "CShoulder", "Spine", "Waist")
+                "LKnee", "RKnee", "LAnkle", "RAnkle")
+_BACK_JOINTS = ("Head", "CShoulder", "Spine")
 
 
 def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: float,
@@ -222,21 +228,28 @@ def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: fl
 def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarray,
               max_depth: float) -> np.ndarray:
     """`joints` (20×3) with the thick parts' joints no deeper than `max_depth` below the
-    surface of the frame `q` (kd: its tree); spine and skull joints move backwards."""
+    surface of the frame `q` (kd: its tree); spine, skull and hip joints move backwards."""
     out = joints.copy()
     for name in _DEEP_JOINTS:
         j = out[J[name]]
         if name in _BACK_JOINTS:
             out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward)
         elif name.endswith("Hip"):
-            # Across the short Waist-hip bone, which a few millimetres along it would
-            # lengthen by several per cent.
-            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J["Waist"]])
+            # Backwards (the hip joints sit behind the groin), square to the short Waist-hip
+            # bone, which a few millimetres along it would lengthen by several per cent; the
+            # nearest point's direction changed from frame to frame (hips 5 cm jitter).
+            a = j - out[J["Waist"]]
+            a = a / max(float(np.linalg.norm(a)), 1e-12)
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, -forward + a * (forward @ a))
         elif name.endswith("Knee"):
             # Square to the leg's axis (hip to ankle), which keeps thigh and shin lengths.
             side = name[0]
             out[J[name]] = _toward_surface(q, kd, j, max_depth,
                                            across=out[J[side + "Ankle"]] - out[J[side + "Hip"]])
+        elif name.endswith("Ankle"):
+            # Square to the shin (a boot or a trouser leg is thick at the ankle).
+            side = name[0]
+            out[J[name]] = _toward_surface(q, kd, j, max_depth, across=j - out[J[side + "Knee"]])
         else:
             out[J[name]] = _toward_surface(q, kd, j, max_depth)
     return out
@@ -313,6 +326,42 @@ def _clean_chain(sizes: np.ndarray) -> int:
     typical = np.median(sizes[: max(3, len(sizes) // 3)])
     big = np.flatnonzero(sizes > 3.0 * max(typical, 1))
     return int(big[0]) if len(big) and big[0] >= 2 else len(sizes)
+
+
+def _cut_tip(sizes: np.ndarray, visible: float, p: Params) -> bool:
+    """Whether an arm's chain (ring sizes from the tip) ends in a cut, not a hand: its tip
+    ring is about as big as the rings above it (a fingertip's is a few points), and the arm
+    seen from its tip to the shoulder (`visible`) is short of a whole arm. Then the hand lies
+    on the body and the chain starts at the wrist."""
+    if len(sizes) < 4:
+        return False
+    return bool(sizes[0] >= p.cut_tip_ratio * np.median(sizes[1:6]) and
+                visible < p.cut_arm_frac * (p.wrist_from_tip + p.forearm + p.upper_arm))
+
+
+def _elbow_leaf(tree: _Tree, arm: list[int], k_wrist: int, shoulder: np.ndarray,
+                wrist: np.ndarray, below: float, p: Params) -> np.ndarray | None:
+    """The centroid of a leaf that can be the elbow: one whose branch does not join the arm's
+    chain (patches `arm`, from the hand's tip) below its wrist node `k_wrist` (that would be
+    another finger), geodesically deeper than `below` (past the shoulders: not the chin),
+    about an upper arm from the shoulder and a forearm from the wrist; the best fitting one."""
+    index = {n: i for i, n in enumerate(arm)}
+    best, out = np.inf, None
+    for leaf in tree.leaves():
+        c = tree.pg.centroid[leaf]
+        if tree.pg.dist[leaf] <= below:
+            continue
+        ru = np.linalg.norm(c - shoulder) / p.upper_arm
+        rf = np.linalg.norm(c - wrist) / p.forearm
+        if not (0.6 < ru < 1.3 and 0.6 < rf < 1.4):
+            continue
+        join = next((index[n] for n in tree.path(int(leaf)) if n in index), len(arm))
+        if join < k_wrist:
+            continue
+        res = (ru - 1.0) ** 2 + (rf - 1.0) ** 2
+        if res < best:
+            best, out = res, c.copy()
+    return out
 
 
 def _subtree(tree: _Tree, node: int) -> np.ndarray:
@@ -512,6 +561,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     d_cs = d_sh + p.cshoulder_below_neck
     d_w = d_crotch - p.waist_above_crotch
     out[J["Spine"]] = _chain_at(tc, td, d_cs + p.spine_frac * (d_w - d_cs))
+    # The hips are level with the trunk's centroid, not with the spine behind it.
+    pelvis = out[J["Waist"]].copy()
     for name in ("Head", "CShoulder", "Spine", "Waist"):
         out[J[name]] -= fwd * p.trunk_back
 
@@ -519,8 +570,8 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     for f, side in _sides(feet, pg.centroid, out[J["Waist"]], left):
         fp, fs, _ = _limb_chain(tree, f, trunk_set)
         # Hip: beside the Waist, as far out as the thigh's axis where it leaves the trunk.
-        lat = (fp[-1] - out[J["Waist"]]) @ left
-        hip = out[J["Waist"]] + left * lat
+        lat = (fp[-1] - pelvis) @ left
+        hip = pelvis + left * lat
         hip[1] -= p.hip_below_waist
         # Ankle: a foot's length up the chain from the toes (arc length does not change when
         # the foot tilts, as a height above the toes would).
@@ -542,21 +593,40 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         path = tree.path(h)[: len(hp)]
         n_ok = _clean_chain(pg.size[path])
         hp, hs = hp[:n_ok], hs[:n_ok]
-        wrist = _chain_at(hp, hs, p.wrist_from_tip)
-        # The hand is rigid: its direction from the chain, its length fixed (the chain bends
-        # differently through a thumb or through the fingers).
-        v = _chain_at(hp, hs, p.hand_from_tip) - wrist
-        nv = float(np.linalg.norm(v))
-        hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
-        s_elb = p.wrist_from_tip + p.forearm
-        elbow = _chain_at(hp, hs, s_elb)
         shoulder = out[J[side + "Shoulder"]]
+        s_elb = p.wrist_from_tip + p.forearm
+        if _cut_tip(pg.size[path[:n_ok]], hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
+            # The hand lies on the body (a hand on the buttock, on the thigh), and the
+            # geodesic reached it from there: the chain is the arm up from the wrist. The
+            # hand carries on the forearm's line.
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(hp, axis=0),
+                                                                  axis=1))])
+            hs = arc + p.wrist_from_tip
+            wrist = hp[0]
+            elbow = _chain_at(hp, hs, s_elb)
+            v = wrist - elbow
+            hand = wrist + v / max(float(np.linalg.norm(v)), 1e-12) * (
+                p.wrist_from_tip - p.hand_from_tip)
+        else:
+            wrist = _chain_at(hp, hs, p.wrist_from_tip)
+            # The hand is rigid: its direction from the chain, its length fixed (the chain
+            # bends differently through a thumb or through the fingers).
+            v = _chain_at(hp, hs, p.hand_from_tip) - wrist
+            nv = float(np.linalg.norm(v))
+            hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
+            elbow = _chain_at(hp, hs, s_elb)
         if hs[-1] < s_elb:
-            # The forearm ran into the body before the elbow: put the elbow at arm's length
-            # from shoulder and wrist, behind and below the line between them (an elbow bends
-            # only one way, and an arm bent against the body hangs from the shoulder).
-            elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
-                              shoulder - fwd - np.array([0.0, 1.0, 0.0]))
+            # The forearm ran into the body before the elbow. A bent elbow held off the body
+            # sticks out as a leaf of its own (the tree reaches it down the upper arm, the
+            # hand through the body): the elbow is that leaf. Otherwise put it at arm's
+            # length from shoulder and wrist, behind and below the line between them (an
+            # elbow bends only one way, and an arm bent against the body hangs).
+            k_wrist = int(np.searchsorted(hs, p.wrist_from_tip))
+            elbow = _elbow_leaf(tree, path[:n_ok], k_wrist, shoulder, wrist,
+                                d_sh + p.shoulder_band, p)
+            if elbow is None:
+                elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
+                                  shoulder - fwd - np.array([0.0, 1.0, 0.0]))
         if p.completion == "merge_split":
             hand, wrist, elbow, _ = merge_split(np.vstack([hp, shoulder]), 4)
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
