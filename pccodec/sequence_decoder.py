@@ -4,6 +4,7 @@ Decoder side: imports only numpy/numba code (no encoder module, scipy, open3d or
 """
 from __future__ import annotations
 
+import copy
 import io
 import threading
 from collections import deque
@@ -65,24 +66,38 @@ class _Once:
                 try:
                     self._value = fn()
                 except BaseException as e:  # noqa: BLE001 - handed to every asker
-                    self._error = e
+                    self._error = _kept(e)
         if self._error is not None:
-            raise self._error
+            # A copy for each asker: raising the stored object would give it a traceback
+            # through this frame, which holds self, which holds it.
+            raise copy.copy(self._error) if isinstance(self._error, PccodecError) \
+                else self._error
         return self._value
 
 
+def _kept(e: BaseException) -> BaseException:
+    """An exception to store: a typed stream error loses its traceback, whose frames would
+    hold this frame's arrays and, through the storing object, form a reference cycle that
+    keeps them until the garbage collector runs (a decoder fed many bad streams grew)."""
+    return e.with_traceback(None) if isinstance(e, PccodecError) else e
+
+
 def _run_now(job: Callable[[], DecodedFrame]) -> Future:
-    f: Future = Future()
     try:
-        f.set_result(job())
+        return _done(job())
     except PccodecError as e:
-        f.set_exception(e)
+        return _failed(e)
+
+
+def _done(frame: DecodedFrame) -> Future:
+    f: Future = Future()
+    f.set_result(frame)
     return f
 
 
 def _failed(error: Exception) -> Future:
     f: Future = Future()
-    f.set_exception(error)
+    f.set_exception(_kept(error))
     return f
 
 

@@ -71,3 +71,29 @@ def test_abandoning_an_iteration_returns(tmp_path):
 def test_thread_count_is_checked(threads):
     with pytest.raises(InputError):
         SpcReader(SEVERAL_GOPS, threads=threads)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_rejected_streams_leave_no_reference_cycles(threads):
+    # A stored stream error must not hold the frames (and arrays) that raised it in a cycle:
+    # a decoder fed many bad streams then grows until the garbage collector runs.
+    import gc
+
+    from pccodec.sequence_decoder import _Once
+    gc.collect()
+    gc.disable()
+    try:
+        for p in sorted((ROOT / "invalid").glob("*.spc"))[:30]:
+            try:
+                conformance.decode_everything(p, None, threads)
+            except PccodecError:
+                pass
+        gc.set_debug(gc.DEBUG_SAVEALL)
+        gc.collect()
+        cyclic = [type(o).__name__ for o in gc.garbage
+                  if isinstance(o, (_Once, SpcReader, BaseException))]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+    assert not cyclic
