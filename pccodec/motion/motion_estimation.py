@@ -255,6 +255,7 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
     rows, bone_of = rows[order], bone_of[order]
     bounds = np.searchsorted(bone_of, np.arange(NUM_BONES + 1))
     tv = tv[np.argsort(tv[:, 0], kind="stable")]
+    tx = np.ascontiguousarray(tv[:, 0])     # searchsorted would copy a strided column per call
     for b in range(NUM_BONES):
         sel = rows[bounds[b]:bounds[b + 1]]
         if sel.size < ICP_MIN_POINTS:
@@ -268,7 +269,7 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
         cur = (acc + wb[:, None] * (vb @ rot_q[b].T + off_q[b])) / scale
         lo = np.floor(cur.min(axis=0)) - SEARCH_MARGIN
         hi = np.ceil(cur.max(axis=0)) + SEARCH_MARGIN
-        near = tv[np.searchsorted(tv[:, 0], lo[0]):np.searchsorted(tv[:, 0], hi[0], "right")]
+        near = tv[np.searchsorted(tx, lo[0]):np.searchsorted(tx, hi[0], "right")]
         near = near[np.all((near >= lo) & (near <= hi), axis=1)]
         table = cell_table(morton_codes(near))
         size = 1 << int(2 * vb.shape[0] + 2).bit_length()
