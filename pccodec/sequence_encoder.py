@@ -86,7 +86,9 @@ class SequenceEncoder:
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
                                   ids.SKELETON_STC20 if use_skeleton else ids.SKELETON_NONE)
         self._joints = skeleton_joints if use_skeleton else None
-        self._w = ChunkWriter(f)
+        # lossy colour is coded with colour method 2, which needs version 1.1
+        lossy_colour = has_colour and options.colour_qp > 0
+        self._w = ChunkWriter(f, ids.MINOR_COLOUR_RAHT_LOD if lossy_colour else ids.MINOR_BASE)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
         if frame_names:
             meta = {"encoder": "pccodec", "frame_names": frame_names}

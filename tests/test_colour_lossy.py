@@ -45,15 +45,17 @@ def test_raht_kernels_match_reference(seed):
     h, dc = raht_forward(values, pairs)
     rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
     assert h.tolist() == rh and dc.tolist() == rdc
-    for qp, qpc in ((10, 16), (28, 34), (40, 40)):
+    for qp, qpc, skip in ((10, 16, (0, 0, 0)), (28, 34, (2, 5, 5)), (40, 40, (7, 3, 3))):
         sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
-        body = _encode_raht(values, codes, pairs, level_start, sy, sc)
+        body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip))
         assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
-                                       RDO_LAMBDA)
+                                       RDO_LAMBDA, skip)
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
-                                              level_start, sy, sc, rc.new_model(cc.N_MODEL_RAHT))
+                                              level_start, sy, sc, np.array(skip),
+                                              rc.new_model(cc.N_MODEL_RAHT))
         assert ok and overrun <= 8
-        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc)
+        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip)
+        assert mean.tolist() == out.tolist()      # the encoder knows the decoder's values
 
 
 def test_quality_and_size_are_monotone_in_qp():
@@ -95,3 +97,33 @@ def test_chroma_offset_trades_chroma_bits():
     assert (p_coarse[1:] < p_plain[1:] - 1).all()
     # luma is coded alike; only RGB clipping of the coarser chroma moves its PSNR a little
     assert abs(p_coarse[0] - p_plain[0]) < 1.0
+
+
+def test_method_1_payloads_still_decode():
+    # v1.0 streams carry method 1 (no level fields): the same body without skipped levels
+    vox, col = shell_cloud(6, 1200, depth=7, noise=8.0)
+    order, codes = cc.decode_order(vox, 7)
+    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
+    pairs, level_start = cc.raht_pairs(codes, 7)
+    body, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(30), cc.qp_step(36),
+                              cc.skip_array(0, 0))
+    payload = cc.write_header(cc.METHOD_RAHT, 30, 36, cc.REF_NONE, len(vox)) + body
+    out = decode_colours(vox, payload, 7)
+    assert np.array_equal(out, cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order))
+
+
+def test_encoder_skips_fine_levels_at_low_rates():
+    vox, col = shell_cloud(7, 4000, depth=8, noise=6.0)
+    payload = encode_colours(vox, col, 8, qp=46)
+    assert payload[1] == cc.METHOD_RAHT_LOD
+    skip_y, skip_c = cc.read_skip_levels(payload, payload[1], 8)
+    assert skip_y > 0 and skip_c >= skip_y
+    # the search's choice against coding every level: fewer bytes, hardly any luma lost
+    order, codes = cc.decode_order(vox, 8)
+    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
+    pairs, level_start = cc.raht_pairs(codes, 8)
+    full, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(46),
+                              cc.qp_step(payload[3]), cc.skip_array(0, 0))
+    full_rgb = cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order)
+    assert len(payload) < cc.body_start(cc.METHOD_RAHT_LOD) + len(full)
+    assert _y_psnr(col, decode_colours(vox, payload, 8)) > _y_psnr(col, full_rgb) - 0.5

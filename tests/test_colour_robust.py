@@ -65,8 +65,16 @@ def test_corrupted_bodies_never_crash(kind, flips):
     _decode_or_error(bytes(data))
 
 
+@pytest.mark.parametrize("fields", [b"", b"\x03", bytes([19, 0]), bytes([0, 19])])
+def test_bad_level_fields_are_rejected(fields):
+    # depth 6: 18 binary levels; a payload that ends inside the fields is corrupt as well
+    header = cc.write_header(cc.METHOD_RAHT_LOD, 30, 36, cc.REF_NONE, len(VOX))
+    with pytest.raises(CorruptStreamError):
+        decode_colours(VOX, header + fields, 6)
+
+
 @settings(max_examples=40, deadline=None)
-@given(body=st.binary(min_size=0, max_size=64), method=st.sampled_from([0, 1]),
+@given(body=st.binary(min_size=0, max_size=64), method=st.sampled_from([0, 1, 2]),
        qp=st.integers(1, 63))
 def test_random_bodies_never_crash(body, method, qp):
     header = cc.write_header(method, 0 if method == cc.METHOD_PREDICTIVE else qp,

@@ -18,6 +18,8 @@ HEADER_SIZE = 10                  # version, method, qp, qp_chroma, ref_mode, re
                                   # n_points (u32 LE)
 METHOD_PREDICTIVE = 0             # lossless: neighbour prediction + residual coding
 METHOD_RAHT = 1                   # lossy: fixed-point RAHT + quantised coefficients
+METHOD_RAHT_LOD = 2               # lossy, v1.1: RAHT whose finest levels may carry no coefficients
+LOD_FIELDS_SIZE = 2               # method 2: skip_luma, skip_chroma (u8 each) after the header
 REF_NONE = 0                      # intra: no reference colours
 REF_DIRECT = 1                    # code colour - reference
 REF_DPCM = 2                      # code colour - reference, predicted from neighbours' residuals
@@ -350,7 +352,7 @@ def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
     if version != PAYLOAD_VERSION:
         raise CorruptStreamError(f"colour payload version {version}, expected {PAYLOAD_VERSION}",
                                  chunk="COLR", offset=0)
-    if method not in (METHOD_PREDICTIVE, METHOD_RAHT):
+    if method not in (METHOD_PREDICTIVE, METHOD_RAHT, METHOD_RAHT_LOD):
         raise CorruptStreamError(f"colour method {method} unknown", chunk="COLR", offset=1)
     lossless = method == METHOD_PREDICTIVE
     for off, q in ((2, qp), (3, qp_chroma)):
@@ -372,6 +374,32 @@ def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
 def write_header(method: int, qp: int, qp_chroma: int, ref_mode: int, n_points: int) -> bytes:
     return bytes([PAYLOAD_VERSION, method, qp, qp_chroma, ref_mode, 0]) \
         + int(n_points).to_bytes(4, "little")
+
+
+def body_start(method: int) -> int:
+    """Offset of the range-coded body: after the header, and for method 2 its level fields."""
+    return HEADER_SIZE + (LOD_FIELDS_SIZE if method == METHOD_RAHT_LOD else 0)
+
+
+def read_skip_levels(payload: bytes, method: int, depth: int) -> tuple[int, int]:
+    """(skip_luma, skip_chroma): how many of the finest binary RAHT levels carry no luma /
+    chroma coefficients (method 2; 0, 0 for method 1). Each must be at most 3·depth."""
+    if method != METHOD_RAHT_LOD:
+        return 0, 0
+    if len(payload) < HEADER_SIZE + LOD_FIELDS_SIZE:
+        raise CorruptStreamError("colour payload ends inside its level fields", chunk="COLR",
+                                 offset=len(payload))
+    skips = payload[HEADER_SIZE], payload[HEADER_SIZE + 1]
+    for k, v in enumerate(skips):
+        if v > 3 * depth:
+            raise CorruptStreamError(f"colour skips {v} RAHT levels, the tree has {3 * depth}",
+                                     chunk="COLR", offset=HEADER_SIZE + k)
+    return skips[0], skips[1]
+
+
+def skip_array(skip_luma: int, skip_chroma: int) -> np.ndarray:
+    """Per channel (Y, Cb, Cr): levels b below this carry no coefficient."""
+    return np.array([skip_luma, skip_chroma, skip_chroma], dtype=np.int64)
 
 
 # --- Lossy method: fixed-point RAHT (§6) ----------------------------------------------------

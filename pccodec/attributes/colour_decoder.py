@@ -99,9 +99,10 @@ def dec_coef(st, data, model, ctx, mctx, sctx, ch):
 
 
 @njit(cache=True)
-def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, model):
+def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, model):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
-    synthesise the leaf values as they come.
+    synthesise the leaf values as they come. Channel ch of levels b < skip[ch] carries no
+    coefficient: its difference is the prediction alone.
 
     Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
     """
@@ -134,6 +135,10 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
+                if b < skip[ch]:
+                    aq[p, ch] = 0
+                    cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
+                    continue
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
                 ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
                 v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s),
@@ -192,10 +197,11 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
                                                     ref_mode != cc.REF_DIRECT, default,
                                                     rc.new_model(cc.N_MODEL_DPCM))
     else:
+        skip = cc.skip_array(*cc.read_skip_levels(payload, method, depth))
         pairs, level_start = cc.raht_pairs(codes, depth)
-        sig, overrun, ok = decode_raht_kernel(data, cc.HEADER_SIZE, codes, pairs, level_start,
-                                              cc.qp_step(qp), cc.qp_step(qp_chroma),
-                                              rc.new_model(cc.N_MODEL_RAHT))
+        sig, overrun, ok = decode_raht_kernel(data, cc.body_start(method), codes, pairs,
+                                              level_start, cc.qp_step(qp), cc.qp_step(qp_chroma),
+                                              skip, rc.new_model(cc.N_MODEL_RAHT))
     if not ok:
         raise CorruptStreamError("colour value out of range", chunk="COLR")
     if overrun > OVERRUN_SLACK:

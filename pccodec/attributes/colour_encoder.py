@@ -147,9 +147,11 @@ def _coef_cost(model, ctx, mctx, sctx, a):
 
 
 @njit(cache=True)
-def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, model, st, buf):
+def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, lam, model, st,
+                       buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
-    h − prediction, code q, reconstruct. Returns the bytes needed.
+    h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing.
+    Returns (bytes needed, the decoder's leaf values).
 
     The quantiser picks, among round-to-nearest and the two levels below it, the q with least
     (r/step − q)² + lam · bits, the bits estimated from the live context model (a rate-distortion
@@ -178,6 +180,10 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, mo
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
+                if b < skip[ch]:
+                    aq[p, ch] = 0
+                    cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
+                    continue
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
@@ -202,7 +208,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, lam, mo
             par[s] = p
             par[mid] = p
         m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
-    return rc.enc_finish(st, buf)
+    return rc.enc_finish(st, buf), mean
 
 
 # Chroma qp = luma qp + 6 by default: the loot chroma is smooth (it went through JPEG's chroma
@@ -213,10 +219,54 @@ RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's cho
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
-                 step_y: int, step_c: int) -> bytes:
+                 step_y: int, step_c: int, skip: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """(body, decoded leaf values) of the RAHT method with the given skipped levels."""
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
-    return _run_coder(encode_raht_kernel, h, dc, codes, pairs, level_start, step_y, step_c,
-                      RDO_LAMBDA, cc.N_MODEL_RAHT)
+    size = 64 + 4 * sig.shape[0] * 3
+    while True:
+        buf = np.zeros(size, dtype=np.uint8)
+        need, mean = encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip,
+                                        RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT),
+                                        rc.new_encoder_state(), buf)
+        if need <= size:
+            return bytes(buf[:need]), mean
+        size = int(need)
+
+
+def _skip_start(qp: int) -> int:
+    """Where the search for skipped luma levels starts: measured optima on the loot frames
+    (about one binary level per 2 qp above 30)."""
+    return max(0, (qp - 30) // 2)
+
+
+def _search_skips(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray,
+                  level_start: np.ndarray, step_y: int, step_c: int, qp: int,
+                  depth: int) -> tuple[int, int, bytes]:
+    """The encoder's choice of skipped levels: least J = SSE_Y/step_y² + SSE_C/step_c² +
+    λ·bits (the per-coefficient quantiser's trade-off), by local descent over the luma count
+    (chroma six levels deeper), then the chroma count. Returns (skip_y, skip_c, body)."""
+    top = 3 * depth
+    sig = np.ascontiguousarray(sig, dtype=np.int64)
+    w = np.array([1.0 / step_y ** 2, 1.0 / step_c ** 2, 1.0 / step_c ** 2])
+    memo: dict[tuple[int, int], tuple[float, bytes]] = {}
+
+    def cost(sy: int, sc: int) -> float:
+        if (sy, sc) not in memo:
+            body, mean = _encode_raht(sig, codes, pairs, level_start, step_y, step_c,
+                                      cc.skip_array(sy, sc))
+            d = (((mean - sig).astype(np.float64) ** 2).sum(axis=0) * w).sum()
+            memo[sy, sc] = (d + RDO_LAMBDA * 8 * len(body), body)
+        return memo[sy, sc][0]
+
+    def descend(at: int, f) -> int:
+        for step in (1, -1):
+            while 0 <= at + step <= top and f(at + step) < f(at):
+                at += step
+        return at
+
+    sy = descend(min(_skip_start(qp), top), lambda k: cost(k, min(k + 6, top)))
+    sc = descend(min(sy + 6, top), lambda k: cost(sy, k))
+    return sy, sc, memo[sy, sc][1]
 
 
 def merge_duplicate_colours(voxels: np.ndarray,
@@ -281,6 +331,8 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
         ref_yuv = None if ref is None else cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
         for mode in modes:
             sig = yuv if mode == cc.REF_NONE else yuv - ref_yuv
-            body = _encode_raht(sig, codes, pairs, level_start, cc.qp_step(qp), cc.qp_step(qp_c))
-            candidates.append(cc.write_header(cc.METHOD_RAHT, qp, qp_c, mode, n) + body)
+            sy, sc, body = _search_skips(sig, codes, pairs, level_start, cc.qp_step(qp),
+                                         cc.qp_step(qp_c), qp, depth)
+            candidates.append(cc.write_header(cc.METHOD_RAHT_LOD, qp, qp_c, mode, n)
+                              + bytes([sy, sc]) + body)
     return min(candidates, key=len)

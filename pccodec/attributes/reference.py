@@ -196,9 +196,10 @@ def _coef_context(ch, w, pstate, hp, step):
     return ((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_PRSTATE + pr
 
 
-def _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef):
+def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef):
     """The top-down process shared by the reference encoder and decoder: for each level, predict,
-    then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx) → q, and reconstruct."""
+    then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx) → q (q = 0 without a
+    call in the levels b < skip[ch]), and reconstruct."""
     n = len(codes)
     mean = [[0, 0, 0] for _ in range(n)]
     if n:
@@ -221,7 +222,7 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef):
                 ctx = _coef_context(ch, w, pstate, hp, step)
                 mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
                 sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
-                q = coef(p, ch, hp, step, ctx, mctx, sctx)
+                q = 0 if b < skip[ch] else coef(p, ch, hp, step, ctx, mctx, sctx)
                 absq.setdefault(p, [0, 0, 0])[ch] = abs(q)
                 hh = hp + q * step
                 m1 = mean[s][ch] - (w2 * hh + w // 2) // w
@@ -286,9 +287,10 @@ def _coef_cost(model, ctx, mctx, a):
     return bits
 
 
-def encode_raht(values, codes, depth, step_y, step_c, lam) -> bytes:
+def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0)) -> bytes:
     """Range-coded body of the RAHT method for fixed-point values in decode order, with the
-    encoder's rate-distortion choice of each level (round to nearest or up to two below)."""
+    encoder's rate-distortion choice of each level (round to nearest or up to two below); channel
+    ch of the levels b < skip[ch] codes nothing."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
     enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT)
@@ -304,11 +306,11 @@ def encode_raht(values, codes, depth, step_y, step_c, lam) -> bytes:
         q = q if r >= 0 else -q
         _encode_coef(enc, model, ctx, mctx, sctx, ch, q)
         return q
-    _raht_walk(codes, depth, pairs, dc, step_y, step_c, coef)
+    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef)
     return enc.finish()
 
 
-def decode_raht(data: bytes, codes, depth, step_y, step_c) -> list[list[int]]:
+def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0)) -> list[list[int]]:
     """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
     dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT)
     dc = []
@@ -316,6 +318,6 @@ def decode_raht(data: bytes, codes, depth, step_y, step_c) -> list[list[int]]:
         u = dec.uint(model, cc.RCTX_DC + ch * 24, 24)
         dc.append(u >> 1 if u % 2 == 0 else -((u + 1) >> 1))
     pairs = raht_pairs(codes, depth)
-    return _raht_walk(codes, depth, pairs, dc, step_y, step_c,
+    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip,
                       lambda p, ch, hp, step, ctx, mctx, sctx:
                       _decode_coef(dec, model, ctx, mctx, sctx, ch))

@@ -32,10 +32,10 @@ class Chunk:
 
 
 class ChunkWriter:
-    def __init__(self, f: BinaryIO) -> None:
+    def __init__(self, f: BinaryIO, minor: int = ids.MINOR_BASE) -> None:
         self._f = f
         self.pos = 0
-        self._write(write_file_header())
+        self._write(write_file_header(minor=minor))
 
     def _write(self, b: bytes) -> None:
         self._f.write(b)
