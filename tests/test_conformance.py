@@ -26,8 +26,18 @@ INVALID = sorted((ROOT / "invalid").glob("*.json"))
 def test_repository_has_the_streams_the_issue_asks_for():
     names = {p.stem for p in VALID}
     for f in mc.FEATURES:
-        assert f"v{mc.VERSION}-{f.name}" in names, f"missing valid stream for {f.name}"
+        assert Path(f.filename).stem in names, f"missing valid stream for {f.name}"
     assert len(INVALID) >= 40
+
+
+def test_streams_are_labelled_with_their_version():
+    # v1.1 streams use colour method 2, so a v1.0 stream must never have been relabelled
+    from pccodec.bitstream.syntax import read_file_header
+    for p in VALID:
+        if "future-minor" in p.stem:
+            continue
+        major, minor = read_file_header(p.with_suffix(".spc").read_bytes()[:12])
+        assert p.stem.startswith(f"v{major}.{minor}-"), p.stem
 
 
 def test_every_frozen_stream_passes(capsys):
@@ -122,7 +132,7 @@ def test_canonical_form_is_morton_ordered_little_endian():
 
 
 # --- round trip with the current encoder --------------------------------------------------
-LOSSY = {"colour-lossy", "predicted-tolerance"}
+LOSSY = {"colour-lossy", "predicted-tolerance", "colour-lossy-lod", "predicted-lossy-colour"}
 
 
 def _input_md5s(frames, summary, max_depth):

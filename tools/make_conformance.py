@@ -35,7 +35,7 @@ from pccodec.motion.skeleton_io import SkeletonSequence  # noqa: E402
 from pccodec.motion.skeleton_model import NUM_JOINTS, PARENTS  # noqa: E402
 from pccodec.sequence_common import point_budget  # noqa: E402
 
-VERSION = "1.0"
+VERSION = "1.0"                 # the first version: most streams and every v1.0 base stream
 MAXP = ids.MAX_POINTS_PER_FRAME   # the format's point limit (docs/bitstream.md §9)
 UNITS_PER_METRE = 40.0          # a body ~70 voxels tall: a few thousand points per frame
 
@@ -135,10 +135,11 @@ class Feature:
     decode: dict = field(default_factory=lambda: {"max_depth": None, "frames": None})
     post: Callable[[bytes], bytes] | None = None    # rewrite the encoded stream
     same_frames: bool = True                        # decodes to the input frames (if lossless)
+    version: str = VERSION                          # the bitstream version that added it
 
     @property
     def filename(self) -> str:
-        return f"v{VERSION}-{self.name}.spc"
+        return f"v{self.version}-{self.name}.spc"
 
 
 def _seq(frames, n=2500, **kw):
@@ -267,6 +268,14 @@ FEATURES = [
     Feature("future-minor", "A stream labelled version 1.9 with an unknown ancillary chunk: a "
             "1.0 decoder accepts any minor version of its major.",
             lambda: _seq(2, voxel_size=1.0, gop_threshold=1.0), post=_future_minor),
+    Feature("colour-lossy-lod", "Two key frames with lossy colour (colour_qp 40) in colour "
+            "method 2: the finest RAHT levels carry no coefficients (skip_luma, skip_chroma > 0).",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True, colour="lossy", colour_qp=40),
+            version="1.1"),
+    Feature("predicted-lossy-colour", "A key frame and predicted frames with skeleton motion "
+            "and lossy colour (colour_qp 34, method 2) coded against the carried colours.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34),
+            version="1.1"),
 ]
 
 
@@ -286,7 +295,7 @@ def describe_valid(feature: Feature, data: bytes) -> dict:
     with pccodec.open(data) as r:
         header = r.header
         types = [r.frame_info(i)["type"] for i in range(len(r))] if r.index else []
-    return {"description": feature.description, "version": VERSION,
+    return {"description": feature.description, "version": feature.version,
             "stream": {"frame_count": header.frame_count, "grid_bits": header.grid_bits,
                        "tools": header.tools, "frame_types": types, "bytes": len(data)},
             "decode": dec, "frames": [conformance.frame_record(f) for f in frames]}
@@ -540,6 +549,39 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
     return out
 
 
+# Invalid streams of version 1.1, from its base stream.
+BASE_STREAM_V11 = "colour-lossy-lod"
+VERSION_V11 = "1.1"
+
+
+def _colr_field(p: bytes, at: int, value: int) -> bytes:
+    return p[:at] + bytes([value]) + p[at + 1:]
+
+
+def invalid_streams_v11(lod: bytes) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.1 streams; `lod` has
+    lossy colour in method 2 on a grid of `grid_bits` bits."""
+    top = 3 * struct.unpack_from("<B", _shdr(lod), sm.SHDR["grid_bits"][0])[0]
+    return [
+        ("colr-lod-skip-luma-over-tree", "CorruptStreamError", f"the first COLR payload's "
+         f"skip_luma is {top + 1}, one more than the RAHT tree's levels",
+         lambda: _payload_edit(lod, b"COLR", lambda p: _colr_field(p, 10, top + 1))),
+        ("colr-lod-skip-chroma-over-tree", "CorruptStreamError", "the first COLR payload's "
+         "skip_chroma is 255", lambda: _payload_edit(lod, b"COLR", lambda p: _colr_field(p, 11,
+                                                                                       255))),
+        ("colr-lod-fields-cut", "CorruptStreamError", "the first COLR payload cut inside its "
+         "level fields (11 bytes; CRC and index updated)",
+         lambda: _payload_edit(lod, b"COLR", lambda p: p[:11], fix_index=True)),
+        ("colr-method-3", "CorruptStreamError", "the first COLR payload says colour method 3 "
+         "(undefined)", lambda: _payload_edit(lod, b"COLR", lambda p: _colr_field(p, 1, 3))),
+    ]
+
+
+def _shdr(data: bytes) -> bytes:
+    _, chunks = sm.split(data)
+    return chunks[sm.find(chunks, b"SHDR")].payload
+
+
 def _tools(data: bytes) -> int:
     _, chunks = sm.split(data)
     return struct.unpack_from("<I", chunks[sm.find(chunks, b"SHDR")].payload, 16)[0]
@@ -570,9 +612,10 @@ def _patched_count(data: bytes, delta: int) -> bytes:
 
 
 def write_invalid(out: Path, name: str, error: str, description: str, data: bytes,
-                  force: bool, found_by: str = "tools/make_conformance.py") -> str:
+                  force: bool, found_by: str = "tools/make_conformance.py",
+                  version: str = VERSION) -> str:
     spc = out / f"{name}.spc"
-    desc = {"description": description, "error": error, "version": VERSION,
+    desc = {"description": description, "error": error, "version": version,
             "found_by": found_by}
     status = write_pair(spc, data, desc, force)
     frozen = json.loads(spc.with_suffix(".json").read_text(encoding="utf-8"))
@@ -643,12 +686,17 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         print(f"invalid/: NOT GENERATED: base streams missing: {', '.join(missing)}")
         return 1
-    for name, error, description, make in invalid_streams(
-            *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid",
-                                              "predicted-no-motion"))):
+    lod = valid_dir / f"v{VERSION_V11}-{BASE_STREAM_V11}.spc"
+    if not lod.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {lod.name}")
+        return 1
+    todo = [(*t, bases[OTHER_BASES.get(t[0], BASE_STREAM)], VERSION) for t in invalid_streams(
+        *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid",
+                                          "predicted-no-motion")))]
+    todo += [(*t, lod, VERSION_V11) for t in invalid_streams_v11(lod.read_bytes())]
+    for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue
-        src = bases[OTHER_BASES.get(name, BASE_STREAM)]
         try:
             data = make()
         except ValueError as e:           # the base stream lacks what this mutation needs
@@ -656,7 +704,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"invalid/{name}: NOT GENERATED: {e}")
             continue
         status = write_invalid(invalid_dir, name, error, f"{description} (from valid/"
-                               f"{src.name})", data, args.force)
+                               f"{src.name})", data, args.force, version=version)
         if "WARNING" in status:
             failures += 1
         if "WARNING" in status or not status.startswith("kept"):
