@@ -45,17 +45,23 @@ def test_raht_kernels_match_reference(seed):
     h, dc = raht_forward(values, pairs)
     rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
     assert h.tolist() == rh and dc.tolist() == rdc
-    for qp, qpc, skip in ((10, 16, (0, 0, 0)), (28, 34, (2, 5, 5)), (40, 40, (7, 3, 3))):
+    # method 1 (no skipped levels, no previous-pair contexts), then method 2
+    for qp, qpc, skip, nb in ((10, 16, (0, 0, 0), False), (28, 34, (0, 0, 0), False),
+                              (10, 16, (0, 0, 0), True), (28, 34, (2, 5, 5), True),
+                              (40, 40, (7, 3, 3), True)):
         sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
-        body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip))
+        body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip), nb)
         assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
-                                       RDO_LAMBDA, skip)
+                                       RDO_LAMBDA, skip, nb)
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
-                                              level_start, sy, sc, np.array(skip),
+                                              level_start, sy, sc, np.array(skip), nb,
                                               rc.new_model(cc.N_MODEL_RAHT))
         assert ok and overrun <= 8
-        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip)
+        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip, nb)
         assert mean.tolist() == out.tolist()      # the encoder knows the decoder's values
+        if nb and skip == (0, 0, 0) and qp == 28:   # the previous-pair contexts are in use
+            assert body != _encode_raht(values, codes, pairs, level_start, sy, sc,
+                                        np.array(skip), False)[0]
 
 
 def test_quality_and_size_are_monotone_in_qp():
@@ -106,7 +112,7 @@ def test_method_1_payloads_still_decode():
     values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
     pairs, level_start = cc.raht_pairs(codes, 7)
     body, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(30), cc.qp_step(36),
-                              cc.skip_array(0, 0))
+                              cc.skip_array(0, 0), nbstate=False)
     payload = cc.write_header(cc.METHOD_RAHT, 30, 36, cc.REF_NONE, len(vox)) + body
     out = decode_colours(vox, payload, 7)
     assert np.array_equal(out, cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order))

@@ -426,7 +426,12 @@ RCTX_MAG = RCTX_ONE + N_CTX_COEF              # unary bins of magnitude − 2
 RCTX_EG = RCTX_MAG + N_MAG_CTX * COEF_UNARY
 RCTX_SIGN = RCTX_EG + 3 * EG_PREFIX_CTX      # by channel and the prediction's sign
 RCTX_DC = RCTX_SIGN + 9
-N_MODEL_RAHT = RCTX_DC + 3 * 24
+# Method 2 only: zero and one flags of a coefficient whose parent is zero while the previous pair
+# of its level is not (nonzero coefficients cluster), by channel × weight class × prediction state.
+N_CTX_NB = 3 * N_WCLASS * N_PRSTATE
+RCTX_NB_ZERO = RCTX_DC + 3 * 24
+RCTX_NB_ONE = RCTX_NB_ZERO + N_CTX_NB
+N_MODEL_RAHT = RCTX_NB_ONE + N_CTX_NB
 
 
 def qp_step(qp: int) -> int:
@@ -512,12 +517,34 @@ def coef_step(step, ratio):
 
 
 @njit(cache=True, inline="always")
-def coef_context(ch, w, pstate, prstate):
+def coef_context(ch, w, pstate, prstate, near):
     """Zero-flag context from the channel, the node's weight class, the parent's |q| (0, 1, 2+;
-    2 at the root) and the prediction state."""
+    2 at the root) and the prediction state; `near` (method 2: parent zero, previous pair of the
+    level nonzero) selects the N_CTX_NB contexts numbered from N_CTX_COEF on."""
     c = _bitlen(w) - 1
     wc = c if c < N_WCLASS else N_WCLASS - 1
+    if near:
+        return N_CTX_COEF + (ch * N_WCLASS + wc) * N_PRSTATE + prstate
     return ((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_PRSTATE + prstate
+
+
+@njit(cache=True, inline="always")
+def zero_ctx(ctx):
+    """Model index of the zero flag of coefficient context ctx."""
+    return RCTX_ZERO + ctx if ctx < N_CTX_COEF else RCTX_NB_ZERO + ctx - N_CTX_COEF
+
+
+@njit(cache=True, inline="always")
+def one_ctx(ctx):
+    """Model index of the "magnitude > 1" flag of coefficient context ctx."""
+    return RCTX_ONE + ctx if ctx < N_CTX_COEF else RCTX_NB_ONE + ctx - N_CTX_COEF
+
+
+@njit(cache=True, inline="always")
+def near_state(nbstate, pstate, p, ps, aq, ch):
+    """Method 2's extra state: the parent's |q| is 0 and the previous pair of the level (ps is
+    the level's first) has |q| > 0 in channel ch."""
+    return nbstate and pstate == 0 and p > ps and aq[p - 1, ch] > 0
 
 
 @njit(cache=True, inline="always")

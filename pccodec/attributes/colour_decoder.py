@@ -80,10 +80,10 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
 @njit(cache=True, inline="always")
 def dec_coef(st, data, model, ctx, mctx, sctx, ch):
     """Inverse of the encoder's coefficient binarisation (§6.4); -1 << 40 marks corruption."""
-    if not rc.dec_bit(st, data, model, cc.RCTX_ZERO + ctx):
+    if not rc.dec_bit(st, data, model, cc.zero_ctx(ctx)):
         return np.int64(0)
     neg = rc.dec_bit(st, data, model, sctx)
-    if not rc.dec_bit(st, data, model, cc.RCTX_ONE + ctx):
+    if not rc.dec_bit(st, data, model, cc.one_ctx(ctx)):
         return np.int64(-1) if neg else np.int64(1)
     m = 0
     while m < cc.COEF_UNARY and rc.dec_bit(st, data, model, cc.RCTX_MAG + mctx + m):
@@ -99,10 +99,12 @@ def dec_coef(st, data, model, ctx, mctx, sctx, ch):
 
 
 @njit(cache=True)
-def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, model):
+def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, nbstate,
+                       model):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
     synthesise the leaf values as they come. Channel ch of levels b < skip[ch] carries no
-    coefficient: its difference is the prediction alone.
+    coefficient: its difference is the prediction alone; nbstate (method 2) enables the
+    previous-pair contexts.
 
     Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
     """
@@ -140,7 +142,8 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
                     cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
                     continue
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp),
+                                      cc.near_state(nbstate, pst, p, ps, aq, ch))
                 v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s),
                              cc.sign_context(ch, hp), ch)
                 a = v if v >= 0 else -v
@@ -201,7 +204,8 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
         pairs, level_start = cc.raht_pairs(codes, depth)
         sig, overrun, ok = decode_raht_kernel(data, cc.body_start(method), codes, pairs,
                                               level_start, cc.qp_step(qp), cc.qp_step(qp_chroma),
-                                              skip, rc.new_model(cc.N_MODEL_RAHT))
+                                              skip, method == cc.METHOD_RAHT_LOD,
+                                              rc.new_model(cc.N_MODEL_RAHT))
     if not ok:
         raise CorruptStreamError("colour value out of range", chunk="COLR")
     if overrun > OVERRUN_SLACK:

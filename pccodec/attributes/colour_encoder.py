@@ -104,12 +104,12 @@ def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
     """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb
     (§6.4)."""
     if v == 0:
-        rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 0)
+        rc.enc_bit(st, buf, model, cc.zero_ctx(ctx), 0)
         return
-    rc.enc_bit(st, buf, model, cc.RCTX_ZERO + ctx, 1)
+    rc.enc_bit(st, buf, model, cc.zero_ctx(ctx), 1)
     rc.enc_bit(st, buf, model, sctx, 1 if v < 0 else 0)
     a = v if v > 0 else -v
-    rc.enc_bit(st, buf, model, cc.RCTX_ONE + ctx, 1 if a > 1 else 0)
+    rc.enc_bit(st, buf, model, cc.one_ctx(ctx), 1 if a > 1 else 0)
     if a == 1:
         return
     m = a - 2
@@ -132,9 +132,9 @@ def _bit_cost(model, ctx, bit):
 def _coef_cost(model, ctx, mctx, sctx, a):
     """Estimated bits of coding magnitude a (> 0 includes the sign) with the current model."""
     if a == 0:
-        return _bit_cost(model, cc.RCTX_ZERO + ctx, 0)
-    bits = _bit_cost(model, cc.RCTX_ZERO + ctx, 1) + 1.0 + _bit_cost(model, cc.RCTX_ONE + ctx,
-                                                                       1 if a > 1 else 0)
+        return _bit_cost(model, cc.zero_ctx(ctx), 0)
+    bits = _bit_cost(model, cc.zero_ctx(ctx), 1) + 1.0 + _bit_cost(model, cc.one_ctx(ctx),
+                                                                     1 if a > 1 else 0)
     if a > 1:
         m = a - 2
         for b in range(cc.COEF_UNARY):
@@ -147,10 +147,11 @@ def _coef_cost(model, ctx, mctx, sctx, a):
 
 
 @njit(cache=True)
-def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, lam, model, st,
-                       buf):
+def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, nbstate, lam,
+                       model, st, buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
-    h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing.
+    h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing, and
+    nbstate (method 2) enables the previous-pair contexts.
     Returns (bytes needed, the decoder's leaf values).
 
     The quantiser picks, among round-to-nearest and the two levels below it, the q with least
@@ -187,7 +188,8 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, l
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp),
+                                      cc.near_state(nbstate, pst, p, ps, aq, ch))
                 mctx = cc.mag_context(ch, e - s)
                 sctx = cc.sign_context(ch, hp)
                 x = a / stp
@@ -219,14 +221,16 @@ RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's cho
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
-                 step_y: int, step_c: int, skip: np.ndarray) -> tuple[bytes, np.ndarray]:
-    """(body, decoded leaf values) of the RAHT method with the given skipped levels."""
+                 step_y: int, step_c: int, skip: np.ndarray,
+                 nbstate: bool = True) -> tuple[bytes, np.ndarray]:
+    """(body, decoded leaf values) of RAHT method 2 with the given skipped levels (method 1's
+    body with nbstate False and no skipped levels)."""
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
     size = 64 + 4 * sig.shape[0] * 3
     while True:
         buf = np.zeros(size, dtype=np.uint8)
         need, mean = encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip,
-                                        RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT),
+                                        nbstate, RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT),
                                         rc.new_encoder_state(), buf)
         if need <= size:
             return bytes(buf[:need]), mean

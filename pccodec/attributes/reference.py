@@ -190,16 +190,22 @@ def _level_predictions(codes, depth, b, level_pairs, nodes, mean):
     return out
 
 
-def _coef_context(ch, w, pstate, hp, step):
+def _coef_context(ch, w, pstate, hp, step, near):
+    """(zero-flag, one-flag) model indices of a coefficient."""
     wc = min(w.bit_length() - 1, cc.N_WCLASS - 1)
     pr = 0 if 2 * abs(hp) < step else (1 if abs(hp) < 2 * step else 2)
-    return ((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_PRSTATE + pr
+    if near:
+        k = (ch * cc.N_WCLASS + wc) * cc.N_PRSTATE + pr
+        return cc.RCTX_NB_ZERO + k, cc.RCTX_NB_ONE + k
+    k = ((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_PRSTATE + pr
+    return cc.RCTX_ZERO + k, cc.RCTX_ONE + k
 
 
-def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef):
+def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef):
     """The top-down process shared by the reference encoder and decoder: for each level, predict,
     then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx) → q (q = 0 without a
-    call in the levels b < skip[ch]), and reconstruct."""
+    call in the levels b < skip[ch]), and reconstruct. ctx is the (zero, one) flag pair; with
+    nbstate (method 2) a zero parent and a nonzero previous pair of the level select their own."""
     n = len(codes)
     mean = [[0, 0, 0] for _ in range(n)]
     if n:
@@ -212,14 +218,16 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef):
         if not level:
             continue
         preds = _level_predictions(codes, depth, b, [pr for _, pr in level], nodes, mean)
-        for (p, (_, s, mid, e)), hrow in zip(level, preds):
+        for k, ((p, (_, s, mid, e)), hrow) in enumerate(zip(level, preds)):
             w1, w2, w = mid - s, e - mid, e - s
             pp = parent.get(s)
+            prev = absq[level[k - 1][0]] if k > 0 else [0, 0, 0]
             for ch in range(3):
                 step = _coef_step(step_y if ch == 0 else step_c, w1, w2)
                 hp = hrow[ch]
                 pstate = 2 if pp is None else min(absq[pp][ch], 2)
-                ctx = _coef_context(ch, w, pstate, hp, step)
+                near = nbstate and pstate == 0 and prev[ch] > 0
+                ctx = _coef_context(ch, w, pstate, hp, step, near)
                 mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
                 sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
                 q = 0 if b < skip[ch] else coef(p, ch, hp, step, ctx, mctx, sctx)
@@ -235,12 +243,12 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef):
 
 
 def _encode_coef(enc, model, ctx, mctx, sctx, ch, v):
-    enc.bit(model, cc.RCTX_ZERO + ctx, int(v != 0))
+    enc.bit(model, ctx[0], int(v != 0))
     if v == 0:
         return
     enc.bit(model, sctx, int(v < 0))
     a = abs(v)
-    enc.bit(model, cc.RCTX_ONE + ctx, int(a > 1))
+    enc.bit(model, ctx[1], int(a > 1))
     if a == 1:
         return
     m = a - 2
@@ -252,10 +260,10 @@ def _encode_coef(enc, model, ctx, mctx, sctx, ch, v):
 
 
 def _decode_coef(dec, model, ctx, mctx, sctx, ch):
-    if not dec.bit(model, cc.RCTX_ZERO + ctx):
+    if not dec.bit(model, ctx[0]):
         return 0
     neg = dec.bit(model, sctx)
-    if not dec.bit(model, cc.RCTX_ONE + ctx):
+    if not dec.bit(model, ctx[1]):
         return -1 if neg else 1
     m = 0
     while m < cc.COEF_UNARY and dec.bit(model, cc.RCTX_MAG + mctx + m):
@@ -273,8 +281,8 @@ def _bit_cost(model, ctx, bit):
 def _coef_cost(model, ctx, mctx, a):
     """The encoder's estimate of the bits of magnitude a (sign included)."""
     if a == 0:
-        return _bit_cost(model, cc.RCTX_ZERO + ctx, 0)
-    bits = _bit_cost(model, cc.RCTX_ZERO + ctx, 1) + 1.0 + _bit_cost(model, cc.RCTX_ONE + ctx,
+        return _bit_cost(model, ctx[0], 0)
+    bits = _bit_cost(model, ctx[0], 1) + 1.0 + _bit_cost(model, ctx[1],
                                                                        int(a > 1))
     if a > 1:
         m = a - 2
@@ -287,10 +295,11 @@ def _coef_cost(model, ctx, mctx, a):
     return bits
 
 
-def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0)) -> bytes:
+def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
+                nbstate=False) -> bytes:
     """Range-coded body of the RAHT method for fixed-point values in decode order, with the
     encoder's rate-distortion choice of each level (round to nearest or up to two below); channel
-    ch of the levels b < skip[ch] codes nothing."""
+    ch of the levels b < skip[ch] codes nothing; nbstate for method 2's contexts."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
     enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT)
@@ -306,11 +315,12 @@ def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0)) -> by
         q = q if r >= 0 else -q
         _encode_coef(enc, model, ctx, mctx, sctx, ch, q)
         return q
-    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, coef)
+    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef)
     return enc.finish()
 
 
-def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0)) -> list[list[int]]:
+def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
+                nbstate=False) -> list[list[int]]:
     """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
     dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT)
     dc = []
@@ -318,6 +328,6 @@ def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0)) -> li
         u = dec.uint(model, cc.RCTX_DC + ch * 24, 24)
         dc.append(u >> 1 if u % 2 == 0 else -((u + 1) >> 1))
     pairs = raht_pairs(codes, depth)
-    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip,
+    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate,
                       lambda p, ch, hp, step, ctx, mctx, sctx:
                       _decode_coef(dec, model, ctx, mctx, sctx, ch))
