@@ -1,7 +1,8 @@
 """Colour encoder: voxels in Morton order + RGB → colour payload (docs/colour-coding.md).
 
 qp 0 codes losslessly (neighbour prediction, context-coded residuals); qp > 0 codes a fixed-point
-RAHT with quantised coefficients. With `reference` colours (a predicted frame) the encoder tries
+RAHT with quantised coefficients (method 2: the encoder also chooses, by a rate-distortion
+search, how many of the finest levels carry no coefficients). With `reference` colours (a predicted frame) the encoder tries
 coding against them and keeps whichever mode is smallest, signalled in the header.
 """
 from __future__ import annotations
