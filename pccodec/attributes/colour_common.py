@@ -20,6 +20,8 @@ HEADER_SIZE = 10                  # version, method, qp, qp_chroma, ref_mode, re
                                   # n_points (u32 LE)
 METHOD_PREDICTIVE = 0             # lossless: neighbour prediction + residual coding
 METHOD_RAHT = 1                   # lossy: fixed-point RAHT + quantised coefficients
+METHOD_RAHT_LOD = 2               # lossy, v1.1: RAHT whose finest levels may carry no coefficients
+LOD_FIELDS_SIZE = 2               # method 2: skip_luma, skip_chroma (u8 each) after the header
 REF_NONE = 0                      # intra: no reference colours
 REF_DIRECT = 1                    # code colour - reference
 REF_DPCM = 2                      # code colour - reference, predicted from neighbours' residuals
@@ -356,7 +358,7 @@ def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
     if version != PAYLOAD_VERSION:
         raise CorruptStreamError(f"colour payload version {version}, expected {PAYLOAD_VERSION}",
                                  chunk="COLR", offset=0)
-    if method not in (METHOD_PREDICTIVE, METHOD_RAHT):
+    if method not in (METHOD_PREDICTIVE, METHOD_RAHT, METHOD_RAHT_LOD):
         raise CorruptStreamError(f"colour method {method} unknown", chunk="COLR", offset=1)
     lossless = method == METHOD_PREDICTIVE
     for off, q in ((2, qp), (3, qp_chroma)):
@@ -378,6 +380,32 @@ def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
 def write_header(method: int, qp: int, qp_chroma: int, ref_mode: int, n_points: int) -> bytes:
     return bytes([PAYLOAD_VERSION, method, qp, qp_chroma, ref_mode, 0]) \
         + int(n_points).to_bytes(4, "little")
+
+
+def body_start(method: int) -> int:
+    """Offset of the range-coded body: after the header, and for method 2 its level fields."""
+    return HEADER_SIZE + (LOD_FIELDS_SIZE if method == METHOD_RAHT_LOD else 0)
+
+
+def read_skip_levels(payload: bytes, method: int, depth: int) -> tuple[int, int]:
+    """(skip_luma, skip_chroma): how many of the finest binary RAHT levels carry no luma /
+    chroma coefficients (method 2; 0, 0 for method 1). Each must be at most 3·depth."""
+    if method != METHOD_RAHT_LOD:
+        return 0, 0
+    if len(payload) < HEADER_SIZE + LOD_FIELDS_SIZE:
+        raise CorruptStreamError("colour payload ends inside its level fields", chunk="COLR",
+                                 offset=len(payload))
+    skips = payload[HEADER_SIZE], payload[HEADER_SIZE + 1]
+    for k, v in enumerate(skips):
+        if v > 3 * depth:
+            raise CorruptStreamError(f"colour skips {v} RAHT levels, the tree has {3 * depth}",
+                                     chunk="COLR", offset=HEADER_SIZE + k)
+    return skips[0], skips[1]
+
+
+def skip_array(skip_luma: int, skip_chroma: int) -> np.ndarray:
+    """Per channel (Y, Cb, Cr): levels b below this carry no coefficient."""
+    return np.array([skip_luma, skip_chroma, skip_chroma], dtype=np.int64)
 
 
 # --- Lossy method: fixed-point RAHT (§6) ----------------------------------------------------
@@ -404,7 +432,12 @@ RCTX_MAG = RCTX_ONE + N_CTX_COEF              # unary bins of magnitude − 2
 RCTX_EG = RCTX_MAG + N_MAG_CTX * COEF_UNARY
 RCTX_SIGN = RCTX_EG + 3 * EG_PREFIX_CTX      # by channel and the prediction's sign
 RCTX_DC = RCTX_SIGN + 9
-N_MODEL_RAHT = RCTX_DC + 3 * 24
+# Method 2 only: zero and one flags of a coefficient whose parent is zero while the previous pair
+# of its level is not (nonzero coefficients cluster), by channel × weight class × prediction state.
+N_CTX_NB = 3 * N_WCLASS * N_PRSTATE
+RCTX_NB_ZERO = RCTX_DC + 3 * 24
+RCTX_NB_ONE = RCTX_NB_ZERO + N_CTX_NB
+N_MODEL_RAHT = RCTX_NB_ONE + N_CTX_NB
 
 
 def qp_step(qp: int) -> int:
@@ -490,12 +523,34 @@ def coef_step(step, ratio):
 
 
 @njit(cache=True, inline="always")
-def coef_context(ch, w, pstate, prstate):
+def coef_context(ch, w, pstate, prstate, near):
     """Zero-flag context from the channel, the node's weight class, the parent's |q| (0, 1, 2+;
-    2 at the root) and the prediction state."""
+    2 at the root) and the prediction state; `near` (method 2: parent zero, previous pair of the
+    level nonzero) selects the N_CTX_NB contexts numbered from N_CTX_COEF on."""
     c = _bitlen(w) - 1
     wc = c if c < N_WCLASS else N_WCLASS - 1
+    if near:
+        return N_CTX_COEF + (ch * N_WCLASS + wc) * N_PRSTATE + prstate
     return ((ch * N_WCLASS + wc) * N_PSTATE + pstate) * N_PRSTATE + prstate
+
+
+@njit(cache=True, inline="always")
+def zero_ctx(ctx):
+    """Model index of the zero flag of coefficient context ctx."""
+    return RCTX_ZERO + ctx if ctx < N_CTX_COEF else RCTX_NB_ZERO + ctx - N_CTX_COEF
+
+
+@njit(cache=True, inline="always")
+def one_ctx(ctx):
+    """Model index of the "magnitude > 1" flag of coefficient context ctx."""
+    return RCTX_ONE + ctx if ctx < N_CTX_COEF else RCTX_NB_ONE + ctx - N_CTX_COEF
+
+
+@njit(cache=True, inline="always")
+def near_state(nbstate, pstate, p, ps, aq, ch):
+    """Method 2's extra state: the parent's |q| is 0 and the previous pair of the level (ps is
+    the level's first) has |q| > 0 in channel ch."""
+    return nbstate and pstate == 0 and p > ps and aq[p - 1, ch] > 0
 
 
 @njit(cache=True, inline="always")

@@ -80,10 +80,10 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
 @njit(cache=True, inline="always")
 def dec_coef(st, data, model, ctx, mctx, sctx, ch):
     """Inverse of the encoder's coefficient binarisation (§6.4); -1 << 40 marks corruption."""
-    if not rc.dec_bit(st, data, model, cc.RCTX_ZERO + ctx):
+    if not rc.dec_bit(st, data, model, cc.zero_ctx(ctx)):
         return np.int64(0)
     neg = rc.dec_bit(st, data, model, sctx)
-    if not rc.dec_bit(st, data, model, cc.RCTX_ONE + ctx):
+    if not rc.dec_bit(st, data, model, cc.one_ctx(ctx)):
         return np.int64(-1) if neg else np.int64(1)
     m = 0
     while m < cc.COEF_UNARY and rc.dec_bit(st, data, model, cc.RCTX_MAG + mctx + m):
@@ -99,9 +99,12 @@ def dec_coef(st, data, model, ctx, mctx, sctx, ch):
 
 
 @njit(cache=True, nogil=True)
-def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, model):
+def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, nbstate,
+                       model):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
-    synthesise the leaf values as they come.
+    synthesise the leaf values as they come. Channel ch of levels b < skip[ch] carries no
+    coefficient: its difference is the prediction alone; nbstate (method 2) enables the
+    previous-pair contexts.
 
     Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
     """
@@ -134,8 +137,13 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, m
             for ch in range(3):
                 stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
+                if b < skip[ch]:
+                    aq[p, ch] = 0
+                    cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
+                    continue
                 pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp))
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp),
+                                      cc.near_state(nbstate, pst, p, ps, aq, ch))
                 v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s),
                              cc.sign_context(ch, hp), ch)
                 a = v if v >= 0 else -v
@@ -192,9 +200,11 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
                                                     ref_mode != cc.REF_DIRECT, default,
                                                     rc.new_model(cc.N_MODEL_DPCM))
     else:
+        skip = cc.skip_array(*cc.read_skip_levels(payload, method, depth))
         pairs, level_start = cc.raht_pairs(codes, depth)
-        sig, overrun, ok = decode_raht_kernel(data, cc.HEADER_SIZE, codes, pairs, level_start,
-                                              cc.qp_step(qp), cc.qp_step(qp_chroma),
+        sig, overrun, ok = decode_raht_kernel(data, cc.body_start(method), codes, pairs,
+                                              level_start, cc.qp_step(qp), cc.qp_step(qp_chroma),
+                                              skip, method == cc.METHOD_RAHT_LOD,
                                               rc.new_model(cc.N_MODEL_RAHT))
     if not ok:
         raise CorruptStreamError("colour value out of range", chunk="COLR")
