@@ -73,11 +73,11 @@ class Params:
     waist_above_crotch: float = 0.085
     spine_frac: float = 0.6       # Spine between CShoulder (0) and Waist (1), along the trunk
     trunk_back: float = 0.02      # spine and skull joints lie behind the trunk's centroids
-    # Joints of thick parts end at most max_depth below the surface (4.4 cm on a 1.75 m body;
+    # Joints of thick parts end at most max_depth below the surface (4.5 cm on a 1.75 m body;
     # inf turns this off); each frame puts them at most frame_depth deep, leaving room for
     # the adjustment's averaging over time.
-    max_depth: float = 0.025
-    frame_depth: float = 0.020
+    max_depth: float = 0.026
+    frame_depth: float = 0.021
     shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
     # Limb completion: "proportions" (resample each chain at standard lengths) or
     # "merge_split" (the paper's rule; measured in docs/skeleton-extraction.md).
@@ -186,12 +186,10 @@ def _two_bone(a: np.ndarray, c: np.ndarray, la: float, lc: float, hint: np.ndarr
 
 
 # Joints found as centroids of rings (inside the body) that can lie deeper than max_depth in a
-# thick part; of those, the spine's and the skull's move toward the back. The Waist moves
-# toward its nearest point, the least move that satisfies the depth: moved backwards it was
-# 3-7 cm behind the pelvis centre on all three generated bodies.
+# thick part; of those, the spine's and the skull's move toward the back.
 _DEEP_JOINTS = ("Head", "CShoulder", "Spine", "Waist", "LShoulder", "RShoulder", "LHip", "RHip",
                 "LKnee", "RKnee", "LAnkle", "RAnkle")
-_BACK_JOINTS = ("Head", "CShoulder", "Spine")
+_BACK_JOINTS = ("Head", "CShoulder", "Spine", "Waist")
 
 
 def _toward_surface(q: np.ndarray, kd: cKDTree, joint: np.ndarray, max_depth: float,
