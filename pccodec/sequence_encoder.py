@@ -19,7 +19,8 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
                                write_end, write_frame_header, write_frame_index,
                                write_sequence_header)
 from .geometry.octree_encoder import encode_geometry
-from .motion.motion_estimation import estimate_motion, quantise_key_skeleton
+from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
+                                       target_codes)
 from .motion.motion_syntax import write_bone_motion, write_key_skeleton
 from .errors import InputError
 from .sequence_common import KeyFramePredictor, carry_colours, point_budget
@@ -187,9 +188,10 @@ class SequenceEncoder:
         if self._joints is not None:
             motion = self._motion(key, i, target)
         pred_voxels, pred_colours = key.predictor.predict(motion)
-        in_pred = _member(_keys(target), _keys(pred_voxels))
-        missed = float(1.0 - in_pred.mean()) if len(target) else 0.0
-        residual = int((~in_pred).sum() + len(pred_voxels) - in_pred.sum())
+        # target and prediction are both unique voxels: |XOR| = |T| + |P| - 2 |T ∩ P|
+        residual = residual_count(pred_voxels, target_codes(target, seq.grid_bits))
+        common = (len(target) + len(pred_voxels) - residual) // 2
+        missed = 1.0 - common / len(target) if len(target) else 0.0
         if self.opt.tolerance:
             target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance, colours)
         chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
@@ -226,7 +228,6 @@ class SequenceEncoder:
         idx_off = self._w.chunk(ids.CHUNK_FRAME_INDEX, write_frame_index(self._index))
         self._w.chunk(ids.CHUNK_END, write_end(idx_off))
 
-
     def shutdown(self) -> None:
         """Stop the background searches (close() does it; call it when abandoning)."""
         if self._pool is not None:
@@ -250,20 +251,6 @@ def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: i
     if points > point_budget(geometry_bytes, prediction_points):
         raise InputError(f"frame {i}: {points} points in {geometry_bytes} bytes of geometry is "
                          "beyond the format's point budget (docs/bitstream.md §9)")
-
-
-def _member(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.isin(a, b) by a sorted search (numpy 2's hashing isin took ~0.5 s on 780k keys)."""
-    if b.size == 0:
-        return np.zeros(a.shape, dtype=bool)
-    b = np.sort(b)
-    pos = np.minimum(np.searchsorted(b, a), b.size - 1)
-    return b[pos] == a
-
-
-def _keys(v: np.ndarray) -> np.ndarray:
-    v = v.astype(np.int64)
-    return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
 
 
 def _apply_tolerance(target, pred, tol, colours):

@@ -144,14 +144,6 @@ def test_corrupt_stream_is_typed(tmp_path, rng):
             list(r)
 
 
-def test_membership_helper_matches_numpy_isin():
-    from pccodec.sequence_encoder import _member
-    r = np.random.default_rng(0)
-    for n, m in ((0, 5), (5, 0), (1000, 300), (10, 10000)):
-        a, b = r.integers(0, 2000, n), r.integers(0, 2000, m)
-        assert np.array_equal(_member(a, b), np.isin(a, b))
-
-
 @pytest.mark.parametrize("max_gop, gop_threshold", [(2, 1.0), (32, 1.0), (32, 0.0)])
 def test_encoder_threads_write_the_same_stream(small_walk, tmp_path, max_gop, gop_threshold):
     # Motion searches run ahead against the key frame of their time; when a frame turns into
