@@ -313,7 +313,7 @@ class SpcReader:
             colours = None
             if seq.has_colour and full:
                 colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
-                                         seq.grid_bits)
+                                         seq.grid_bits, minor=self.version[1])
             predictor = None
             if seq.tools & ids.TOOL_PREDICTED_FRAMES:
                 predictor = KeyFramePredictor(voxels, colours, joints, seq.grid_bits)
@@ -352,7 +352,7 @@ class SpcReader:
             if seq.has_colour:
                 ref = carry_colours(voxels, pred_voxels, pred_colours)
                 colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
-                                         seq.grid_bits, reference=ref)
+                                         seq.grid_bits, reference=ref, minor=self.version[1])
             return self._finish(fh, voxels, colours, True)
         return decode
 

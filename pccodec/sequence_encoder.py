@@ -91,7 +91,7 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        self._w = ChunkWriter(f, ids.MINOR_COLOUR_RAHT_LOD if lossy_colour else ids.MINOR_BASE)
+        self._w = ChunkWriter(f, ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
         if frame_names:
             meta = {"encoder": "pccodec", "frame_names": frame_names}

@@ -45,23 +45,27 @@ def test_raht_kernels_match_reference(seed):
     h, dc = raht_forward(values, pairs)
     rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
     assert h.tolist() == rh and dc.tolist() == rdc
-    # method 1 (no skipped levels, no previous-pair contexts), then method 2
-    for qp, qpc, skip, nb in ((10, 16, (0, 0, 0), False), (28, 34, (0, 0, 0), False),
-                              (10, 16, (0, 0, 0), True), (28, 34, (2, 5, 5), True),
-                              (40, 40, (7, 3, 3), True)):
+    # method 1 (no skipped levels, no previous-pair contexts), method 2, then method 3
+    m1, m2, m3 = cc.METHOD_RAHT, cc.METHOD_RAHT_LOD, cc.METHOD_RAHT_MIX
+    for qp, qpc, skip, method in ((10, 16, (0, 0, 0), m1), (28, 34, (0, 0, 0), m1),
+                                  (10, 16, (0, 0, 0), m2), (28, 34, (2, 5, 5), m2),
+                                  (40, 40, (7, 3, 3), m2), (10, 16, (0, 0, 0), m3),
+                                  (28, 34, (0, 0, 0), m3), (34, 40, (2, 5, 5), m3)):
         sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
-        body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip), nb)
+        body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip),
+                                  method)
         assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
-                                       RDO_LAMBDA, skip, nb)
+                                       RDO_LAMBDA, skip, method)
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
-                                              level_start, sy, sc, np.array(skip), nb,
-                                              rc.new_model(cc.N_MODEL_RAHT))
+                                              level_start, sy, sc, np.array(skip), method != m1,
+                                              method == m3, rc.new_model(cc.N_MODEL_RAHT_MIX),
+                                              cc.raht_mixer())
         assert ok and overrun <= 8
-        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip, nb)
+        assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip, method)
         assert mean.tolist() == out.tolist()      # the encoder knows the decoder's values
-        if nb and skip == (0, 0, 0) and qp == 28:   # the previous-pair contexts are in use
+        if method != m1 and skip == (0, 0, 0) and qp == 28:   # their contexts are in use
             assert body != _encode_raht(values, codes, pairs, level_start, sy, sc,
-                                        np.array(skip), False)[0]
+                                        np.array(skip), method - 1)[0]
 
 
 def test_quality_and_size_are_monotone_in_qp():
@@ -97,6 +101,8 @@ def test_chroma_offset_trades_chroma_bits():
     plain = encode_colours(vox, col, 7, qp=28)
     coarse = encode_colours(vox, col, 7, qp=28, chroma_qp_offset=12)
     assert cc.read_header(coarse, len(vox))[2] == 40
+    assert cc.read_header(plain, len(vox))[2] == 34          # the default offset at qp 28: 6
+    assert cc.read_header(encode_colours(vox, col, 7, qp=46), len(vox))[2] == 58   # 12 at 40+
     assert len(coarse) < len(plain)
     p_plain = _psnrs(col, decode_colours(vox, plain, 7))
     p_coarse = _psnrs(col, decode_colours(vox, coarse, 7))
@@ -112,7 +118,7 @@ def test_method_1_payloads_still_decode():
     values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
     pairs, level_start = cc.raht_pairs(codes, 7)
     body, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(30), cc.qp_step(36),
-                              cc.skip_array(0, 0), nbstate=False)
+                              cc.skip_array(0, 0), cc.METHOD_RAHT)
     payload = cc.write_header(cc.METHOD_RAHT, 30, 36, cc.REF_NONE, len(vox)) + body
     out = decode_colours(vox, payload, 7)
     assert np.array_equal(out, cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order))
@@ -121,7 +127,7 @@ def test_method_1_payloads_still_decode():
 def test_encoder_skips_fine_levels_at_low_rates():
     vox, col = shell_cloud(7, 4000, depth=8, noise=6.0)
     payload = encode_colours(vox, col, 8, qp=46)
-    assert payload[1] == cc.METHOD_RAHT_LOD
+    assert payload[1] == cc.METHOD_RAHT_MIX
     skip_y, skip_c = cc.read_skip_levels(payload, payload[1], 8)
     assert skip_y > 0 and skip_c >= skip_y
     # the search's choice against coding every level: fewer bytes, hardly any luma lost
@@ -131,5 +137,5 @@ def test_encoder_skips_fine_levels_at_low_rates():
     full, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(46),
                               cc.qp_step(payload[3]), cc.skip_array(0, 0))
     full_rgb = cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order)
-    assert len(payload) < cc.body_start(cc.METHOD_RAHT_LOD) + len(full)
+    assert len(payload) < cc.body_start(cc.METHOD_RAHT_MIX) + len(full)
     assert _y_psnr(col, decode_colours(vox, payload, 8)) > _y_psnr(col, full_rgb) - 0.5

@@ -73,8 +73,20 @@ def test_bad_level_fields_are_rejected(fields):
         decode_colours(VOX, header + fields, 6)
 
 
+def test_methods_are_legal_only_from_their_minor_version():
+    lossy = PAYLOADS["lossy"]
+    assert lossy[1] == cc.METHOD_RAHT_MIX
+    assert np.array_equal(decode_colours(VOX, lossy, 6, minor=2), decode_colours(VOX, lossy, 6))
+    for minor in (0, 1):
+        with pytest.raises(CorruptStreamError, match="unknown in a version 1"):
+            decode_colours(VOX, lossy, 6, minor=minor)
+    method2 = lossy[:1] + bytes([cc.METHOD_RAHT_LOD]) + lossy[2:]
+    with pytest.raises(CorruptStreamError, match="version 1.0"):
+        decode_colours(VOX, method2, 6, minor=0)
+
+
 @settings(max_examples=40, deadline=None)
-@given(body=st.binary(min_size=0, max_size=64), method=st.sampled_from([0, 1, 2]),
+@given(body=st.binary(min_size=0, max_size=64), method=st.sampled_from([0, 1, 2, 3]),
        qp=st.integers(1, 63))
 def test_random_bodies_never_crash(body, method, qp):
     header = cc.write_header(method, 0 if method == cc.METHOD_PREDICTIVE else qp,

@@ -132,7 +132,8 @@ def test_canonical_form_is_morton_ordered_little_endian():
 
 
 # --- round trip with the current encoder --------------------------------------------------
-LOSSY = {"colour-lossy", "predicted-tolerance", "colour-lossy-lod", "predicted-lossy-colour"}
+LOSSY = {"colour-lossy", "predicted-tolerance", "colour-lossy-lod", "predicted-lossy-colour",
+         "colour-lossy-mix"}
 
 
 def _input_md5s(frames, summary, max_depth):

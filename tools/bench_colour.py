@@ -23,8 +23,8 @@ from tqdm import tqdm
 from benchlib import anchors, dump_json, parse_frames, print_table
 
 from pccodec.attributes.colour_decoder import decode_colours
-from pccodec.attributes.colour_encoder import (DEFAULT_CHROMA_QP_OFFSET, encode_colours,
-                                               merge_duplicate_colours)
+from pccodec.attributes.colour_encoder import (DEFAULT_CHROMA_QP_OFFSET, MAX_CHROMA_QP_OFFSET,
+                                               encode_colours, merge_duplicate_colours)
 from pccodec.datasets import loot_frame
 from pccodec.errors import PccodecError
 from pccodec.metrics.colour import rgb_to_ycbcr_bt709
@@ -48,7 +48,7 @@ def _timed(fn, *args, **kw):
     return out, time.perf_counter() - t0, time.process_time() - c0
 
 
-def bench_frame(i: int, qps: list[int], chroma_offset: int, draco: bool) -> list[dict]:
+def bench_frame(i: int, qps: list[int], chroma_offset: int | None, draco: bool) -> list[dict]:
     pc = read_ply(loot_frame(i))
     vox, col = merge_duplicate_colours(np.rint(pc.positions).astype(np.int64), pc.colours)
     n = vox.shape[0]
@@ -114,9 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", default="1:4", help="loot frames, e.g. 1:4 (1..3) or 1,5,9")
     ap.add_argument("--qps", default=DEFAULT_QPS,
                     help=f"comma-separated lossy qps (default {DEFAULT_QPS}); '' for none")
-    ap.add_argument("--chroma-qp-offset", type=int, default=DEFAULT_CHROMA_QP_OFFSET,
-                    help="chroma qp minus luma qp for the lossy runs (default "
-                         f"{DEFAULT_CHROMA_QP_OFFSET}, the encoder's)")
+    ap.add_argument("--chroma-qp-offset", type=int, default=None,
+                    help="chroma qp minus luma qp for the lossy runs (default: the encoder's, "
+                         f"{DEFAULT_CHROMA_QP_OFFSET} up to qp 28 rising to "
+                         f"{MAX_CHROMA_QP_OFFSET} at qp 40)")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -276,6 +276,14 @@ FEATURES = [
             "and lossy colour (colour_qp 34, method 2) coded against the carried colours.",
             lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34),
             version="1.1"),
+    Feature("colour-lossy-mix", "Two key frames with lossy colour (colour_qp 40) in colour "
+            "method 3: skipped finest levels and mixed zero-flag probabilities.",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True, colour="lossy", colour_qp=40),
+            version="1.2"),
+    Feature("predicted-lossy-colour", "A key frame and predicted frames with skeleton motion "
+            "and lossy colour (colour_qp 34, method 3) coded against the carried colours.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34),
+            version="1.2"),
 ]
 
 
@@ -577,6 +585,31 @@ def invalid_streams_v11(lod: bytes) -> list[tuple[str, str, str, Callable[[], by
     ]
 
 
+# Invalid streams of version 1.2, from its base stream.
+BASE_STREAM_V12 = "colour-lossy-mix"
+VERSION_V12 = "1.2"
+
+
+def _relabel_minor(stream: bytes, minor: int) -> bytes:
+    head, chunks = sm.split(stream)
+    return sm.join(head[:9] + bytes([minor]) + head[10:], chunks)
+
+
+def invalid_streams_v12(mix: bytes) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.2 streams; `mix` has
+    lossy colour in method 3."""
+    return [
+        ("colr-method-3-in-v1.1", "CorruptStreamError", "the stream is labelled version 1.1 but "
+         "its COLR payloads use colour method 3, which version 1.2 added",
+         lambda: _relabel_minor(mix, 1)),
+        ("colr-method-4", "CorruptStreamError", "the first COLR payload says colour method 4 "
+         "(undefined)", lambda: _payload_edit(mix, b"COLR", lambda p: _colr_field(p, 1, 4))),
+        ("colr-mix-body-cut", "CorruptStreamError", "the first COLR payload of method 3 cut to "
+         "its first 40 bytes (CRC and index updated)",
+         lambda: _payload_edit(mix, b"COLR", lambda p: p[:40], fix_index=True)),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -694,6 +727,11 @@ def main(argv: list[str] | None = None) -> int:
         *(bases[k].read_bytes() for k in (BASE_STREAM, "geometry-lossless", "max-grid",
                                           "predicted-no-motion")))]
     todo += [(*t, lod, VERSION_V11) for t in invalid_streams_v11(lod.read_bytes())]
+    mix = valid_dir / f"v{VERSION_V12}-{BASE_STREAM_V12}.spc"
+    if not mix.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {mix.name}")
+        return 1
+    todo += [(*t, mix, VERSION_V12) for t in invalid_streams_v12(mix.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

@@ -11,6 +11,9 @@ import threading
 import numpy as np
 from numba import njit, prange
 
+from ..bitstream import ids
+from ..entropy.mixer import mix, mix_update, new_mixer, stretch, to_p16  # noqa: F401 (to_p16: kernels)
+from ..entropy.rangecoder import model_p1, model_update
 from ..errors import CorruptStreamError, InputError
 from ..morton import morton_codes
 
@@ -21,7 +24,12 @@ HEADER_SIZE = 10                  # version, method, qp, qp_chroma, ref_mode, re
 METHOD_PREDICTIVE = 0             # lossless: neighbour prediction + residual coding
 METHOD_RAHT = 1                   # lossy: fixed-point RAHT + quantised coefficients
 METHOD_RAHT_LOD = 2               # lossy, v1.1: RAHT whose finest levels may carry no coefficients
-LOD_FIELDS_SIZE = 2               # method 2: skip_luma, skip_chroma (u8 each) after the header
+METHOD_RAHT_MIX = 3               # lossy, v1.2: method 2 with mixed zero-flag probabilities
+# The first stream minor version (bitstream.md §2.1) in which each method is legal.
+METHOD_MIN_MINOR = {METHOD_PREDICTIVE: ids.MINOR_BASE, METHOD_RAHT: ids.MINOR_BASE,
+                    METHOD_RAHT_LOD: ids.MINOR_COLOUR_RAHT_LOD,
+                    METHOD_RAHT_MIX: ids.MINOR_COLOUR_RAHT_MIX}
+LOD_FIELDS_SIZE = 2               # methods 2, 3: skip_luma, skip_chroma (u8 each) after the header
 REF_NONE = 0                      # intra: no reference colours
 REF_DIRECT = 1                    # code colour - reference
 REF_DPCM = 2                      # code colour - reference, predicted from neighbours' residuals
@@ -348,8 +356,10 @@ def residual_context(act, cross, ch):
     return N_CTX_Y + (ch - 1) * N_CTX_C + act * N_CROSS + c
 
 
-def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
-    """Parse and check the payload header; returns (method, qp, qp_chroma, ref_mode)."""
+def read_header(payload: bytes, n_points: int,
+                minor: int = ids.VERSION_MINOR) -> tuple[int, int, int, int]:
+    """Parse and check the payload header of a stream of minor version `minor`; returns
+    (method, qp, qp_chroma, ref_mode)."""
     if len(payload) < HEADER_SIZE:
         raise CorruptStreamError(f"colour payload of {len(payload)} bytes is shorter than its "
                                  f"{HEADER_SIZE}-byte header", chunk="COLR", offset=0)
@@ -358,8 +368,9 @@ def read_header(payload: bytes, n_points: int) -> tuple[int, int, int, int]:
     if version != PAYLOAD_VERSION:
         raise CorruptStreamError(f"colour payload version {version}, expected {PAYLOAD_VERSION}",
                                  chunk="COLR", offset=0)
-    if method not in (METHOD_PREDICTIVE, METHOD_RAHT, METHOD_RAHT_LOD):
-        raise CorruptStreamError(f"colour method {method} unknown", chunk="COLR", offset=1)
+    if METHOD_MIN_MINOR.get(method, 256) > minor:
+        raise CorruptStreamError(f"colour method {method} unknown in a version 1.{minor} stream",
+                                 chunk="COLR", offset=1)
     lossless = method == METHOD_PREDICTIVE
     for off, q in ((2, qp), (3, qp_chroma)):
         if q > MAX_QP or (lossless and q != 0) or (not lossless and q == 0):
@@ -382,15 +393,20 @@ def write_header(method: int, qp: int, qp_chroma: int, ref_mode: int, n_points: 
         + int(n_points).to_bytes(4, "little")
 
 
+def has_skip_levels(method: int) -> bool:
+    return method in (METHOD_RAHT_LOD, METHOD_RAHT_MIX)
+
+
 def body_start(method: int) -> int:
-    """Offset of the range-coded body: after the header, and for method 2 its level fields."""
-    return HEADER_SIZE + (LOD_FIELDS_SIZE if method == METHOD_RAHT_LOD else 0)
+    """Offset of the range-coded body: after the header, and for methods 2, 3 the level
+    fields."""
+    return HEADER_SIZE + (LOD_FIELDS_SIZE if has_skip_levels(method) else 0)
 
 
 def read_skip_levels(payload: bytes, method: int, depth: int) -> tuple[int, int]:
     """(skip_luma, skip_chroma): how many of the finest binary RAHT levels carry no luma /
-    chroma coefficients (method 2; 0, 0 for method 1). Each must be at most 3·depth."""
-    if method != METHOD_RAHT_LOD:
+    chroma coefficients (methods 2, 3; 0, 0 for method 1). Each must be at most 3·depth."""
+    if not has_skip_levels(method):
         return 0, 0
     if len(payload) < HEADER_SIZE + LOD_FIELDS_SIZE:
         raise CorruptStreamError("colour payload ends inside its level fields", chunk="COLR",
@@ -438,6 +454,29 @@ N_CTX_NB = 3 * N_WCLASS * N_PRSTATE
 RCTX_NB_ZERO = RCTX_DC + 3 * 24
 RCTX_NB_ONE = RCTX_NB_ZERO + N_CTX_NB
 N_MODEL_RAHT = RCTX_NB_ONE + N_CTX_NB
+# Method 3 only: the zero flag's probability mixes the method-2 context with four more models
+# (pccodec.entropy.mixer), each indexed by what little it sees, so that none dilutes the others:
+#   A (luma/chroma, level, curvature class), B (luma/chroma, level, neighbours' parent state,
+#   parent state), C (luma/chroma, parent state, previous-pair state, the pair before it),
+#   D (luma/chroma, level, prediction class). One weight set per channel × parent state.
+N_LEVEL = 63                      # binary RAHT levels of a 21-bit grid
+CURV_EDGES = np.array([4, 8, 16, 32, 64], dtype=np.int64)         # 8·|curvature| / step
+HPC_EDGES = np.array([2, 4, 8, 12, 16, 24, 32], dtype=np.int64)   # 8·|prediction| / step
+N_CURV = CURV_EDGES.shape[0] + 1
+N_HPC = HPC_EDGES.shape[0] + 1
+RCTX_MIX_A = N_MODEL_RAHT
+RCTX_MIX_B = RCTX_MIX_A + 2 * N_LEVEL * N_CURV
+RCTX_MIX_C = RCTX_MIX_B + 2 * N_LEVEL * 3 * N_PSTATE
+RCTX_MIX_D = RCTX_MIX_C + 2 * N_PSTATE * 2 * 2
+# The one flag ("magnitude > 1") mixes its method-2 context with models like A, B and D.
+RCTX_ONE_A = RCTX_MIX_D + 2 * N_LEVEL * N_HPC
+RCTX_ONE_B = RCTX_ONE_A + 2 * N_LEVEL * N_CURV
+RCTX_ONE_D = RCTX_ONE_B + 2 * N_LEVEL * 3 * N_PSTATE
+N_MODEL_RAHT_MIX = RCTX_ONE_D + 2 * N_LEVEL * N_HPC
+N_MIX_ZERO = 5                    # models of a zero flag
+N_MIX_ONE = 4                     # models of a one flag
+N_MIX_INPUTS = N_MIX_ZERO + 1     # weights per set (the one flag's mixer uses N_MIX_ONE + 1)
+N_MIX_SETS = 3 * N_PSTATE         # zero-flag sets, then as many one-flag sets
 
 
 def qp_step(qp: int) -> int:
@@ -554,6 +593,21 @@ def near_state(nbstate, pstate, p, ps, aq, ch):
 
 
 @njit(cache=True, inline="always")
+def parent_state(pp, aq, ch):
+    """|q| (at most 2) of channel ch in parent pair pp; 2 at the root (pp < 0)."""
+    if pp < 0:
+        return np.int64(2)
+    return aq[pp, ch] if aq[pp, ch] < 2 else np.int64(2)
+
+
+@njit(cache=True, inline="always")
+def prev2_state(p, ps, aq, ch):
+    """Method 3: 1 when the pair two before p in its level (ps is the level's first) has |q| > 0
+    in channel ch."""
+    return 1 if p - 2 >= ps and aq[p - 2, ch] > 0 else 0
+
+
+@njit(cache=True, inline="always")
 def sign_context(ch, hp):
     return RCTX_SIGN + 3 * ch + (0 if hp < 0 else (1 if hp == 0 else 2))
 
@@ -603,7 +657,8 @@ def _find_node(ncodes, m, shift, key):
 def raht_buffers(codes, pairs):
     """Working arrays of the top-down RAHT pass, the same for encoder and decoder: parent pair
     of each node, last coded |q| per pair, node starts and codes of the current level, scratch,
-    the level's predictions, and the node count (the root node: one when there are voxels)."""
+    the level's predictions, curvatures and neighbour states, and the node count (the root
+    node: one when there are voxels)."""
     n = codes.shape[0]
     par = np.full(n, -1, dtype=np.int64)
     aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
@@ -611,16 +666,22 @@ def raht_buffers(codes, pairs):
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
     hpred = np.zeros((n, 3), dtype=np.int64)
+    hcurv = np.zeros((n, 3), dtype=np.int64)
+    hnst = np.zeros((n, 3), dtype=np.int64)
     m = 1 if n > 0 else 0
     if n > 0:
         ncodes[0] = codes[0]
-    return par, aq, nodes, ncodes, tmp, hpred, m
+    return par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m
 
 
 @njit(cache=True, nogil=True)
-def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred):
+def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred, par, aq,
+                       hcurv, hnst):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
-    along the axis of Morton bit b, from the means of that level (before any is split)."""
+    along the axis of Morton bit b, from the means of that level (before any is split). For
+    method 3's contexts also, per pair and channel: hcurv, the curvature |m+ + m− − 2m| along
+    the axis (0 without both neighbours), and hnst, the largest |q| (at most 2) of the pairs
+    that made the neighbours."""
     shift = b + 1
     nbits = levels - shift
     full = (np.int64(1) << nbits) - 1
@@ -636,11 +697,22 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
         im = -1
         if (key & amask) != 0:
             im = _find_node(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other))
+        made_p = par[nodes[ip]] if ip >= 0 else -1
+        made_m = par[nodes[im]] if im >= 0 else -1
         for ch in range(3):
             c = mean[s, ch]
+            st = 0
+            if made_p >= 0:
+                st = aq[made_p, ch]
+            if made_m >= 0 and aq[made_m, ch] > st:
+                st = aq[made_m, ch]
+            hnst[p - ps, ch] = st if st < 2 else 2
+            hcurv[p - ps, ch] = 0
             if ip >= 0 and im >= 0:
                 d = mean[nodes[ip], ch] - mean[nodes[im], ch]
                 hpred[p - ps, ch] = (d * PRED_BOTH + 4) >> 3
+                cv = mean[nodes[ip], ch] + mean[nodes[im], ch] - 2 * c
+                hcurv[p - ps, ch] = cv if cv >= 0 else -cv
             elif ip >= 0:
                 hpred[p - ps, ch] = ((mean[nodes[ip], ch] - c) * PRED_ONE + 4) >> 3
             elif im >= 0:
@@ -675,3 +747,57 @@ def raht_synthesis(mean, s, mid, w1, w2, ch, hh):
     m2 = m1 + hh
     mean[s, ch] = min(max(m1, -MEAN_LIMIT), MEAN_LIMIT)
     mean[mid, ch] = min(max(m2, -MEAN_LIMIT), MEAN_LIMIT)
+
+
+# --- Method 3: mixed zero and one flags (§6.5) ---------------------------------------------
+@njit(cache=True, inline="always")
+def _edge_class(v, edges):
+    """Number of edges <= v."""
+    k = 0
+    while k < edges.shape[0] and v >= edges[k]:
+        k += 1
+    return k
+
+
+def raht_mixer() -> np.ndarray:
+    """Fresh mixer weights of a RAHT payload: the zero flags' sets, then the one flags'."""
+    return new_mixer(2 * N_MIX_SETS, N_MIX_INPUTS)
+
+
+@njit(cache=True, inline="always")
+def mix_contexts(zctx, octx, ch, b, curv, nst, pst, near, prev2, hp, step, zc, oc):
+    """Fill zc with the five model rows of a coefficient's zero flag and oc with the four of
+    its one flag (zctx, octx: their method-2 contexts); return the zero flag's weight set (the
+    one flag's is N_MIX_SETS more)."""
+    c = 0 if ch == 0 else 1
+    a = hp if hp >= 0 else -hp
+    lb = c * N_LEVEL + b
+    kc = _edge_class((8 * curv) // step, CURV_EDGES)
+    kh = _edge_class((8 * a) // step, HPC_EDGES)
+    zc[0] = zctx
+    zc[1] = RCTX_MIX_A + lb * N_CURV + kc
+    zc[2] = RCTX_MIX_B + (lb * 3 + nst) * N_PSTATE + pst
+    zc[3] = RCTX_MIX_C + ((c * N_PSTATE + pst) * 2 + near) * 2 + prev2
+    zc[4] = RCTX_MIX_D + lb * N_HPC + kh
+    oc[0] = octx
+    oc[1] = RCTX_ONE_A + lb * N_CURV + kc
+    oc[2] = RCTX_ONE_B + (lb * 3 + nst) * N_PSTATE + pst
+    oc[3] = RCTX_ONE_D + lb * N_HPC + kh
+    return ch * N_PSTATE + pst
+
+
+@njit(cache=True, inline="always")
+def mix_predict(model, weights, ctx, n, sel, s):
+    """12-bit mixed probability of a 1 from the n model rows ctx; fills s[0..n] with the
+    stretched inputs and the bias."""
+    for k in range(n):
+        s[k] = stretch(model_p1(model, ctx[k]))
+    s[n] = 256
+    return mix(weights, sel, s, n + 1)
+
+
+@njit(cache=True, inline="always")
+def mix_learn(model, weights, ctx, n, sel, s, p12, bit):
+    for k in range(n):
+        model_update(model, ctx[k], bit)
+    mix_update(weights, sel, s, n + 1, p12, bit)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..bitstream import ids
 from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError
@@ -78,13 +79,9 @@ def decode_predictive_kernel(data, start, nb, nd, use_nb, default, model):
 
 
 @njit(cache=True, inline="always")
-def dec_coef(st, data, model, ctx, mctx, sctx, ch):
-    """Inverse of the encoder's coefficient binarisation (§6.4); -1 << 40 marks corruption."""
-    if not rc.dec_bit(st, data, model, cc.zero_ctx(ctx)):
-        return np.int64(0)
-    neg = rc.dec_bit(st, data, model, sctx)
-    if not rc.dec_bit(st, data, model, cc.one_ctx(ctx)):
-        return np.int64(-1) if neg else np.int64(1)
+def dec_coef_tail(st, data, model, mctx, ch):
+    """Inverse of the encoder's binarisation of a magnitude ≥ 2 after its one flag (§6.4);
+    -1 << 40 marks corruption."""
     m = 0
     while m < cc.COEF_UNARY and rc.dec_bit(st, data, model, cc.RCTX_MAG + mctx + m):
         m += 1
@@ -94,17 +91,17 @@ def dec_coef(st, data, model, ctx, mctx, sctx, ch):
         if t < 0:
             return np.int64(-1) << 40
         m += t
-    a = np.int64(m + 2)
-    return -a if neg else a
+    return np.int64(m + 2)
 
 
 @njit(cache=True, nogil=True)
 def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, nbstate,
-                       model):
+                       mixmode, model, weights):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
     synthesise the leaf values as they come. Channel ch of levels b < skip[ch] carries no
-    coefficient: its difference is the prediction alone; nbstate (method 2) enables the
-    previous-pair contexts.
+    coefficient: its difference is the prediction alone; nbstate (methods 2, 3) enables the
+    previous-pair contexts and mixmode (method 3) mixes the zero and one flags' probabilities
+    with `weights`.
 
     Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
     """
@@ -121,13 +118,18 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
             return mean, st[4], False
         if n > 0:
             mean[0, ch] = d
-    par, aq, nodes, ncodes, tmp, hpred, m = cc.raht_buffers(codes, pairs)
+    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs)
+    zc = np.zeros(cc.N_MIX_ZERO, dtype=np.int64)
+    oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
+    zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
+    os_ = np.zeros(cc.N_MIX_ONE + 1, dtype=np.int64)
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
+                              par, aq, hcurv, hnst)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
@@ -141,11 +143,34 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
                     aq[p, ch] = 0
                     cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
                     continue
-                pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp),
-                                      cc.near_state(nbstate, pst, p, ps, aq, ch))
-                v = dec_coef(st, data, model, ctx, cc.mag_context(ch, e - s),
-                             cc.sign_context(ch, hp), ch)
+                pst = cc.parent_state(pp, aq, ch)
+                near = cc.near_state(nbstate, pst, p, ps, aq, ch)
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp), near)
+                sel = 0
+                if mixmode:
+                    sel = cc.mix_contexts(cc.zero_ctx(ctx), cc.one_ctx(ctx), ch, b,
+                                          hcurv[p - ps, ch], hnst[p - ps, ch], pst, near,
+                                          cc.prev2_state(p, ps, aq, ch), hp, stp, zc, oc)
+                    p12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
+                    nz = rc.dec_bit_p(st, data, cc.to_p16(p12))
+                    cc.mix_learn(model, weights, zc, cc.N_MIX_ZERO, sel, zs, p12, nz)
+                else:
+                    nz = rc.dec_bit(st, data, model, cc.zero_ctx(ctx))
+                v = np.int64(0)
+                if nz:
+                    neg = rc.dec_bit(st, data, model, cc.sign_context(ch, hp))
+                    if mixmode:
+                        p12 = cc.mix_predict(model, weights, oc, cc.N_MIX_ONE,
+                                             sel + cc.N_MIX_SETS, os_)
+                        big = rc.dec_bit_p(st, data, cc.to_p16(p12))
+                        cc.mix_learn(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS, os_,
+                                     p12, big)
+                    else:
+                        big = rc.dec_bit(st, data, model, cc.one_ctx(ctx))
+                    v = dec_coef_tail(st, data, model, cc.mag_context(ch, e - s), ch) if big \
+                        else np.int64(1)
+                    if neg:
+                        v = -v
                 a = v if v >= 0 else -v
                 dq = v * stp
                 if a > cc.COEF_LIMIT or dq < -cc.COEF_LIMIT or dq > cc.COEF_LIMIT:
@@ -177,12 +202,14 @@ def ycocg_to_rgb8(ycc):
 
 
 def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
-                   reference: np.ndarray | None = None) -> np.ndarray:
-    """N×3 uint8 RGB for `voxels` (the same N×3 voxels, in the same order, as were encoded)."""
+                   reference: np.ndarray | None = None,
+                   minor: int = ids.VERSION_MINOR) -> np.ndarray:
+    """N×3 uint8 RGB for `voxels` (the same N×3 voxels, in the same order, as were encoded);
+    `minor` is the stream's minor version, which decides the legal methods."""
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
     payload = bytes(payload)
-    method, qp, qp_chroma, ref_mode = cc.read_header(payload, n)
+    method, qp, qp_chroma, ref_mode = cc.read_header(payload, n, minor)
     if ref_mode != cc.REF_NONE:
         if reference is None:
             raise CorruptStreamError("colour payload codes against reference colours, but the "
@@ -204,8 +231,10 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
         pairs, level_start = cc.raht_pairs(codes, depth)
         sig, overrun, ok = decode_raht_kernel(data, cc.body_start(method), codes, pairs,
                                               level_start, cc.qp_step(qp), cc.qp_step(qp_chroma),
-                                              skip, method == cc.METHOD_RAHT_LOD,
-                                              rc.new_model(cc.N_MODEL_RAHT))
+                                              skip, method != cc.METHOD_RAHT,
+                                              method == cc.METHOD_RAHT_MIX,
+                                              rc.new_model(cc.N_MODEL_RAHT_MIX),
+                                              cc.raht_mixer())
     if not ok:
         raise CorruptStreamError("colour value out of range", chunk="COLR")
     if overrun > OVERRUN_SLACK:

@@ -1,8 +1,9 @@
 """Colour encoder: voxels in Morton order + RGB → colour payload (docs/colour-coding.md).
 
 qp 0 codes losslessly (neighbour prediction, context-coded residuals); qp > 0 codes a fixed-point
-RAHT with quantised coefficients (method 2: the encoder also chooses, by a rate-distortion
-search, how many of the finest levels carry no coefficients). With `reference` colours (a predicted frame) the encoder tries
+RAHT with quantised coefficients (method 3: the encoder also chooses, by a rate-distortion
+search, how many of the finest levels carry no coefficients, and the zero flags' probabilities
+are mixed from several models). With `reference` colours (a predicted frame) the encoder tries
 coding against them and keeps whichever mode is smallest, signalled in the header.
 """
 from __future__ import annotations
@@ -101,18 +102,8 @@ def raht_forward(sig, pairs):
 
 
 @njit(cache=True, inline="always")
-def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
-    """Binarise a quantised coefficient: zero flag, sign, one flag, unary bins, Exp-Golomb
-    (§6.4)."""
-    if v == 0:
-        rc.enc_bit(st, buf, model, cc.zero_ctx(ctx), 0)
-        return
-    rc.enc_bit(st, buf, model, cc.zero_ctx(ctx), 1)
-    rc.enc_bit(st, buf, model, sctx, 1 if v < 0 else 0)
-    a = v if v > 0 else -v
-    rc.enc_bit(st, buf, model, cc.one_ctx(ctx), 1 if a > 1 else 0)
-    if a == 1:
-        return
+def enc_coef_tail(st, buf, model, mctx, ch, a):
+    """Binarise a magnitude a ≥ 2 after its one flag: unary bins, Exp-Golomb (§6.4)."""
     m = a - 2
     for b in range(cc.COEF_UNARY):
         more = 1 if m > b else 0
@@ -125,17 +116,22 @@ def enc_coef(st, buf, model, ctx, mctx, sctx, ch, v):
 
 @njit(cache=True, inline="always")
 def _bit_cost(model, ctx, bit):
-    p = rc.model_p1(model, ctx) / 65536.0
+    return _p_cost(rc.model_p1(model, ctx), bit)
+
+
+@njit(cache=True, inline="always")
+def _p_cost(p16, bit):
+    p = p16 / 65536.0
     return -np.log2(p if bit else 1.0 - p)
 
 
 @njit(cache=True, nogil=True)
-def _coef_cost(model, ctx, mctx, sctx, a):
-    """Estimated bits of coding magnitude a (> 0 includes the sign) with the current model."""
+def _coef_cost(model, pnz, pone, mctx, a):
+    """Estimated bits of coding magnitude a (> 0 includes the sign) with the current model; pnz
+    and pone are the zero and one flags' probabilities of a 1."""
     if a == 0:
-        return _bit_cost(model, cc.zero_ctx(ctx), 0)
-    bits = _bit_cost(model, cc.zero_ctx(ctx), 1) + 1.0 + _bit_cost(model, cc.one_ctx(ctx),
-                                                                     1 if a > 1 else 0)
+        return _p_cost(pnz, 0)
+    bits = _p_cost(pnz, 1) + 1.0 + _p_cost(pone, 1 if a > 1 else 0)
     if a > 1:
         m = a - 2
         for b in range(cc.COEF_UNARY):
@@ -148,11 +144,12 @@ def _coef_cost(model, ctx, mctx, sctx, a):
 
 
 @njit(cache=True, nogil=True)
-def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, nbstate, lam,
-                       model, st, buf):
+def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, nbstate, mixmode,
+                       lam, model, weights, st, buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
-    h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing, and
-    nbstate (method 2) enables the previous-pair contexts.
+    h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing,
+    nbstate (methods 2, 3) enables the previous-pair contexts and mixmode (method 3) mixes the
+    zero and one flags' probabilities with `weights`.
     Returns (bytes needed, the decoder's leaf values).
 
     The quantiser picks, among round-to-nearest and the two levels below it, the q with least
@@ -166,13 +163,18 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     mean = np.zeros((n, 3), dtype=np.int64)
     if n > 0:
         mean[0, :] = dc
-    par, aq, nodes, ncodes, tmp, hpred, m = cc.raht_buffers(codes, pairs)
+    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs)
+    zc = np.zeros(cc.N_MIX_ZERO, dtype=np.int64)
+    oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
+    zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
+    os_ = np.zeros(cc.N_MIX_ONE + 1, dtype=np.int64)
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred)
+        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
+                              par, aq, hcurv, hnst)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
@@ -188,11 +190,25 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                     continue
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
-                pst = 2 if pp < 0 else (aq[pp, ch] if aq[pp, ch] < 2 else 2)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp),
-                                      cc.near_state(nbstate, pst, p, ps, aq, ch))
+                pst = cc.parent_state(pp, aq, ch)
+                near = cc.near_state(nbstate, pst, p, ps, aq, ch)
+                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp), near)
                 mctx = cc.mag_context(ch, e - s)
-                sctx = cc.sign_context(ch, hp)
+                sel = 0
+                pz12 = 0
+                po12 = 0
+                if mixmode:
+                    sel = cc.mix_contexts(cc.zero_ctx(ctx), cc.one_ctx(ctx), ch, b,
+                                          hcurv[p - ps, ch], hnst[p - ps, ch], pst, near,
+                                          cc.prev2_state(p, ps, aq, ch), hp, stp, zc, oc)
+                    pz12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
+                    po12 = cc.mix_predict(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS,
+                                          os_)
+                    pnz = cc.to_p16(pz12)
+                    pone = cc.to_p16(po12)
+                else:
+                    pnz = rc.model_p1(model, cc.zero_ctx(ctx))
+                    pone = rc.model_p1(model, cc.one_ctx(ctx))
                 x = a / stp
                 v = (2 * a + stp) // (2 * stp)
                 best = v
@@ -200,12 +216,28 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                 for cand in range(v, v - 3, -1):
                     if cand < 0:
                         break
-                    j = (x - cand) ** 2 + lam * _coef_cost(model, ctx, mctx, sctx, cand)
+                    j = (x - cand) ** 2 + lam * _coef_cost(model, pnz, pone, mctx, cand)
                     if j < bestj:
                         bestj = j
                         best = cand
                 v = best
-                enc_coef(st, buf, model, ctx, mctx, sctx, ch, v if r >= 0 else -v)
+                nz = 1 if v else 0
+                rc.enc_bit_p(st, buf, pnz, nz)
+                if mixmode:
+                    cc.mix_learn(model, weights, zc, cc.N_MIX_ZERO, sel, zs, pz12, nz)
+                else:
+                    rc.model_update(model, cc.zero_ctx(ctx), nz)
+                if nz:
+                    rc.enc_bit(st, buf, model, cc.sign_context(ch, hp), 1 if r < 0 else 0)
+                    big = 1 if v > 1 else 0
+                    rc.enc_bit_p(st, buf, pone, big)
+                    if mixmode:
+                        cc.mix_learn(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS, os_,
+                                     po12, big)
+                    else:
+                        rc.model_update(model, cc.one_ctx(ctx), big)
+                    if big:
+                        enc_coef_tail(st, buf, model, mctx, ch, v)
                 aq[p, ch] = v
                 cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
             par[s] = p
@@ -214,24 +246,35 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     return rc.enc_finish(st, buf), mean
 
 
-# Chroma qp = luma qp + 6 by default: the loot chroma is smooth (it went through JPEG's chroma
-# subsampling), so this halves the chroma step for a few % of colour bytes at ~3 dB of U/V PSNR
-# that stay well above Y's (docs/colour-coding.md, "Results").
+# Chroma qp = luma qp + 6 by default, rising to + 12 from luma qp 40 on: the loot chroma is
+# smooth (it went through JPEG's chroma subsampling) and its PSNR stays 8-10 dB above luma's at
+# low rates, where chroma bytes are then better spent on luma (docs/colour-coding.md, "Results").
 DEFAULT_CHROMA_QP_OFFSET = 6
+MAX_CHROMA_QP_OFFSET = 12
+
+
+def default_chroma_qp_offset(qp: int) -> int:
+    """The encoder's chroma qp offset for luma qp `qp` (6 up to qp 28, one more per 2 qp, 12
+    from qp 40)."""
+    return min(MAX_CHROMA_QP_OFFSET, DEFAULT_CHROMA_QP_OFFSET + max(0, (qp - 28) // 2))
+
+
 RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's choice (measured)
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
                  step_y: int, step_c: int, skip: np.ndarray,
-                 nbstate: bool = True) -> tuple[bytes, np.ndarray]:
-    """(body, decoded leaf values) of RAHT method 2 with the given skipped levels (method 1's
-    body with nbstate False and no skipped levels)."""
+                 method: int = cc.METHOD_RAHT_MIX) -> tuple[bytes, np.ndarray]:
+    """(body, decoded leaf values) of RAHT method 1, 2 or 3 with the given skipped levels (all
+    zero for method 1)."""
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
     size = 64 + 4 * sig.shape[0] * 3
     while True:
         buf = np.zeros(size, dtype=np.uint8)
         need, mean = encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip,
-                                        nbstate, RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT),
+                                        method != cc.METHOD_RAHT, method == cc.METHOD_RAHT_MIX,
+                                        RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT_MIX),
+                                        cc.raht_mixer(),
                                         rc.new_encoder_state(), buf)
         if need <= size:
             return bytes(buf[:need]), mean
@@ -303,13 +346,13 @@ def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
 
 def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
                    reference: np.ndarray | None = None,
-                   chroma_qp_offset: int = DEFAULT_CHROMA_QP_OFFSET) -> bytes:
+                   chroma_qp_offset: int | None = None) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
     qp 0 is lossless; 1..63 is lossy (the step doubles every 6 qp, §6). `reference`, N×3 uint8, is
     the colour the decoder will already have for each voxel (a predicted frame); the encoder then
     keeps the cheapest of intra and reference-based coding. `chroma_qp_offset` moves the chroma
-    qp of the lossy method (clamped to 1..63).
+    qp of the lossy method (clamped to 1..63; default: `default_chroma_qp_offset(qp)`).
     """
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
@@ -329,6 +372,8 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
             body = _encode_predictive(np.ascontiguousarray(sig), nb, nd, mode)
             candidates.append(cc.write_header(cc.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
     else:
+        if chroma_qp_offset is None:
+            chroma_qp_offset = default_chroma_qp_offset(qp)
         qp_c = min(qp + chroma_qp_offset, cc.MAX_QP) if qp + chroma_qp_offset > 0 else 1
         pairs, level_start = cc.raht_pairs(codes, depth)
         yuv = cc.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
@@ -338,6 +383,6 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
             sig = yuv if mode == cc.REF_NONE else yuv - ref_yuv
             sy, sc, body = _search_skips(sig, codes, pairs, level_start, cc.qp_step(qp),
                                          cc.qp_step(qp_c), qp, depth)
-            candidates.append(cc.write_header(cc.METHOD_RAHT_LOD, qp, qp_c, mode, n)
+            candidates.append(cc.write_header(cc.METHOD_RAHT_MIX, qp, qp_c, mode, n)
                               + bytes([sy, sc]) + body)
     return min(candidates, key=len)

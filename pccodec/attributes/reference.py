@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..entropy.reference import RefDecoder, RefEncoder, RefModel
+from ..entropy.reference import RefDecoder, RefEncoder, RefMixer, RefModel
 from . import colour_common as cc
 
 
@@ -156,9 +156,11 @@ def _coef_step(step: int, w1: int, w2: int) -> int:
     return max(1, (step * ratio + (1 << (cc.RATIO_BITS - 1))) >> cc.RATIO_BITS)
 
 
-def _level_predictions(codes, depth, b, level_pairs, nodes, mean):
-    """Predicted h of each pair of level b from the level-(b+1) means of the nodes beside the
-    parent along the split axis: the neighbour's key is the parent's with the axis field ±1."""
+def _level_predictions(codes, depth, b, level_pairs, nodes, mean, parent, absq):
+    """Per pair of level b: (predicted h, curvature, neighbour state) per channel, from the
+    level-(b+1) nodes beside the parent along the split axis (the neighbour's key is the
+    parent's with the axis field ±1): the prediction from their means, the curvature
+    |m+ + m− − 2m| (0 without both) and the largest |q| (at most 2) of the pairs that made them."""
     shift = b + 1
     nbits = 3 * depth - shift
     by_key = {codes[s] >> shift: s for s in nodes}
@@ -175,17 +177,21 @@ def _level_predictions(codes, depth, b, level_pairs, nodes, mean):
             return k
         plus = by_key.get(with_axis(a + 1)) if a + 1 < (1 << len(axis)) else None
         minus = by_key.get(with_axis(a - 1)) if a > 0 else None
+        made = [absq[parent[x]] for x in (plus, minus) if x is not None and x in parent]
         row = []
         for ch in range(3):
             c = mean[s][ch]
+            curv = 0
             if plus is not None and minus is not None:
-                row.append(((mean[plus][ch] - mean[minus][ch]) * cc.PRED_BOTH + 4) >> 3)
+                hp = ((mean[plus][ch] - mean[minus][ch]) * cc.PRED_BOTH + 4) >> 3
+                curv = abs(mean[plus][ch] + mean[minus][ch] - 2 * c)
             elif plus is not None:
-                row.append(((mean[plus][ch] - c) * cc.PRED_ONE + 4) >> 3)
+                hp = ((mean[plus][ch] - c) * cc.PRED_ONE + 4) >> 3
             elif minus is not None:
-                row.append(((c - mean[minus][ch]) * cc.PRED_ONE + 4) >> 3)
+                hp = ((c - mean[minus][ch]) * cc.PRED_ONE + 4) >> 3
             else:
-                row.append(0)
+                hp = 0
+            row.append((hp, curv, min(max([q[ch] for q in made], default=0), 2)))
         out.append(row)
     return out
 
@@ -201,11 +207,34 @@ def _coef_context(ch, w, pstate, hp, step, near):
     return cc.RCTX_ZERO + k, cc.RCTX_ONE + k
 
 
-def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef):
+def _edge_class(v, edges):
+    return sum(1 for e in edges if v >= e)
+
+
+def _mix_inputs(ctx, ch, b, curv, nst, pstate, near, prev2, hp, step):
+    """Method 3: the model rows of the zero flag (five) and of the one flag (four), and the zero
+    flag's weight set (the one flag's is N_MIX_SETS more) (§6.5)."""
+    c = int(ch > 0)
+    lb = c * cc.N_LEVEL + b
+    kc = _edge_class(8 * curv // step, cc.CURV_EDGES.tolist())
+    kh = _edge_class(8 * abs(hp) // step, cc.HPC_EDGES.tolist())
+    zero = [ctx[0], cc.RCTX_MIX_A + lb * cc.N_CURV + kc,
+            cc.RCTX_MIX_B + (lb * 3 + nst) * cc.N_PSTATE + pstate,
+            cc.RCTX_MIX_C + ((c * cc.N_PSTATE + pstate) * 2 + int(near)) * 2 + prev2,
+            cc.RCTX_MIX_D + lb * cc.N_HPC + kh]
+    one = [ctx[1], cc.RCTX_ONE_A + lb * cc.N_CURV + kc,
+           cc.RCTX_ONE_B + (lb * 3 + nst) * cc.N_PSTATE + pstate,
+           cc.RCTX_ONE_D + lb * cc.N_HPC + kh]
+    return zero, one, ch * cc.N_PSTATE + pstate
+
+
+def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, coef):
     """The top-down process shared by the reference encoder and decoder: for each level, predict,
-    then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx) → q (q = 0 without a
-    call in the levels b < skip[ch]), and reconstruct. ctx is the (zero, one) flag pair; with
-    nbstate (method 2) a zero parent and a nonzero previous pair of the level select their own."""
+    then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx, mixin) → q (q = 0
+    without a call in the levels b < skip[ch]), and reconstruct. ctx is the (zero, one) flag
+    pair; with nbstate (methods 2, 3) a zero parent and a nonzero previous pair of the level
+    select their own; with `mixed` (method 3) mixin is the flags' (zero rows, one rows, weight
+    set), else None."""
     n = len(codes)
     mean = [[0, 0, 0] for _ in range(n)]
     if n:
@@ -217,20 +246,24 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef):
         level = [(i, pr) for i, pr in enumerate(pairs) if pr[0] == b]
         if not level:
             continue
-        preds = _level_predictions(codes, depth, b, [pr for _, pr in level], nodes, mean)
+        preds = _level_predictions(codes, depth, b, [pr for _, pr in level], nodes, mean,
+                                   parent, absq)
         for k, ((p, (_, s, mid, e)), hrow) in enumerate(zip(level, preds)):
             w1, w2, w = mid - s, e - mid, e - s
             pp = parent.get(s)
             prev = absq[level[k - 1][0]] if k > 0 else [0, 0, 0]
+            prev2 = absq[level[k - 2][0]] if k > 1 else [0, 0, 0]
             for ch in range(3):
                 step = _coef_step(step_y if ch == 0 else step_c, w1, w2)
-                hp = hrow[ch]
+                hp, curv, nst = hrow[ch]
                 pstate = 2 if pp is None else min(absq[pp][ch], 2)
                 near = nbstate and pstate == 0 and prev[ch] > 0
                 ctx = _coef_context(ch, w, pstate, hp, step, near)
                 mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
                 sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
-                q = 0 if b < skip[ch] else coef(p, ch, hp, step, ctx, mctx, sctx)
+                mixin = _mix_inputs(ctx, ch, b, curv, nst, pstate, near, int(prev2[ch] > 0),
+                                    hp, step) if mixed else None
+                q = 0 if b < skip[ch] else coef(p, ch, hp, step, ctx, mctx, sctx, mixin)
                 absq.setdefault(p, [0, 0, 0])[ch] = abs(q)
                 hh = hp + q * step
                 m1 = mean[s][ch] - (w2 * hh + w // 2) // w
@@ -242,15 +275,34 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef):
     return mean
 
 
-def _encode_coef(enc, model, ctx, mctx, sctx, ch, v):
-    enc.bit(model, ctx[0], int(v != 0))
-    if v == 0:
-        return
-    enc.bit(model, sctx, int(v < 0))
-    a = abs(v)
-    enc.bit(model, ctx[1], int(a > 1))
-    if a == 1:
-        return
+class _Flags:
+    """Probabilities of a coefficient's zero flag (k = 0) and one flag (k = 1): their method-2
+    contexts (methods 1, 2) or the mixtures of method 3."""
+
+    def __init__(self, model: RefModel) -> None:
+        self.model = model
+        self.mixer = RefMixer(2 * cc.N_MIX_SETS, cc.N_MIX_INPUTS)
+
+    def p1(self, k: int, ctx, mixin) -> tuple[int, tuple | None]:
+        if mixin is None:
+            return self.model.p1(ctx[k]), None
+        rows, sel = mixin[k], mixin[2] + k * cc.N_MIX_SETS
+        s = [RefMixer.stretch(self.model.p1(r)) for r in rows] + [256]
+        s += [0] * (cc.N_MIX_INPUTS - len(s))          # the one flag's sets use 5 of 6 weights
+        p12 = self.mixer.mix(sel, s)
+        return RefMixer.to_p16(p12), (rows, sel, s, p12)
+
+    def learn(self, k: int, ctx, state, bit: int) -> None:
+        if state is None:
+            self.model.update(ctx[k], bit)
+            return
+        rows, sel, s, p12 = state
+        for r in rows:
+            self.model.update(r, bit)
+        self.mixer.update(sel, s, p12, bit)
+
+
+def _encode_tail(enc, model, mctx, ch, a):
     m = a - 2
     for b in range(cc.COEF_UNARY):
         enc.bit(model, cc.RCTX_MAG + mctx + b, int(m > b))
@@ -259,31 +311,30 @@ def _encode_coef(enc, model, ctx, mctx, sctx, ch, v):
     enc.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - cc.COEF_UNARY)
 
 
-def _decode_coef(dec, model, ctx, mctx, sctx, ch):
-    if not dec.bit(model, ctx[0]):
-        return 0
-    neg = dec.bit(model, sctx)
-    if not dec.bit(model, ctx[1]):
-        return -1 if neg else 1
+def _decode_tail(dec, model, mctx, ch):
     m = 0
     while m < cc.COEF_UNARY and dec.bit(model, cc.RCTX_MAG + mctx + m):
         m += 1
     if m == cc.COEF_UNARY:
         m += dec.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
-    return -(m + 2) if neg else m + 2
+    return m + 2
 
 
 def _bit_cost(model, ctx, bit):
-    p = model.p1(ctx) / 65536.0
+    return _p_cost(model.p1(ctx), bit)
+
+
+def _p_cost(p16, bit):
+    p = p16 / 65536.0
     return -math.log2(p if bit else 1.0 - p)
 
 
-def _coef_cost(model, ctx, mctx, a):
-    """The encoder's estimate of the bits of magnitude a (sign included)."""
+def _coef_cost(model, pnz, pone, mctx, a):
+    """The encoder's estimate of the bits of magnitude a (sign included); pnz and pone are the
+    zero and one flags' probabilities of a 1."""
     if a == 0:
-        return _bit_cost(model, ctx[0], 0)
-    bits = _bit_cost(model, ctx[0], 1) + 1.0 + _bit_cost(model, ctx[1],
-                                                                       int(a > 1))
+        return _p_cost(pnz, 0)
+    bits = _p_cost(pnz, 1) + 1.0 + _p_cost(pone, int(a > 1))
     if a > 1:
         m = a - 2
         for b in range(cc.COEF_UNARY):
@@ -296,38 +347,61 @@ def _coef_cost(model, ctx, mctx, a):
 
 
 def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
-                nbstate=False) -> bytes:
-    """Range-coded body of the RAHT method for fixed-point values in decode order, with the
-    encoder's rate-distortion choice of each level (round to nearest or up to two below); channel
-    ch of the levels b < skip[ch] codes nothing; nbstate for method 2's contexts."""
+                method=cc.METHOD_RAHT) -> bytes:
+    """Range-coded body of RAHT method 1, 2 or 3 for fixed-point values in decode order, with
+    the encoder's rate-distortion choice of each level (round to nearest or up to two below);
+    channel ch of the levels b < skip[ch] codes nothing."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
-    enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT)
+    enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT_MIX)
+    flags = _Flags(model)
     for ch in range(3):
         enc.uint(model, cc.RCTX_DC + ch * 24, 24, 2 * dc[ch] if dc[ch] >= 0 else -2 * dc[ch] - 1)
 
-    def coef(p, ch, hp, step, ctx, mctx, sctx):
+    def coef(p, ch, hp, step, ctx, mctx, sctx, mixin):
         r = h[p][ch] - hp
+        pnz, zstate = flags.p1(0, ctx, mixin)
+        pone, ostate = flags.p1(1, ctx, mixin)
         nearest = (2 * abs(r) + step) // (2 * step)
-        costs = [((abs(r) / step - c) ** 2 + lam * _coef_cost(model, ctx, mctx, c), -c)
+        costs = [((abs(r) / step - c) ** 2 + lam * _coef_cost(model, pnz, pone, mctx, c), -c)
                  for c in range(nearest, max(nearest - 3, -1), -1)]
-        q = -min(costs)[1]
-        q = q if r >= 0 else -q
-        _encode_coef(enc, model, ctx, mctx, sctx, ch, q)
-        return q
-    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, coef)
+        a = -min(costs)[1]
+        enc.bit_p(pnz, int(a > 0))
+        flags.learn(0, ctx, zstate, int(a > 0))
+        if a:
+            enc.bit(model, sctx, int(r < 0))
+            enc.bit_p(pone, int(a > 1))
+            flags.learn(1, ctx, ostate, int(a > 1))
+            if a > 1:
+                _encode_tail(enc, model, mctx, ch, a)
+        return a if r >= 0 else -a
+    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cc.METHOD_RAHT,
+               method == cc.METHOD_RAHT_MIX, coef)
     return enc.finish()
 
 
 def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
-                nbstate=False) -> list[list[int]]:
+                method=cc.METHOD_RAHT) -> list[list[int]]:
     """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
-    dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT)
+    dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT_MIX)
+    flags = _Flags(model)
     dc = []
     for ch in range(3):
         u = dec.uint(model, cc.RCTX_DC + ch * 24, 24)
         dc.append(u >> 1 if u % 2 == 0 else -((u + 1) >> 1))
     pairs = raht_pairs(codes, depth)
-    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate,
-                      lambda p, ch, hp, step, ctx, mctx, sctx:
-                      _decode_coef(dec, model, ctx, mctx, sctx, ch))
+
+    def coef(p, ch, hp, step, ctx, mctx, sctx, mixin):
+        pnz, state = flags.p1(0, ctx, mixin)
+        nz = dec.bit_p(pnz)
+        flags.learn(0, ctx, state, nz)
+        if not nz:
+            return 0
+        neg = dec.bit(model, sctx)
+        pone, state = flags.p1(1, ctx, mixin)
+        big = dec.bit_p(pone)
+        flags.learn(1, ctx, state, big)
+        a = _decode_tail(dec, model, mctx, ch) if big else 1
+        return -a if neg else a
+    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cc.METHOD_RAHT,
+                      method == cc.METHOD_RAHT_MIX, coef)

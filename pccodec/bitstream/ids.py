@@ -5,9 +5,10 @@ reuse one; add new identifiers instead and bump the minor (compatible) or major 
 """
 MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
 VERSION_MAJOR = 1
-VERSION_MINOR = 1                  # the newest minor this code writes
-MINOR_BASE = 0                     # streams that use none of 1.1's additions stay 1.0
+VERSION_MINOR = 2                  # the newest minor this code writes
+MINOR_BASE = 0                     # streams that use none of the later additions stay 1.0
 MINOR_COLOUR_RAHT_LOD = 1          # first minor with colour method 2 (lossy RAHT, skipped levels)
+MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2, mixed zero flags)
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
