@@ -277,7 +277,7 @@ FEATURES = [
             lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34),
             version="1.1"),
     Feature("colour-lossy-mix", "Two key frames with lossy colour (colour_qp 40) in colour "
-            "method 3: skipped finest levels and mixed zero-flag probabilities.",
+            "method 3: skipped finest levels and mixed zero- and one-flag probabilities.",
             lambda: _seq(2, voxel_size=1.0, intra_only=True, colour="lossy", colour_qp=40),
             version="1.2"),
     Feature("predicted-lossy-colour", "A key frame and predicted frames with skeleton motion "

@@ -787,6 +787,21 @@ def mix_contexts(zctx, octx, ch, b, curv, nst, pst, near, prev2, hp, step, zc, o
 
 
 @njit(cache=True, inline="always")
+def coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, w, b, hp, step, curv, nst, zc, oc):
+    """Context of the coefficient of pair p (parent pair pp, level b starting at pair ps, node
+    weight w), channel ch, and its weight set; for method 3 (mixmode) zc and oc get the rows of
+    its mixed zero and one flags."""
+    pst = parent_state(pp, aq, ch)
+    near = near_state(nbstate, pst, p, ps, aq, ch)
+    ctx = coef_context(ch, w, pst, pred_state(hp, step), near)
+    sel = 0
+    if mixmode:
+        sel = mix_contexts(zero_ctx(ctx), one_ctx(ctx), ch, b, curv, nst, pst, near,
+                           prev2_state(p, ps, aq, ch), hp, step, zc, oc)
+    return ctx, sel
+
+
+@njit(cache=True, inline="always")
 def mix_predict(model, weights, ctx, n, sel, s):
     """12-bit mixed probability of a 1 from the n model rows ctx; fills s[0..n] with the
     stretched inputs and the bias."""

@@ -143,14 +143,9 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
                     aq[p, ch] = 0
                     cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
                     continue
-                pst = cc.parent_state(pp, aq, ch)
-                near = cc.near_state(nbstate, pst, p, ps, aq, ch)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp), near)
-                sel = 0
+                ctx, sel = cc.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
+                                            stp, hcurv[p - ps, ch], hnst[p - ps, ch], zc, oc)
                 if mixmode:
-                    sel = cc.mix_contexts(cc.zero_ctx(ctx), cc.one_ctx(ctx), ch, b,
-                                          hcurv[p - ps, ch], hnst[p - ps, ch], pst, near,
-                                          cc.prev2_state(p, ps, aq, ch), hp, stp, zc, oc)
                     p12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
                     nz = rc.dec_bit_p(st, data, cc.to_p16(p12))
                     cc.mix_learn(model, weights, zc, cc.N_MIX_ZERO, sel, zs, p12, nz)

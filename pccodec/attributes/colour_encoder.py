@@ -190,17 +190,12 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                     continue
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
-                pst = cc.parent_state(pp, aq, ch)
-                near = cc.near_state(nbstate, pst, p, ps, aq, ch)
-                ctx = cc.coef_context(ch, e - s, pst, cc.pred_state(hp, stp), near)
+                ctx, sel = cc.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
+                                            stp, hcurv[p - ps, ch], hnst[p - ps, ch], zc, oc)
                 mctx = cc.mag_context(ch, e - s)
-                sel = 0
                 pz12 = 0
                 po12 = 0
                 if mixmode:
-                    sel = cc.mix_contexts(cc.zero_ctx(ctx), cc.one_ctx(ctx), ch, b,
-                                          hcurv[p - ps, ch], hnst[p - ps, ch], pst, near,
-                                          cc.prev2_state(p, ps, aq, ch), hp, stp, zc, oc)
                     pz12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
                     po12 = cc.mix_predict(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS,
                                           os_)
