@@ -16,6 +16,7 @@ from typing import BinaryIO, Callable, Iterator
 
 import numpy as np
 
+from .attributes import colour_common
 from .attributes.colour_decoder import decode_colours
 from .bitstream import ids
 from .bitstream.container import Chunk, ChunkReader
@@ -506,10 +507,12 @@ class SpcReader:
 
     def frame_info(self, i: int) -> dict:
         fc = self.frame_chunks(i)
+        colr = fc.chunks.get(ids.CHUNK_COLOUR)
         return {"index": i, "type": ids.FRAME_TYPE_NAMES[fc.header.frame_type],
                 "pts": fc.header.pts, "points": fc.header.num_points,
                 "ref": fc.header.ref_index, "offset": fc.offset, "bytes": fc.size,
-                **{f"{k}_bytes": v for k, v in fc.component_bytes().items()}}
+                **{f"{k}_bytes": v for k, v in fc.component_bytes().items()},
+                "colour_coding": None if colr is None else colour_common.describe(colr.payload)}
 
     def close(self) -> None:
         if self._owned:

@@ -45,9 +45,10 @@ def test_encode_info_decode(plydir, tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["frames"] == 3 and info["colour"] == "rgb8"
     assert all(f["geometry_bytes"] > 0 and f["colour_bytes"] > 0 for f in info["frames_detail"])
+    assert [f["colour_coding"] for f in info["frames_detail"]] == ["lossless"] * 3
     assert spc_info.main([str(spc)]) == 0
     text = capsys.readouterr().out
-    assert "GOP structure: KKK" in text and "geometry" in text
+    assert "GOP structure: KKK" in text and "geometry" in text and "lossless" in text
 
     out = tmp_path / "out"
     assert spc_decode.main([str(spc), "-o", str(out), "--quiet"]) == 0

@@ -388,6 +388,22 @@ def read_header(payload: bytes, n_points: int,
     return method, qp, qp_chroma, ref_mode
 
 
+METHOD_NAMES = {METHOD_PREDICTIVE: "lossless", METHOD_RAHT: "raht", METHOD_RAHT_LOD: "raht-lod",
+                METHOD_RAHT_MIX: "raht-mix"}
+REF_NAMES = {REF_NONE: "", REF_DIRECT: " +ref", REF_DPCM: " +ref-dpcm"}
+
+
+def describe(payload: bytes) -> str:
+    """One line on how a colour payload is coded, from its header alone (no decoding), e.g.
+    'raht-mix qp 40/52 +ref'; 'unknown' when the header does not parse."""
+    if len(payload) < HEADER_SIZE or payload[0] != PAYLOAD_VERSION:
+        return "unknown"
+    method, qp, qp_chroma, ref_mode = payload[1:5]
+    name = METHOD_NAMES.get(method, f"method {method}")
+    q = f" qp {qp}/{qp_chroma}" if method != METHOD_PREDICTIVE else ""
+    return name + q + REF_NAMES.get(ref_mode, f" ref {ref_mode}")
+
+
 def write_header(method: int, qp: int, qp_chroma: int, ref_mode: int, n_points: int) -> bytes:
     return bytes([PAYLOAD_VERSION, method, qp, qp_chroma, ref_mode, 0]) \
         + int(n_points).to_bytes(4, "little")

@@ -10,8 +10,9 @@ from .common import formatter, print_json, run
 
 DESCRIPTION = """\
 Show a .spc stream's header and, per frame: index, type (key/predicted), the key frame it is
-predicted from, points, and bytes per component (geometry, colour, skeleton side information,
-other). Nothing is decoded, so it is fast on any size of stream.
+predicted from, points, bytes per component (geometry, colour, skeleton side information,
+other) and how the colour is coded (method, luma/chroma qp, "+ref" when coded against the
+colours carried from the key frame). Nothing is decoded, so it is fast on any size of stream.
 """
 
 TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
@@ -50,11 +51,11 @@ def body(a: argparse.Namespace) -> int:
           f"origin {tuple(h.origin)}, colour {head['colour']}, tools: {', '.join(tools) or '-'}")
     print(f"GOP structure: {gop}")
     print(f"{'frame':>5} {'type':>9} {'ref':>4} {'points':>9} {'bytes':>9} {'geometry':>9} "
-          f"{'colour':>9} {'skeleton':>8} {'other':>6}")
+          f"{'colour':>9} {'skeleton':>8} {'other':>6}  colour coding")
     for f in frames:
         print(f"{f['index']:>5} {f['type']:>9} {f['ref']:>4} {f['points']:>9,} {f['bytes']:>9,} "
               f"{f['geometry_bytes']:>9,} {f['colour_bytes']:>9,} {f['skeleton_bytes']:>8,} "
-              f"{f['other_bytes']:>6,}")
+              f"{f['other_bytes']:>6,}  {f['colour_coding'] or '-'}")
     bpp = 8 * total / max(points, 1)
     print(f"total {total:,} bytes in frames, {points:,} points, {bpp:.4f} bits per decoded point")
     return 0
