@@ -653,11 +653,30 @@ PRED_ONE = 2
 _AXIS_MASK = 0x4924924924924924   # key bits 2, 5, 8, ...: the split axis in parent-level keys
 
 
-@njit(cache=True, nogil=True)
-def _find_node(ncodes, m, shift, key):
-    """Index of the node with parent-level key `key` among the m current nodes, or -1."""
-    lo = 0
-    hi = m
+@njit(cache=True, inline="always")
+def _find_node_from(ncodes, m, shift, key, j):
+    """Index of the node with parent-level key `key` among the m current nodes, or -1, for a
+    key after (greater than that of node j) or before node j: gallops away from j (axis
+    neighbours are mostly a few nodes away in Morton order), then bisects."""
+    if (ncodes[j] >> shift) < key:
+        lo = j + 1
+        step = 1
+        hi = j + 1
+        while hi < m and (ncodes[hi] >> shift) < key:
+            lo = hi + 1
+            step <<= 1
+            hi = j + step
+        if hi > m:
+            hi = m
+    else:
+        hi = j
+        step = 1
+        lo = j - 1
+        while lo >= 0 and (ncodes[lo] >> shift) >= key:
+            hi = lo
+            step <<= 1
+            lo = j - step
+        lo = lo + 1 if lo >= 0 else 0
     while lo < hi:
         mid = (lo + hi) >> 1
         if (ncodes[mid] >> shift) < key:
@@ -703,16 +722,20 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
     full = (np.int64(1) << nbits) - 1
     amask = _AXIS_MASK & full
     other = full & ~amask
+    j = 0                             # the node the pair splits (both lists in Morton order)
     for p in range(ps, pe):
         s = pairs[p, 0]
+        while nodes[j] != s:
+            j += 1
         key = codes[s] >> shift
         kp = (key | other) + 4
         ip = -1
         if (kp >> nbits) == 0:
-            ip = _find_node(ncodes, m, shift, (kp & amask) | (key & other))
+            ip = _find_node_from(ncodes, m, shift, (kp & amask) | (key & other), j)
         im = -1
         if (key & amask) != 0:
-            im = _find_node(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other))
+            im = _find_node_from(ncodes, m, shift, (((key & amask) - 4) & amask) | (key & other),
+                                 j)
         made_p = par[nodes[ip]] if ip >= 0 else -1
         made_m = par[nodes[im]] if im >= 0 else -1
         for ch in range(3):
