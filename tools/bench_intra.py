@@ -214,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     print_table(summary, [("codec", "codec", ""), ("setting", "setting", ""),
                           ("bpp", "bpp", ".4f"), ("geom_bpp", "geom bpp", ".4f"),
                           ("colour_bpp", "colour bpp", ".4f"), ("y_psnr", "Y dB", ".2f"),
+                          ("u_psnr", "U dB", ".2f"), ("v_psnr", "V dB", ".2f"),
                           ("enc_fps", "enc f/s", ".2f"),
                           ("dec_fps", "dec f/s", ".2f"), ("dec_peak_mib", "dec peak MiB", ".0f"),
                           ("seq_dec_fps", f"dec f/s {a.threads} thr", ".2f"),
