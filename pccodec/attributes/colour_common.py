@@ -689,11 +689,11 @@ def _find_node_from(ncodes, m, shift, key, j):
 
 
 @njit(cache=True, nogil=True)
-def raht_buffers(codes, pairs):
+def raht_buffers(codes, pairs, features):
     """Working arrays of the top-down RAHT pass, the same for encoder and decoder: parent pair
     of each node, last coded |q| per pair, node starts and codes of the current level, scratch,
-    the level's predictions, curvatures and neighbour states, and the node count (the root
-    node: one when there are voxels)."""
+    the level's predictions, curvatures and neighbour states (method 3's features: empty
+    unless `features`), and the node count (the root node: one when there are voxels)."""
     n = codes.shape[0]
     par = np.full(n, -1, dtype=np.int64)
     aq = np.zeros((pairs.shape[0], 3), dtype=np.int64)
@@ -701,8 +701,9 @@ def raht_buffers(codes, pairs):
     ncodes = np.zeros(n, dtype=np.int64)
     tmp = np.zeros(n, dtype=np.int64)
     hpred = np.zeros((n, 3), dtype=np.int64)
-    hcurv = np.zeros((n, 3), dtype=np.int64)
-    hnst = np.zeros((n, 3), dtype=np.int64)
+    nf = n if features else 0
+    hcurv = np.zeros((nf, 3), dtype=np.int32)    # |curvature| < 2^20 (means are clamped)
+    hnst = np.zeros((nf, 3), dtype=np.uint8)
     m = 1 if n > 0 else 0
     if n > 0:
         ncodes[0] = codes[0]
@@ -711,12 +712,12 @@ def raht_buffers(codes, pairs):
 
 @njit(cache=True, nogil=True)
 def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred, par, aq,
-                       hcurv, hnst):
+                       hcurv, hnst, features):
     """Predicted coefficients hpred[p - ps] of the pairs ps..pe-1 that split level-(b+1) nodes
-    along the axis of Morton bit b, from the means of that level (before any is split). For
-    method 3's contexts also, per pair and channel: hcurv, the curvature |m+ + m− − 2m| along
-    the axis (0 without both neighbours), and hnst, the largest |q| (at most 2) of the pairs
-    that made the neighbours."""
+    along the axis of Morton bit b, from the means of that level (before any is split). With
+    `features` (method 3's contexts) also, per pair and channel: hcurv, the curvature
+    |m+ + m− − 2m| along the axis (0 without both neighbours), and hnst, the largest |q| (at
+    most 2) of the pairs that made the neighbours."""
     shift = b + 1
     nbits = levels - shift
     full = (np.int64(1) << nbits) - 1
@@ -740,18 +741,20 @@ def raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, 
         made_m = par[nodes[im]] if im >= 0 else -1
         for ch in range(3):
             c = mean[s, ch]
-            st = 0
-            if made_p >= 0:
-                st = aq[made_p, ch]
-            if made_m >= 0 and aq[made_m, ch] > st:
-                st = aq[made_m, ch]
-            hnst[p - ps, ch] = st if st < 2 else 2
-            hcurv[p - ps, ch] = 0
+            if features:
+                st = 0
+                if made_p >= 0:
+                    st = aq[made_p, ch]
+                if made_m >= 0 and aq[made_m, ch] > st:
+                    st = aq[made_m, ch]
+                hnst[p - ps, ch] = st if st < 2 else 2
+                cv = 0
+                if ip >= 0 and im >= 0:
+                    cv = mean[nodes[ip], ch] + mean[nodes[im], ch] - 2 * c
+                hcurv[p - ps, ch] = cv if cv >= 0 else -cv
             if ip >= 0 and im >= 0:
                 d = mean[nodes[ip], ch] - mean[nodes[im], ch]
                 hpred[p - ps, ch] = (d * PRED_BOTH + 4) >> 3
-                cv = mean[nodes[ip], ch] + mean[nodes[im], ch] - 2 * c
-                hcurv[p - ps, ch] = cv if cv >= 0 else -cv
             elif ip >= 0:
                 hpred[p - ps, ch] = ((mean[nodes[ip], ch] - c) * PRED_ONE + 4) >> 3
             elif im >= 0:
@@ -826,17 +829,18 @@ def mix_contexts(zctx, octx, ch, b, curv, nst, pst, near, prev2, hp, step, zc, o
 
 
 @njit(cache=True, inline="always")
-def coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, w, b, hp, step, curv, nst, zc, oc):
+def coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, w, b, hp, step, hcurv, hnst, zc, oc):
     """Context of the coefficient of pair p (parent pair pp, level b starting at pair ps, node
     weight w), channel ch, and its weight set; for method 3 (mixmode) zc and oc get the rows of
-    its mixed zero and one flags."""
+    its mixed zero and one flags, from the level's features hcurv, hnst."""
     pst = parent_state(pp, aq, ch)
     near = near_state(nbstate, pst, p, ps, aq, ch)
     ctx = coef_context(ch, w, pst, pred_state(hp, step), near)
     sel = 0
     if mixmode:
-        sel = mix_contexts(zero_ctx(ctx), one_ctx(ctx), ch, b, curv, nst, pst, near,
-                           prev2_state(p, ps, aq, ch), hp, step, zc, oc)
+        sel = mix_contexts(zero_ctx(ctx), one_ctx(ctx), ch, b, np.int64(hcurv[p - ps, ch]),
+                           np.int64(hnst[p - ps, ch]), pst, near, prev2_state(p, ps, aq, ch), hp,
+                           step, zc, oc)
     return ctx, sel
 
 

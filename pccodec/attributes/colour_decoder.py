@@ -118,7 +118,7 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
             return mean, st[4], False
         if n > 0:
             mean[0, ch] = d
-    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs)
+    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs, mixmode)
     zc = np.zeros(cc.N_MIX_ZERO, dtype=np.int64)
     oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
     zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
@@ -129,7 +129,7 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
         if ps == pe:
             continue
         cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
-                              par, aq, hcurv, hnst)
+                              par, aq, hcurv, hnst, mixmode)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
@@ -144,7 +144,7 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
                     cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
                     continue
                 ctx, sel = cc.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
-                                            stp, hcurv[p - ps, ch], hnst[p - ps, ch], zc, oc)
+                                            stp, hcurv, hnst, zc, oc)
                 if mixmode:
                     p12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
                     nz = rc.dec_bit_p(st, data, cc.to_p16(p12))

@@ -163,7 +163,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     mean = np.zeros((n, 3), dtype=np.int64)
     if n > 0:
         mean[0, :] = dc
-    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs)
+    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs, mixmode)
     zc = np.zeros(cc.N_MIX_ZERO, dtype=np.int64)
     oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
     zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
@@ -174,7 +174,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
         if ps == pe:
             continue
         cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
-                              par, aq, hcurv, hnst)
+                              par, aq, hcurv, hnst, mixmode)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
@@ -191,7 +191,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
                 ctx, sel = cc.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
-                                            stp, hcurv[p - ps, ch], hnst[p - ps, ch], zc, oc)
+                                            stp, hcurv, hnst, zc, oc)
                 mctx = cc.mag_context(ch, e - s)
                 pz12 = 0
                 po12 = 0
