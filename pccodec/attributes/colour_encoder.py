@@ -2,8 +2,8 @@
 
 qp 0 codes losslessly (neighbour prediction, context-coded residuals); qp > 0 codes a fixed-point
 RAHT with quantised coefficients (method 3: the encoder also chooses, by a rate-distortion
-search, how many of the finest levels carry no coefficients, and the zero flags' probabilities
-are mixed from several models). With `reference` colours (a predicted frame) the encoder tries
+search, how many of the finest levels carry no coefficients, and the zero and one flags'
+probabilities are mixed from several models). With `reference` colours (a predicted frame) the encoder tries
 coding against them and keeps whichever mode is smallest, signalled in the header.
 """
 from __future__ import annotations
