@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -59,6 +60,14 @@ def test_encode_info_decode(plydir, tmp_path, capsys):
         oa, ob = np.lexsort(a.positions.T), np.lexsort(b.positions.T)
         assert np.array_equal(a.positions[oa], b.positions[ob])
         assert np.array_equal(a.colours[oa], b.colours[ob])
+
+
+def test_info_names_the_colour_coding(capsys):
+    spc = Path(__file__).resolve().parents[1] / "conformance" / "valid" / \
+        "v1.2-predicted-lossy-colour.spc"
+    assert spc_info.main([str(spc), "--json"]) == 0
+    coding = [f["colour_coding"] for f in json.loads(capsys.readouterr().out)["frames_detail"]]
+    assert coding == ["raht-mix qp 34/43", "raht-mix qp 34/43 +ref", "raht-mix qp 34/43 +ref"]
 
 
 def test_decode_range_and_lod(plydir, tmp_path, capsys):
