@@ -72,6 +72,19 @@ def _overlap(a: np.ndarray, b: np.ndarray, what: str, log: bool = False) -> tupl
     return float(lo), float(hi)
 
 
+def envelope(rates: Sequence[float], quality: Sequence[float]) -> tuple[list[float], list[float]]:
+    """The curve's best points, by rate: a point is left out when another has at most its
+    rate and at least its quality (one of them strictly). This is the curve of an encoder that
+    picks, for each target quality, the cheapest of its settings that reaches it."""
+    pts = sorted(zip((float(r) for r in rates), (float(q) for q in quality)),
+                 key=lambda p: (p[0], -p[1]))
+    out: list[tuple[float, float]] = []
+    for r, q in pts:
+        if not out or q > out[-1][1]:
+            out.append((r, q))
+    return [p[0] for p in out], [p[1] for p in out]
+
+
 def bd_rate(anchor_rates, anchor_quality, test_rates, test_quality) -> float:
     """BD-rate of the test curve against the anchor, in percent (−50 = half the bits)."""
     la, qa = _curve(anchor_rates, anchor_quality, "anchor")
@@ -111,4 +124,5 @@ def bjontegaard(anchor_rates, anchor_quality, test_rates, test_quality) -> BdRes
     return out
 
 
-__all__ = ["BdResult", "CurveError", "NoOverlapError", "bd_psnr", "bd_rate", "bjontegaard"]
+__all__ = ["BdResult", "CurveError", "NoOverlapError", "bd_psnr", "bd_rate", "bjontegaard",
+           "envelope"]

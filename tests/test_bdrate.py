@@ -228,3 +228,24 @@ def test_sequence_psnr_is_that_of_the_mean_mse():
     assert rd_sweep._mean_psnr([float("inf")] * 2) == float("inf")
     assert rd_sweep._mean_psnr([30.0, 30.0]) == pytest.approx(30.0)
     assert rd_sweep._mean_psnr([30.0, None]) is None
+
+
+def test_envelope_keeps_the_best_points():
+    from pccodec.bdrate import envelope
+    # (2, 30) is beaten by (1, 31); (3, 32) by (3, 33) at the same rate.
+    r, q = envelope([4, 2, 1, 3, 3], [34, 30, 31, 32, 33])
+    assert r == [1, 3, 4] and q == [31, 33, 34]
+
+
+def test_bd_rate_tool_envelope_drops_a_dominated_point(tmp_path):
+    _, bd_rate = _tools()
+    rows = [{"codec": "a", "bpp": b, "d1_psnr": q} for b, q in ((1, 30), (2, 33), (4, 36))]
+    rows += [{"codec": "t", "bpp": b, "d1_psnr": q} for b, q in ((0.5, 30), (1, 33), (2, 36))]
+    rows.append({"codec": "t", "bpp": 1.9, "d1_psnr": 31})     # a bad setting of the test codec
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(rows))
+    every = bd_rate.compare(bd_rate.read_table(table), "a", "t", "bpp", "d1_psnr")
+    best = bd_rate.compare(bd_rate.read_table(table), "a", "t", "bpp", "d1_psnr", True)
+    assert best["test_points"] == 3 and every["test_points"] == 4
+    assert abs(best["bd_rate_percent"] + 50.0) < 1e-6
+    assert every["bd_rate_percent"] > best["bd_rate_percent"] + 1

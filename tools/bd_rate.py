@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from pccodec.bdrate import bjontegaard  # noqa: E402
+from pccodec.bdrate import bjontegaard, envelope  # noqa: E402
 from pccodec.errors import InputError, PccodecError  # noqa: E402
 from pccodec.metrics.rdtable import curve, json_safe, read_table, select  # noqa: E402
 
@@ -49,14 +49,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rate column (default bpp, bits per input point)")
     ap.add_argument("--quality", default="d1_psnr", metavar="COLUMNS",
                     help="comma-separated quality columns (default d1_psnr)")
+    ap.add_argument("--envelope", action="store_true",
+                    help="compare each curve's best points only: a point is left out when "
+                         "another of its curve has at most its rate and at least its quality "
+                         "(how an encoder that picks its setting per target does)")
     ap.add_argument("--json", action="store_true", help="print the results as one JSON object")
     return ap
 
 
-def compare(rows: list[dict], anchor: str, test: str, rate: str, quality: str) -> dict:
-    """BD figures of `test` against `anchor` for one quality column, with the points used."""
+def compare(rows: list[dict], anchor: str, test: str, rate: str, quality: str,
+            best_only: bool = False) -> dict:
+    """BD figures of `test` against `anchor` for one quality column, with the points used
+    (best_only: each curve's envelope)."""
     ra, qa, da = curve(select(rows, anchor), rate, quality)
     rt, qt, dt = curve(select(rows, test), rate, quality)
+    if best_only:
+        (ra, qa), (rt, qt) = envelope(ra, qa), envelope(rt, qt)
     for name, sel, r, dropped in (("anchor", anchor, ra, da), ("test", test, rt, dt)):
         if len(r) < 2:
             codecs = sorted({str(x.get("codec")) for x in rows})
@@ -64,7 +72,7 @@ def compare(rows: list[dict], anchor: str, test: str, rate: str, quality: str) -
                              f"{rate} / {quality} ({dropped} matching rows left out): need at "
                              f"least 2. Codecs in the tables: {', '.join(codecs)}")
     res = bjontegaard(ra, qa, rt, qt)
-    return {"quality": quality, "bd_rate_percent": res.bd_rate, "bd_psnr_db": res.bd_psnr,
+    return {"quality": quality, "envelope": best_only, "bd_rate_percent": res.bd_rate, "bd_psnr_db": res.bd_psnr,
             "quality_range": res.quality_range, "rate_range": res.rate_range,
             "anchor_points": len(ra), "test_points": len(rt), "notes": res.notes}
 
@@ -73,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
         rows = [r for t in a.tables for r in read_table(t)]
-        results = [compare(rows, a.anchor, a.test, a.rate, q.strip())
+        results = [compare(rows, a.anchor, a.test, a.rate, q.strip(), a.envelope)
                    for q in a.quality.split(",") if q.strip()]
     except PccodecError as e:
         print(f"{NAME}: error: {e}", file=sys.stderr)

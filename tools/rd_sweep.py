@@ -359,8 +359,9 @@ def anchor_rows(frame_names: list[str]) -> tuple[list[dict], str | None]:
     return out, note
 
 
-def bd_comparisons(rows: list[dict], anchors: list[dict]) -> list[dict]:
-    """BD-rate of every spc curve against our Draco runs and the anchors (where they overlap)."""
+def bd_comparisons(rows: list[dict], anchors: list[dict], best_only: bool = False) -> list[dict]:
+    """BD-rate of every spc curve against our Draco runs and the anchors (where they overlap);
+    best_only: of the curves' envelopes (bd_rate.py --envelope)."""
     from bd_rate import compare
     results = []
     pool = rows + anchors
@@ -380,7 +381,7 @@ def bd_comparisons(rows: list[dict], anchors: list[dict]) -> list[dict]:
     for ref, test, rate, q in pairs:
         entry = {"anchor": ref, "test": test, "rate": rate, "quality": q}
         try:
-            entry.update(compare(pool, f"curve={ref}", f"curve={test}", rate, q))
+            entry.update(compare(pool, f"curve={ref}", f"curve={test}", rate, q, best_only))
         except PccodecError as e:
             entry["error"] = str(e)
         results.append(entry)
@@ -489,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="geometry PSNR peak (default 1023, for 10-bit grids)")
     ap.add_argument("--markdown", type=Path, metavar="FILE",
                     help="also write a markdown section with the tables and plots")
+    ap.add_argument("--envelope", action="store_true",
+                    help="BD-rates of each curve's best points only (see tools/bd_rate.py)")
     ap.add_argument("--json", action="store_true", help="print the table and BD-rates as JSON")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -571,7 +574,7 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
     anchors, note = anchor_rows(names) if a.loot else ([], "not loot frames: no anchor curves")
     notes = ([f"geometry PSNR peak {a.peak:g} (--peak)"] + ([note] if note else []) + included
              + failed)
-    bd = bd_comparisons(rows, anchors)
+    bd = bd_comparisons(rows, anchors, a.envelope)
     write_csv(a.out / "rd_table.csv", rows, TABLE_COLUMNS)
     (a.out / "rd_table.json").write_text(json.dumps(json_safe({"input": label, "rows": rows}),
                                                     indent=2))
