@@ -84,14 +84,21 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            bits: int | None = None, fps: float | tuple[int, int] = 30,
            colour: str = "lossless", colour_qp: int | None = None,
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
-           skeleton: object = None, tolerance: int = 0, gop_threshold: float = 0.98,
-           max_gop: int = 32, threads: int = 1,
+           skeleton: object = None, tolerance: float = 0, prune: int = 4,
+           block_motion: bool | None = None,
+           gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
            progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
+    tolerance: lossy predicted geometry, in voxels (Euclidean): predicted voxels that close to
+    the target are kept; prune: missed specks of at most this many voxels are dropped too
+    (0: every target voxel ends within `tolerance` of the decoded frame).
+    block_motion: predicted frames also move blocks of the prediction by searched offsets
+    (bitstream 1.3). None (default): with a tolerance only, where it saves a third of the
+    bits; lossless it saves geometry bits but costs more in offsets (docs/motion-prediction.md).
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
@@ -109,8 +116,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("--colour-qp must be 0..63")
     if colour == "lossy" and qp == 0:
         raise InputError("lossy colour needs --colour-qp > 0")
-    if tolerance < 0 or max_gop < 1 or not gop_threshold >= 0:
-        raise InputError("tolerance >= 0, max_gop >= 1 and gop_threshold >= 0 are required")
+    if not 0 <= tolerance < float("inf") or prune < 0 or max_gop < 1 or not gop_threshold >= 0:
+        raise InputError("tolerance >= 0, prune >= 0, max_gop >= 1 and gop_threshold >= 0 "
+                         "are required")
     if not 1 <= threads <= 64:
         raise InputError("threads must be 1..64")
     frames = list(frames)
@@ -130,7 +138,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     if not intra_only and motion == "skeleton" and len(clouds) > 1:
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
     opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
-                          motion=motion, tolerance=int(tolerance), gop_threshold=gop_threshold,
+                          motion=motion, tolerance=float(tolerance), prune=int(prune),
+                          block_motion=bool(tolerance > 0 if block_motion is None
+                                            else block_motion),
+                          gop_threshold=gop_threshold,
                           max_gop=max_gop, threads=threads)
     path = Path(path)
     summary = EncodeSummary(path, grid, notes=notes)

@@ -14,7 +14,8 @@ from .motion.predict import KeyFrameSkin, key_frame_skin, predict_frame
 
 # Which chunks follow a frame header, in this order (docs/bitstream.md, "Frame layout").
 COMPONENT_NAMES = {ids.CHUNK_GEOMETRY: "geometry", ids.CHUNK_COLOUR: "colour",
-                   ids.CHUNK_KEY_SKELETON: "skeleton", ids.CHUNK_BONE_MOTION: "skeleton"}
+                   ids.CHUNK_KEY_SKELETON: "skeleton", ids.CHUNK_BONE_MOTION: "skeleton",
+                   ids.CHUNK_BLOCK_MOTION: "skeleton"}
 
 
 def frame_layout(seq: SequenceHeader, frame_type: int) -> tuple[bytes, ...]:
@@ -24,8 +25,9 @@ def frame_layout(seq: SequenceHeader, frame_type: int) -> tuple[bytes, ...]:
     if frame_type == ids.FRAME_KEY:
         return ((ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
                 + ((ids.CHUNK_KEY_SKELETON,) if skel else ()))
-    return (((ids.CHUNK_BONE_MOTION,) if skel else ()) + (ids.CHUNK_GEOMETRY,)
-            + ((ids.CHUNK_COLOUR,) if colour else ()))
+    blocks = bool(seq.tools & ids.TOOL_BLOCK_MOTION)
+    return (((ids.CHUNK_BONE_MOTION,) if skel else ()) + ((ids.CHUNK_BLOCK_MOTION,) if blocks else ())
+            + (ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ()))
 
 
 @dataclass

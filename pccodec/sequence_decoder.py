@@ -26,7 +26,8 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
                      PccodecError, TruncatedStreamError)
 from .geometry.octree_decoder import decode_geometry
-from .motion.motion_syntax import read_bone_motion, read_key_skeleton
+from .motion.block_motion import apply_block_motion, count_blocks
+from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
                               frame_layout, point_budget)
 from .morton import morton_codes
@@ -166,7 +167,8 @@ class SpcReader:
         if first is None or first.type != ids.CHUNK_SEQUENCE_HEADER:
             raise CorruptStreamError("stream does not start with a sequence header",
                                      offset=ids.FILE_HEADER_SIZE)
-        self.header: SequenceHeader = read_sequence_header(first.payload, first.offset + 8)
+        self.header: SequenceHeader = read_sequence_header(first.payload, first.offset + 8,
+                                                           self._reader.version[1])
         if max_depth is not None and not 0 <= max_depth:
             raise InputError("max_depth must be >= 0")
         if not 1 <= threads <= MAX_FRAME_THREADS:
@@ -346,6 +348,17 @@ class SpcReader:
 
         def decode() -> DecodedFrame:
             pred_voxels, pred_colours = reference.get()[2].predict(motion)
+            if ids.CHUNK_BLOCK_MOTION in fc.chunks:
+                blk = fc.chunks[ids.CHUNK_BLOCK_MOTION]
+                try:
+                    log2, offsets = read_block_motion(
+                        blk.payload, lambda b: count_blocks(pred_voxels, b))
+                except CorruptStreamError as e:
+                    raise CorruptStreamError(str(e), offset=blk.offset,
+                                             frame=fh.frame_index) from None
+                if log2:
+                    pred_voxels, pred_colours = apply_block_motion(
+                        pred_voxels, pred_colours, offsets, log2, seq.grid_bits)
             _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
             voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
                                      fh.num_points, prediction=pred_voxels)

@@ -21,7 +21,10 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .geometry.octree_encoder import encode_geometry
 from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
                                        target_codes)
-from .motion.motion_syntax import write_bone_motion, write_key_skeleton
+from .motion.block_motion import apply_block_motion
+from .motion.block_search import BLOCK_LOG2, RADIUS, search_block_offsets
+from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
+                                   write_key_skeleton)
 from .errors import InputError
 from .sequence_common import KeyFramePredictor, carry_colours, point_budget
 from .voxelize import Grid
@@ -33,7 +36,9 @@ class EncoderOptions:
     geometry_only: bool = False
     intra_only: bool = False
     motion: str = "skeleton"            # "skeleton" | "none"
-    tolerance: int = 0                  # lossy predicted geometry: voxels kept within T
+    tolerance: float = 0.0              # lossy predicted geometry: voxels kept within T
+    prune: int = 4                      # with a tolerance: drop missed specks this small
+    block_motion: bool = False          # predicted frames refine the skinning per block
     gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
@@ -83,7 +88,8 @@ class SequenceEncoder:
         tools = ((ids.TOOL_COLOUR if has_colour else 0)
                  | (ids.TOOL_PREDICTED_FRAMES if predicted else 0)
                  | (ids.TOOL_SKELETON_MOTION if use_skeleton else 0)
-                 | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0))
+                 | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0)
+                 | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
                                   grid.voxel_size,
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
@@ -91,7 +97,9 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        self._w = ChunkWriter(f, ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
+        minor = (ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
+                 else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
+        self._w = ChunkWriter(f, minor)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
         if frame_names:
             meta = {"encoder": "pccodec", "frame_names": frame_names}
@@ -188,15 +196,22 @@ class SequenceEncoder:
         if self._joints is not None:
             motion = self._motion(key, i, target)
         pred_voxels, pred_colours = key.predictor.predict(motion)
+        blocks = None
+        if seq.tools & ids.TOOL_BLOCK_MOTION:
+            pred_voxels, pred_colours, blocks = _block_motion(pred_voxels, pred_colours, target,
+                                                              seq.grid_bits)
         # target and prediction are both unique voxels: |XOR| = |T| + |P| - 2 |T ∩ P|
         residual = residual_count(pred_voxels, target_codes(target, seq.grid_bits))
         common = (len(target) + len(pred_voxels) - residual) // 2
         missed = 1.0 - common / len(target) if len(target) else 0.0
         if self.opt.tolerance:
-            target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance, colours)
+            target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance,
+                                               colours, self.opt.prune)
         chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
         if motion is not None:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
+        if blocks is not None:
+            chunks.append((ids.CHUNK_BLOCK_MOTION, blocks))
         payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels)
         _check_budget(i, len(target), len(payload), len(pred_voxels))
         target = target[order]
@@ -240,11 +255,20 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
     r = FrameReport(i, ftype, points, npts)
     names = {ids.CHUNK_FRAME_HEADER: "other", ids.CHUNK_GEOMETRY: "geometry",
              ids.CHUNK_COLOUR: "colour", ids.CHUNK_KEY_SKELETON: "skeleton",
-             ids.CHUNK_BONE_MOTION: "skeleton"}
+             ids.CHUNK_BONE_MOTION: "skeleton", ids.CHUNK_BLOCK_MOTION: "skeleton"}
     for ctype, payload in chunks:
         k = names[ctype]
         r.bytes[k] = r.bytes.get(k, 0) + len(payload) + ids.CHUNK_OVERHEAD
     return r
+
+
+def _block_motion(pred, colours, target, depth):
+    """The prediction refined by block offsets, and the BLKM payload (empty: none moved)."""
+    offsets = search_block_offsets(pred, target, BLOCK_LOG2, RADIUS)
+    if not offsets.any() or len(offsets) > MAX_MOTION_BLOCKS:
+        return pred, colours, b""
+    pred, colours = apply_block_motion(pred, colours, offsets, BLOCK_LOG2, depth)
+    return pred, colours, write_block_motion(offsets, BLOCK_LOG2, RADIUS)
 
 
 def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: int) -> None:
@@ -253,17 +277,31 @@ def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: i
                          "beyond the format's point budget (docs/bitstream.md §9)")
 
 
-def _apply_tolerance(target, pred, tol, colours):
-    """Lossy predicted geometry: keep predicted voxels within `tol` (Chebyshev) of the target,
-    and the target voxels the prediction does not come that close to."""
+def _apply_tolerance(target, pred, tol, colours, prune=0):
+    """Lossy predicted geometry: keep the predicted voxels within `tol` (Euclidean, in voxels)
+    of the target, and the target voxels the kept ones do not come that close to ("missed").
+
+    prune > 0 also drops missed voxels that are specks — at most `prune` missed voxels in their
+    3×3×3 neighbourhood, themselves included — lying within 2·tol of a kept voxel. Capture noise
+    makes such specks: each costs several bits as an isolated octree leaf, and leaving it out
+    moves the cloud by little (on loot, 7 % fewer bits at tolerance 1.8 for 0.05 dB of D1,
+    docs/motion-prediction.md). Every target voxel stays within 2·tol of the result
+    (within tol when prune is 0)."""
     from scipy.spatial import cKDTree
     if len(target) == 0 or len(pred) == 0:
         return target, colours
-    d_pred, nn_t = cKDTree(target).query(pred, k=1, p=np.inf, workers=-1)
-    keep_pred = d_pred <= tol
-    d_tgt, _ = cKDTree(pred[keep_pred]).query(target, k=1, p=np.inf, workers=-1) \
+    eps = 1e-9      # squared distances between voxels are integers: T = sqrt(2) means <= sqrt(2)
+    d_pred, nn_t = cKDTree(target).query(pred, k=1, workers=-1)
+    keep_pred = d_pred <= tol + eps
+    d_tgt, _ = cKDTree(pred[keep_pred]).query(target, k=1, workers=-1) \
         if keep_pred.any() else (np.full(len(target), np.inf), None)
-    keep_tgt = d_tgt > tol
+    keep_tgt = d_tgt > tol + eps
+    if prune > 0 and keep_tgt.any():
+        missed = np.flatnonzero(keep_tgt)
+        near = cKDTree(target[missed]).query_ball_point(target[missed], 1.0, p=np.inf,
+                                                        workers=-1, return_length=True)
+        speck = (near <= prune) & (d_tgt[missed] <= 2.0 * tol + eps)
+        keep_tgt[missed[speck]] = False
     out = np.concatenate([pred[keep_pred], target[keep_tgt]])
     out_col = None
     if colours is not None:

@@ -82,21 +82,41 @@ def test_predicted_frames_are_lossless(small_walk, tmp_path):
             assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
-def test_tolerance_keeps_voxels_near_target(small_walk, tmp_path):
+@pytest.mark.parametrize("prune, missed_bound", [(0, 2.0), (4, 4.0)])
+def test_tolerance_keeps_voxels_near_target(small_walk, tmp_path, prune, missed_bound):
     from scipy.spatial import cKDTree
     path = tmp_path / "t.spc"
     s = pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
-                       tolerance=2, gop_threshold=1, geometry_only=True)
+                       tolerance=2, prune=prune, gop_threshold=1, geometry_only=True)
     lossless = pccodec.encode(small_walk.ply_paths, tmp_path / "l.spc", gop_threshold=1,
                               skeleton=small_walk.skeleton_path, geometry_only=True)
     assert s.bytes < lossless.bytes
     with pccodec.open(path) as r:
         for f, p in zip(r, small_walk.ply_paths):
             src = read_ply(p).positions
-            d, _ = cKDTree(src).query(f.positions, p=np.inf)
+            d, _ = cKDTree(src).query(f.positions)
             assert d.max() <= 2 + 1e-9                      # nothing invented beyond T
-            d, _ = cKDTree(f.positions).query(src, p=np.inf)
-            assert d.max() <= 2 + 1e-9                      # nothing missed beyond T
+            d, _ = cKDTree(f.positions).query(src)
+            assert d.max() <= missed_bound + 1e-9           # nothing missed beyond T (2T pruned)
+
+
+def test_tolerance_prunes_specks_only():
+    from pccodec.sequence_encoder import _apply_tolerance
+    plane = np.array([[x, y, 0] for x in range(12) for y in range(12)])
+    pred = plane.copy()
+    # The target: the plane lifted by one voxel (within T = 1), a missed slab two and three
+    # voxels above it (a surface, not a speck), a speck two voxels above the plane (dropped)
+    # and one far from it (kept: pruning moves nothing by more than 2T).
+    slab = np.array([[x, y, z] for x in range(4) for y in range(4) for z in (2, 3)])
+    near_speck, far_speck = (8, 8, 2), (20, 0, 1)
+    target = np.concatenate([plane + [0, 0, 1], slab, [near_speck, far_speck]])
+    out, _ = _apply_tolerance(target, pred, 1.0, None, prune=4)
+    got = {tuple(v) for v in out}
+    assert {tuple(v) for v in pred} <= got                    # the prediction stays
+    assert {tuple(v) for v in slab} <= got                    # a missed surface is coded
+    assert near_speck not in got and far_speck in got
+    out0, _ = _apply_tolerance(target, pred, 1.0, None, prune=0)
+    assert {near_speck, far_speck} <= {tuple(v) for v in out0}
 
 
 def test_level_of_detail(tmp_path, rng):

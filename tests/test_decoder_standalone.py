@@ -11,7 +11,8 @@ import pccodec
 FORBIDDEN_PREFIXES = ("scipy", "open3d", "trimesh", "DracoPy", "plyfile", "matplotlib", "sklearn",
                       "pccodec.skeleton", "pccodec.synth", "pccodec.metrics", "pccodec.api",
                       "pccodec.voxelize", "pccodec.sequence_encoder",
-                      "pccodec.motion.motion_estimation", "pccodec.cli.spc_encode")
+                      "pccodec.motion.motion_estimation", "pccodec.motion.block_search",
+                      "pccodec.cli.spc_encode")
 
 SCRIPT = """
 import importlib.abc, json, sys
@@ -35,7 +36,7 @@ print(json.dumps({"points": n, "last": mid, "modules": sorted(sys.modules)}))
 def test_decoder_imports_nothing_from_the_encoder(tmp_path, small_walk):
     path = tmp_path / "s.spc"
     pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
-                   gop_threshold=1)
+                   gop_threshold=1, block_motion=True)
     out = subprocess.run([sys.executable, "-c", SCRIPT, str(path)], capture_output=True,
                          text=True, check=True)
     info = json.loads(out.stdout)
@@ -45,4 +46,4 @@ def test_decoder_imports_nothing_from_the_encoder(tmp_path, small_walk):
     assert bad == []
     # the predicted-frame path really ran: skinning and colour decoding were loaded
     assert {"pccodec.geometry.octree_decoder", "pccodec.attributes.colour_decoder",
-            "pccodec.motion.predict"} <= set(info["modules"])
+            "pccodec.motion.predict", "pccodec.motion.block_motion"} <= set(info["modules"])

@@ -26,12 +26,12 @@ from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 
-def configs(tolerances: list[int]) -> list[tuple[str, dict]]:
+def configs(tolerances: list[float]) -> list[tuple[str, dict]]:
     out = [("intra-only", {"intra_only": True}),
            ("predicted, motion none", {"motion": "none", "gop_threshold": 1}),
            ("predicted, skeleton", {"gop_threshold": 1}),
            ("predicted, skeleton, auto GOP", {})]
-    out += [(f"predicted, tolerance {t}", {"tolerance": t, "gop_threshold": 1})
+    out += [(f"predicted, tolerance {t:g}", {"tolerance": t, "gop_threshold": 1})
             for t in tolerances]
     return out
 
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                         float((1 << bits) - 1)))
     if not sources:
         ap.error("give --loot and/or --sequence")
-    tols = [int(t) for t in a.tolerances.split(",") if t]
+    tols = [float(t) for t in a.tolerances.split(",") if t]
     rows = []
     with tempfile.TemporaryDirectory() as td:
         for label, files, skel, peak in sources:

@@ -2,8 +2,11 @@
 
 For each predicted frame: the residual |target XOR prediction| in voxels when the key frame is
 used as it is (`--motion none`), deformed by the bone transforms guessed from the skeletons
-(initial), and after the encoder's refinement (refined); the ratios none/refined; and timings
-(the encoder's motion estimation, the decoder's weights once per key frame and its prediction).
+(initial), after the encoder's refinement (refined), and with block motion on top (blocks:
+the prediction cut into 16³ blocks, each moved by the offset within 3 voxels the encoder finds,
+bitstream 1.3); "none+blocks" gives the undeformed key frame the same block search, so that the
+skeleton's own share shows. Ratios: none/refined, none/blocks. Timings: the encoder's motion
+estimation, the decoder's weights once per key frame and its prediction.
 
 Sources:
   --sequence DIR      a sequence written by tools/make_sequence.py (frames + skeleton.json)
@@ -34,6 +37,8 @@ if str(ROOT) not in sys.path:
 
 from pccodec.datasets import loot_frame  # noqa: E402
 from pccodec.errors import PccodecError  # noqa: E402
+from pccodec.motion.block_motion import apply_block_motion  # noqa: E402
+from pccodec.motion.block_search import BLOCK_LOG2, RADIUS, search_block_offsets  # noqa: E402
 from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
                                               residual_count, target_codes)
 from pccodec.motion.predict import key_frame_skin, predict_frame  # noqa: E402
@@ -92,6 +97,11 @@ def generate(out: Path, frames: int, quiet: bool) -> list[tuple[str, Path]]:
     return made
 
 
+def _with_blocks(pred: np.ndarray, target: np.ndarray, depth: int) -> np.ndarray:
+    offsets = search_block_offsets(pred, target, BLOCK_LOG2, RADIUS)
+    return apply_block_motion(pred, None, offsets, BLOCK_LOG2, depth)[0]
+
+
 def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
           key_interval: int, reference: str, progress: bool) -> dict:
     """Residuals of every predicted frame of one sequence."""
@@ -119,7 +129,9 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
         kq, skin, weights_s = skins[key]
         tv = frames[f]
         codes = target_codes(tv, depth)
-        none = residual_count(predict_frame(kv, None, kq, None, depth)[0], codes)
+        still = predict_frame(kv, None, kq, None, depth)[0]
+        none = residual_count(still, codes)
+        none_blocks = residual_count(_with_blocks(still, tv, depth), codes)
         stats: dict = {}
         t0 = time.perf_counter()
         tq = estimate_motion(kv, joints[key], tv, joints[f], depth, refine=True, skin=skin,
@@ -129,16 +141,21 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
         pred, _ = predict_frame(kv, None, kq, tq, depth, skin)
         predict_s = time.perf_counter() - t0
         refined = residual_count(pred, codes)
+        blocks = residual_count(_with_blocks(pred, tv, depth), codes)
         rows.append({"frame": f, "key": key, "distance": f - key, "points": int(len(tv)),
-                     "none": none, "initial": stats["initial"], "refined": refined,
+                     "none": none, "none_blocks": none_blocks, "initial": stats["initial"],
+                     "refined": refined, "blocks": blocks,
                      "ratio_initial": none / max(1, stats["initial"]),
                      "ratio_refined": none / max(1, refined),
+                     "ratio_blocks": none / max(1, blocks),
                      "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s})
-    tot = {k: int(sum(r[k] for r in rows)) for k in ("none", "initial", "refined")}
+    tot = {k: int(sum(r[k] for r in rows))
+           for k in ("none", "none_blocks", "initial", "refined", "blocks")}
     return {"sequence": label, "depth": depth, "frames": n, "reference": reference,
             "key_interval": key_interval, "rows": rows, "total": tot,
             "ratio_initial": tot["none"] / max(1, tot["initial"]),
             "ratio_refined": tot["none"] / max(1, tot["refined"]),
+            "ratio_blocks": tot["none"] / max(1, tot["blocks"]),
             "estimate_fps": len(rows) / max(1e-9, sum(r["estimate_s"] for r in rows))}
 
 
@@ -146,15 +163,17 @@ def _print(res: dict) -> None:
     ref = ("previous frame" if res["reference"] == "previous"
            else f"key frame every {res['key_interval']}")
     print(f"\n{res['sequence']}: depth {res['depth']}, reference {ref}")
-    print(f"{'frame':>5} {'key':>4} {'points':>7} {'none':>8} {'initial':>8} {'refined':>8} "
-          f"{'ratio':>6} {'est s':>6} {'pred s':>6}")
+    print(f"{'frame':>5} {'key':>4} {'points':>7} {'none':>8} {'none+blk':>8} {'initial':>8} "
+          f"{'refined':>8} {'blocks':>8} {'ratio':>6} {'ratio+b':>7} {'est s':>6} {'pred s':>6}")
     for r in res["rows"]:
-        print(f"{r['frame']:5d} {r['key']:4d} {r['points']:7d} {r['none']:8d} {r['initial']:8d} "
-              f"{r['refined']:8d} {r['ratio_refined']:6.2f} {r['estimate_s']:6.2f} "
+        print(f"{r['frame']:5d} {r['key']:4d} {r['points']:7d} {r['none']:8d} "
+              f"{r['none_blocks']:8d} {r['initial']:8d} {r['refined']:8d} {r['blocks']:8d} "
+              f"{r['ratio_refined']:6.2f} {r['ratio_blocks']:7.2f} {r['estimate_s']:6.2f} "
               f"{r['predict_s']:6.3f}")
     t = res["total"]
-    print(f"total: none {t['none']}, initial {t['initial']} (x{res['ratio_initial']:.2f}), "
-          f"refined {t['refined']} (x{res['ratio_refined']:.2f}); "
+    print(f"total: none {t['none']} (with blocks {t['none_blocks']}), initial {t['initial']} "
+          f"(x{res['ratio_initial']:.2f}), refined {t['refined']} (x{res['ratio_refined']:.2f}), "
+          f"with blocks {t['blocks']} (x{res['ratio_blocks']:.2f}); "
           f"estimation {res['estimate_fps']:.2f} frames/s")
 
 

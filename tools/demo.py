@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r[6]:>9.2f}{r[7]:>9.2f}  {r[8]:<14}{r[9]}")
     print("\nGOPs: K = key frame, p = predicted frame. A predicted frame is kept only when it "
           "costs\nat most 0.98 × a key frame (--gop-threshold); with --tolerance the encoder "
-          "keeps\npredicted voxels within T voxels of the capture and codes only the rest.")
+          "keeps\npredicted voxels within T voxels of the capture and codes only the rest (specks of\n"
+          "capture noise left out).")
     print(f"\nstreams in {out}/ — try: .venv/bin/spc-info {out}/demo-predicted.spc")
     return 0
 

@@ -147,6 +147,19 @@ def _seq(frames, n=2500, **kw):
     return clouds, {"skeleton": skel, **kw}
 
 
+def _sliding_half(tolerance: float = 0.0, **kw):
+    """Three frames of a dense body (8-bit grid) whose half beyond its median x slides 1 voxel
+    further along z each frame: skinning cannot follow it, block offsets can."""
+    clouds, skel = body_sequence(3, 40000)
+    out = [clouds[0]]
+    for k, (p, c) in enumerate(clouds[1:], 1):
+        p = p.copy()
+        p[p[:, 0] > np.median(p[:, 0])] += [0.0, 0.0, 1.0 * k]
+        out.append((p, c))
+    return out, {"skeleton": skel, "voxel_size": 0.5, "gop_threshold": 1.0,
+                 "block_motion": True, "tolerance": tolerance, **kw}
+
+
 def _integer_frames():
     clouds, _ = body_sequence(2)
     return [np.round(c[0]) for c in clouds], {"voxel_size": 1.0, "intra_only": True}
@@ -284,6 +297,13 @@ FEATURES = [
             "and lossy colour (colour_qp 34, method 3) coded against the carried colours.",
             lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34),
             version="1.2"),
+    Feature("predicted-block-motion", "A GOP of three frames with skeleton motion and lossless "
+            "colour whose predictions are refined by block offsets (TOOL_BLOCK_MOTION, chunk "
+            "BLKM); half of the body slides where the skinning cannot follow it.",
+            _sliding_half, version="1.3"),
+    Feature("predicted-tolerance-blocks", "The same frames coded with geometry tolerance 1.8 "
+            "and block motion (lossy predicted geometry).",
+            lambda: _sliding_half(1.8), version="1.3"),
 ]
 
 
@@ -610,6 +630,44 @@ def invalid_streams_v12(mix: bytes) -> list[tuple[str, str, str, Callable[[], by
     ]
 
 
+# Invalid streams of version 1.3, from its base stream.
+BASE_STREAM_V13 = "predicted-block-motion"
+VERSION_V13 = "1.3"
+
+
+def _forged_blkm(log2: int, radius: int, offsets: list) -> bytes:
+    from pccodec.motion import motion_syntax as ms
+    w = ms._Writer(ms.BLOCK_GROUPS)
+    w.uint(ms.BLOCK_GROUP_PARAM, log2)
+    w.uint(ms.BLOCK_GROUP_PARAM, radius)
+    for o in offsets:
+        for a in range(3):
+            w.sint(ms.BLOCK_GROUP_OFFSET[a], o[a])
+    return w.finish()
+
+
+def invalid_streams_v13(blk: bytes) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.3 streams; `blk` has
+    block motion with offsets in its first BLKM chunk."""
+    return [
+        ("blkm-tool-in-v1.2", "CorruptStreamError", "the stream is labelled version 1.2 but its "
+         "sequence header sets TOOL_BLOCK_MOTION, which version 1.3 added",
+         lambda: _relabel_minor(blk, 2)),
+        ("blkm-offset-beyond-radius", "CorruptStreamError", "the first BLKM payload says radius "
+         "1 and then codes an offset of 2", lambda: _payload_edit(
+             blk, b"BLKM", lambda p: _forged_blkm(4, 1, [(2, 0, 0)]), fix_index=True)),
+        ("blkm-block-log2-9", "CorruptStreamError", "the first BLKM payload says blocks of "
+         "2^9 voxels (the limit is 2^8)", lambda: _payload_edit(
+             blk, b"BLKM", lambda p: _forged_blkm(9, 1, []), fix_index=True)),
+        ("blkm-cut", "CorruptStreamError", "the first BLKM payload cut to half its length "
+         "(CRC and index updated)",
+         lambda: _payload_edit(blk, b"BLKM", lambda p: p[:len(p) // 2], fix_index=True)),
+        ("blkm-missing", "CorruptStreamError", "the first predicted frame has no BLKM chunk "
+         "although the sequence header sets TOOL_BLOCK_MOTION",
+         lambda: _chunks_edit(blk, lambda c: c[:sm.find(c, b"BLKM")] + c[sm.find(c, b"BLKM") + 1:])),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -732,6 +790,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"invalid/: NOT GENERATED: base stream missing: {mix.name}")
         return 1
     todo += [(*t, mix, VERSION_V12) for t in invalid_streams_v12(mix.read_bytes())]
+    blk = valid_dir / f"v{VERSION_V13}-{BASE_STREAM_V13}.spc"
+    if not blk.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {blk.name}")
+        return 1
+    todo += [(*t, blk, VERSION_V13) for t in invalid_streams_v13(blk.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

@@ -5,10 +5,11 @@ reuse one; add new identifiers instead and bump the minor (compatible) or major 
 """
 MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
 VERSION_MAJOR = 1
-VERSION_MINOR = 2                  # the newest minor this code writes
+VERSION_MINOR = 3                  # the newest minor this code writes
 MINOR_BASE = 0                     # streams that use none of the later additions stay 1.0
 MINOR_COLOUR_RAHT_LOD = 1          # first minor with colour method 2 (lossy RAHT, skipped levels)
 MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2, mixed zero flags)
+MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk BLKM)
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
@@ -20,12 +21,13 @@ CHUNK_GEOMETRY = b"GEOM"
 CHUNK_COLOUR = b"COLR"
 CHUNK_KEY_SKELETON = b"SKEL"
 CHUNK_BONE_MOTION = b"MOTN"
+CHUNK_BLOCK_MOTION = b"BLKM"         # predicted frames of TOOL_BLOCK_MOTION streams
 CHUNK_FRAME_INDEX = b"FIDX"
 CHUNK_END = b"SEND"
 CHUNK_METADATA = b"meta"           # ancillary: UTF-8 JSON, informative only
 
 KNOWN_CHUNKS = frozenset({CHUNK_SEQUENCE_HEADER, CHUNK_FRAME_HEADER, CHUNK_GEOMETRY,
-                          CHUNK_COLOUR, CHUNK_KEY_SKELETON, CHUNK_BONE_MOTION,
+                          CHUNK_COLOUR, CHUNK_KEY_SKELETON, CHUNK_BONE_MOTION, CHUNK_BLOCK_MOTION,
                           CHUNK_FRAME_INDEX, CHUNK_END, CHUNK_METADATA})
 CHUNK_OVERHEAD = 12                # type(4) length(4) crc(4)
 END_CHUNK_SIZE = CHUNK_OVERHEAD + 8
@@ -49,7 +51,10 @@ TOOL_COLOUR = 1 << 0
 TOOL_PREDICTED_FRAMES = 1 << 1
 TOOL_SKELETON_MOTION = 1 << 2
 TOOL_GEOMETRY_TOLERANCE = 1 << 3
-TOOLS_KNOWN = TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
+TOOL_BLOCK_MOTION = 1 << 4        # predicted frames carry block offsets (from minor 3)
+TOOLS_KNOWN = (TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
+               | TOOL_BLOCK_MOTION)
+TOOL_MIN_MINOR = {TOOL_BLOCK_MOTION: MINOR_BLOCK_MOTION}   # tools legal only from a minor
 
 # sequence_header.skeleton_model.
 SKELETON_NONE = 0

@@ -73,7 +73,8 @@ def write_sequence_header(h: SequenceHeader) -> bytes:
     return w.getvalue()
 
 
-def read_sequence_header(payload: bytes, offset: int = 0) -> SequenceHeader:
+def read_sequence_header(payload: bytes, offset: int = 0,
+                         minor: int = ids.VERSION_MINOR) -> SequenceHeader:
     r = ByteReader(payload, offset)
     frame_count, fps_num, fps_den = r.u32(), r.u32(), r.u32()
     grid_bits, colour_format, skeleton_model, reserved = r.u8(), r.u8(), r.u8(), r.u8()
@@ -86,6 +87,10 @@ def read_sequence_header(payload: bytes, offset: int = 0) -> SequenceHeader:
         raise CorruptStreamError("sequence header has trailing bytes", **where)
     if reserved or tools & ~ids.TOOLS_KNOWN:
         raise CorruptStreamError("sequence header reserved bits set", **where)
+    for tool, first in ids.TOOL_MIN_MINOR.items():
+        if tools & tool and minor < first:
+            raise CorruptStreamError(f"sequence header tool 0x{tool:x} is unknown in a version "
+                                     f"1.{minor} stream (it needs 1.{first})", **where)
     if frame_count > ids.MAX_FRAMES:
         raise LimitExceededError(f"frame_count {frame_count} exceeds {ids.MAX_FRAMES}", **where)
     if fps_num == 0 or fps_den == 0:
@@ -100,7 +105,8 @@ def read_sequence_header(payload: bytes, offset: int = 0) -> SequenceHeader:
     # disagree on which chunks a frame carries.
     if (bool(tools & ids.TOOL_COLOUR) != (colour_format != ids.COLOUR_NONE)
             or bool(tools & ids.TOOL_SKELETON_MOTION) != (skeleton_model != ids.SKELETON_NONE)
-            or (tools & (ids.TOOL_SKELETON_MOTION | ids.TOOL_GEOMETRY_TOLERANCE)
+            or (tools & (ids.TOOL_SKELETON_MOTION | ids.TOOL_GEOMETRY_TOLERANCE
+                         | ids.TOOL_BLOCK_MOTION)
                 and not tools & ids.TOOL_PREDICTED_FRAMES)):
         raise CorruptStreamError(f"sequence header tools 0x{tools:x} disagree with colour_format "
                                  f"{colour_format} / skeleton_model {skeleton_model}", **where)

@@ -51,8 +51,18 @@ def parser() -> argparse.ArgumentParser:
                    "without it the encoder extracts skeletons itself")
     m.add_argument("--motion", choices=("skeleton", "none"), default="skeleton",
                    help="'none' predicts from the key frame as it is (for comparison)")
-    m.add_argument("--tolerance", type=int, default=0, metavar="T",
-                   help="lossy predicted geometry: keep predicted voxels within T voxels")
+    m.add_argument("--tolerance", type=float, default=0, metavar="T",
+                   help="lossy predicted geometry: keep predicted voxels within T voxels "
+                        "(Euclidean; 1 = face neighbours, 1.8 = the whole 3x3x3) of the target "
+                        "and code only what they miss (default 0: lossless)")
+    m.add_argument("--prune", type=int, default=4, metavar="N",
+                   help="with --tolerance: also drop missed specks of at most N voxels within "
+                        "2T of the prediction, capture noise that costs many bits (default 4; "
+                        "0 keeps every target voxel within T)")
+    m.add_argument("--block-motion", choices=("auto", "on", "off"), default="auto",
+                   help="refine the skinned prediction by moving blocks of 16³ voxels by "
+                        "searched offsets (needs a version 1.3 decoder); auto: with --tolerance "
+                        "only, where it saves about a third of the bits (default auto)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame would cost more than R "
                         "times a key frame (the residual is too large); R >= 1: the residual "
@@ -73,7 +83,9 @@ def body(a: argparse.Namespace) -> int:
         s = encode(files, a.output, voxel_size=a.voxel_size, bits=a.bits, fps=a.fps,
                    colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
                    intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
-                   tolerance=a.tolerance, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
+                   tolerance=a.tolerance, prune=a.prune,
+                   block_motion={"auto": None, "on": True, "off": False}[a.block_motion],
+                   gop_threshold=a.gop_threshold, max_gop=a.max_gop,
                    threads=a.threads, progress=prog)
     finally:
         prog.close()

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
-from ..errors import CorruptStreamError
+from ..errors import CorruptStreamError, LimitExceededError
 from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
 from .skinning_common import (MOTION_MAX_DEPTH, TRANSFORM_FIELDS, identity_transforms,
                               transform_problem)
@@ -156,3 +156,62 @@ def read_bone_motion(data: bytes, previous_q: np.ndarray | None) -> np.ndarray:
     if problem:
         raise CorruptStreamError(f"bone_motion: {problem}")
     return t
+
+
+# --- block_motion() (chunk BLKM of a predicted frame, TOOL_BLOCK_MOTION) ---------------------
+BLOCK_GROUP_PARAM = 0              # block_log2, radius
+BLOCK_GROUP_OFFSET = (1, 2, 3)     # one group per axis of the blocks' offsets
+BLOCK_GROUPS = 4
+BLOCK_LOG2_RANGE = (2, 8)          # blocks of 4³ to 256³ voxels
+BLOCK_MAX_RADIUS = 15
+MAX_MOTION_BLOCKS = 1 << 16        # format limit: a prediction with more blocks cannot be coded
+
+
+def write_block_motion(offsets: np.ndarray, block_log2: int, radius: int) -> bytes:
+    """block_motion(): block_log2 and radius, then each block's offset (dx, dy, dz), blocks in
+    increasing Morton order of their cells (docs/motion-prediction.md §6.1). All-zero
+    offsets are written as the empty payload."""
+    o = np.asarray(offsets, dtype=np.int64).reshape(-1, 3)
+    if not o.any():
+        return b""
+    lo, hi = BLOCK_LOG2_RANGE
+    if not (lo <= block_log2 <= hi and 1 <= radius <= BLOCK_MAX_RADIUS
+            and len(o) <= MAX_MOTION_BLOCKS and np.abs(o).max() <= radius):
+        raise ValueError("block motion out of the format's ranges")
+    w = _Writer(BLOCK_GROUPS)
+    w.uint(BLOCK_GROUP_PARAM, block_log2)
+    w.uint(BLOCK_GROUP_PARAM, radius)
+    for k in range(len(o)):
+        for a in range(3):
+            w.sint(BLOCK_GROUP_OFFSET[a], int(o[k, a]))
+    return w.finish()
+
+
+def read_block_motion(data: bytes, count_blocks) -> tuple[int, np.ndarray]:
+    """Inverse of write_block_motion: (block_log2, offsets int64 n×3). `count_blocks(log2)` gives
+    the number of blocks the prediction has at that block size. Empty payload: (0, 0×3)."""
+    if len(data) == 0:
+        return 0, np.zeros((0, 3), dtype=np.int64)
+    r = _Reader(data, BLOCK_GROUPS, "block_motion")
+    block_log2 = r.uint(BLOCK_GROUP_PARAM, 5)
+    radius = r.uint(BLOCK_GROUP_PARAM, 5)
+    lo, hi = BLOCK_LOG2_RANGE
+    if not lo <= block_log2 <= hi or not 1 <= radius <= BLOCK_MAX_RADIUS:
+        raise CorruptStreamError(f"block_motion: block_log2 {block_log2} / radius {radius} out "
+                                 f"of range ({lo}..{hi} / 1..{BLOCK_MAX_RADIUS})")
+    n = int(count_blocks(block_log2))
+    if n > MAX_MOTION_BLOCKS:
+        raise LimitExceededError(f"block_motion: the prediction has {n} blocks of "
+                                 f"2^{block_log2} voxels, more than {MAX_MOTION_BLOCKS}")
+    o = np.zeros((n, 3), dtype=np.int64)
+    for k in range(n):
+        for a in range(3):
+            v = r.sint(BLOCK_GROUP_OFFSET[a], 6)
+            if abs(v) > radius:
+                raise CorruptStreamError(f"block_motion: block {k} offset {v} exceeds the "
+                                         f"radius {radius}")
+            o[k, a] = v
+        if int(r.st[rc.D_OVER]) > OVERRUN_SLACK:
+            break               # truncated: done() reports it
+    r.done()
+    return block_log2, o

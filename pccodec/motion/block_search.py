@@ -1,0 +1,124 @@
+"""Encoder side of block motion (docs/motion-prediction.md §6.1): for each block of the skinned
+prediction, the integer offset within a radius that lands most of its voxels on target voxels.
+
+A numba kernel and its plain-Python reference (`search_block_offsets_reference`), which a test
+checks against each other. Neither is normative: any offsets are a valid stream.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..morton import morton_codes, spread3
+
+BLOCK_LOG2 = 4          # 16³ blocks: 8³ costs three times the offsets, 32³ fits worse
+RADIUS = 3              # 343 candidates: on loot 6 % fewer bits than 2, as good as 4
+MIN_GAIN = 32           # a block moves only when that lands this many more voxels on the target
+                        # (loot, tolerance 1.8: fewer bits than 2, 8 or 64)
+
+
+def offset_order(radius: int) -> np.ndarray:
+    """Every offset of [-radius, radius]³, the shortest (L1) first, ties in lexicographic
+    order: the search keeps the first of equally good offsets, so zero wins ties."""
+    r = range(-radius, radius + 1)
+    offs = [(x, y, z) for x in r for y in r for z in r]
+    offs.sort(key=lambda o: (abs(o[0]) + abs(o[1]) + abs(o[2]), o))
+    return np.array(offs, dtype=np.int64)
+
+
+def _sorted_by_block(v: np.ndarray, block_log2: int):
+    cells = morton_codes(v) >> (3 * block_log2)
+    order = np.argsort(cells, kind="stable")
+    return np.ascontiguousarray(v[order]), np.ascontiguousarray(cells[order])
+
+
+@njit(cache=True, nogil=True)
+def _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius, offs, min_gain):
+    side = (1 << block_log2) + 2 * radius
+    cube = np.zeros(side * side * side, dtype=np.uint8)
+    filled = np.empty(tv.shape[0] if tv.shape[0] > 0 else 1, dtype=np.int64)
+    nb = starts.shape[0] - 1
+    out = np.zeros((nb, 3), dtype=np.int64)
+    hits = np.zeros(offs.shape[0], dtype=np.int64)
+    for k in range(nb):
+        a, b = starts[k], starts[k + 1]
+        cx = pv[a, 0] >> block_log2
+        cy = pv[a, 1] >> block_log2
+        cz = pv[a, 2] >> block_log2
+        lx = (cx << block_log2) - radius
+        ly = (cy << block_log2) - radius
+        lz = (cz << block_log2) - radius
+        nf = 0
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    nx, ny, nz = cx + dx, cy + dy, cz + dz
+                    if nx < 0 or ny < 0 or nz < 0:
+                        continue
+                    code = (spread3(nx) << 2) | (spread3(ny) << 1) | spread3(nz)
+                    i = np.searchsorted(tcell, code)
+                    while i < tcell.shape[0] and tcell[i] == code:
+                        qx, qy, qz = tv[i, 0] - lx, tv[i, 1] - ly, tv[i, 2] - lz
+                        if 0 <= qx < side and 0 <= qy < side and 0 <= qz < side:
+                            c = (qx * side + qy) * side + qz
+                            cube[c] = 1
+                            filled[nf] = c
+                            nf += 1
+                        i += 1
+        for j in range(offs.shape[0]):
+            h = 0
+            ox, oy, oz = offs[j, 0] - lx, offs[j, 1] - ly, offs[j, 2] - lz
+            for i in range(a, b):
+                h += cube[((pv[i, 0] + ox) * side + pv[i, 1] + oy) * side + pv[i, 2] + oz]
+            hits[j] = h
+        best = 0
+        for j in range(1, offs.shape[0]):
+            if hits[j] > hits[best]:
+                best = j
+        if hits[best] - hits[0] >= min_gain:
+            out[k, 0] = offs[best, 0]
+            out[k, 1] = offs[best, 1]
+            out[k, 2] = offs[best, 2]
+        for f in range(nf):
+            cube[filled[f]] = 0
+    return out
+
+
+def _check(block_log2: int, radius: int) -> None:
+    if not 1 <= radius <= (1 << block_log2):
+        raise ValueError("the search radius must be 1..block edge")
+
+
+def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2: int = BLOCK_LOG2,
+                         radius: int = RADIUS, min_gain: int = MIN_GAIN) -> np.ndarray:
+    """Offsets (int64 n_blocks×3, blocks in increasing Morton order of their cells) moving each
+    block of `prediction` (unique voxels) onto as many `target` voxels as possible."""
+    _check(block_log2, radius)
+    pv, pcell = _sorted_by_block(np.asarray(prediction, dtype=np.int64).reshape(-1, 3), block_log2)
+    tv, tcell = _sorted_by_block(np.asarray(target, dtype=np.int64).reshape(-1, 3), block_log2)
+    if len(pv) == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    starts = np.flatnonzero(np.r_[True, pcell[1:] != pcell[:-1], True]).astype(np.int64)
+    return _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius,
+                          offset_order(radius), min_gain)
+
+
+def search_block_offsets_reference(prediction, target, block_log2=BLOCK_LOG2, radius=RADIUS,
+                                   min_gain=MIN_GAIN) -> np.ndarray:
+    """Plain numpy/Python version of search_block_offsets (same result, for the tests)."""
+    _check(block_log2, radius)
+    p = np.asarray(prediction, dtype=np.int64).reshape(-1, 3)
+    t = {tuple(v) for v in np.asarray(target, dtype=np.int64).reshape(-1, 3).tolist()}
+    cells = morton_codes(p) >> (3 * block_log2) if len(p) else np.zeros(0, np.int64)
+    out = []
+    for cell in np.unique(cells):
+        members = p[cells == cell].tolist()
+        best, best_hits, zero_hits = (0, 0, 0), -1, 0
+        for o in offset_order(radius).tolist():
+            h = sum((v[0] + o[0], v[1] + o[1], v[2] + o[2]) in t for v in members)
+            if o == [0, 0, 0]:
+                zero_hits = h
+            if h > best_hits:
+                best, best_hits = tuple(o), h
+        out.append(best if best_hits - zero_hits >= min_gain else (0, 0, 0))
+    return np.array(out, dtype=np.int64).reshape(-1, 3)
