@@ -10,6 +10,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from pccodec.bdrate import envelope as best_points  # noqa: E402
 from pccodec.errors import InputError, PccodecError  # noqa: E402
 from pccodec.metrics.rdtable import curve, read_table, select  # noqa: E402
 
@@ -53,8 +54,9 @@ def default_curves(rows: list[dict]) -> list[tuple[str, str]]:
 
 def plot_rd(rows: list[dict], curves: list[tuple[str, str]], path: str | Path, *,
             x: str = "bpp", y: str = "d1_psnr", title: str | None = None,
-            log_x: bool = True) -> int:
-    """One line per curve of y against x; returns the number of curves drawn."""
+            log_x: bool = True, envelope: bool = False) -> int:
+    """One line per curve of y against x; returns the number of curves drawn. envelope: the
+    line joins each curve's best points only (bd_rate.py --envelope), the others are faint."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.6))
     drawn = 0
@@ -62,7 +64,15 @@ def plot_rd(rows: list[dict], curves: list[tuple[str, str]], path: str | Path, *
         xs, ys, _ = curve(select(rows, sel), x, y)
         if not xs:
             continue
-        ax.plot(xs, ys, marker="o", label=label)
+        if envelope:
+            ex, ey = best_points(xs, ys)
+            line = ax.plot(ex, ey, marker="o", label=label)[0]
+            rest = [(a, b) for a, b in zip(xs, ys) if (a, b) not in set(zip(ex, ey))]
+            if rest:
+                ax.plot(*zip(*rest), linestyle="none", marker="o", alpha=0.3,
+                        color=line.get_color())
+        else:
+            ax.plot(xs, ys, marker="o", label=label)
         drawn += 1
     if not drawn:
         plt.close(fig)
@@ -143,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--select", metavar="SELECTION",
                     help="with --frames: only these rows (e.g. one codec or setting)")
     ap.add_argument("--title", help="plot title")
+    ap.add_argument("--envelope", action="store_true",
+                    help="join each curve's best points only; the others are drawn faint")
     return ap
 
 
@@ -166,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             label, sel = spec.split("=", 1)
             curves.append((label, sel))
         n = plot_rd(rows, curves or default_curves(rows), a.out, x=a.x, y=a.y, title=a.title,
-                    log_x=not a.linear_x)
+                    log_x=not a.linear_x, envelope=a.envelope)
         print(f"{a.out}: {n} curve(s) of {a.y} against {a.x}")
         return 0
     except PccodecError as e:

@@ -390,7 +390,8 @@ def bd_comparisons(rows: list[dict], anchors: list[dict], best_only: bool = Fals
 
 # --- output ------------------------------------------------------------------------------------
 
-def make_plots(out: Path, rows: list[dict], anchors: list[dict], frames: list[dict]) -> list[Path]:
+def make_plots(out: Path, rows: list[dict], anchors: list[dict], frames: list[dict],
+               envelope: bool = False) -> list[Path]:
     from rd_plot import default_curves, plot_frame_bits, plot_rd
     made = []
     pool = rows + anchors
@@ -401,7 +402,7 @@ def make_plots(out: Path, rows: list[dict], anchors: list[dict], frames: list[di
             ("y_psnr", "bpp", "rd_y.png", all_skip, "all")):
         curves = [(lbl, sel) for lbl, sel in default_curves(pool) if not lbl.endswith(skip)]
         try:
-            plot_rd(pool, curves, out / name, x=rate, y=y,
+            plot_rd(pool, curves, out / name, x=rate, y=y, envelope=envelope,
                     title=f"{y.split('_')[0].upper()} PSNR against bits per input point ({what})")
             made.append(out / name)
         except InputError:
@@ -491,7 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--markdown", type=Path, metavar="FILE",
                     help="also write a markdown section with the tables and plots")
     ap.add_argument("--envelope", action="store_true",
-                    help="BD-rates of each curve's best points only (see tools/bd_rate.py)")
+                    help="BD-rates and plot lines of each curve's best points only (a point is "
+                         "left out when another of its curve has at most its rate and at least "
+                         "its quality; see tools/bd_rate.py)")
     ap.add_argument("--json", action="store_true", help="print the table and BD-rates as JSON")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
@@ -580,7 +583,7 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
                                                     indent=2))
     write_csv(a.out / "rd_frames.csv", frames, FRAME_COLUMNS)
     (a.out / "bd.json").write_text(json.dumps(json_safe(bd), indent=2))
-    plots = make_plots(a.out, rows, anchors, frames)
+    plots = make_plots(a.out, rows, anchors, frames, a.envelope)
     if a.markdown:
         cmd = "tools/rd_sweep.py " + " ".join(shlex.quote(x) for x in
                                               (argv if argv is not None else sys.argv[1:]))
