@@ -26,7 +26,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
                      PccodecError, TruncatedStreamError)
 from .geometry.octree_decoder import decode_geometry
-from .motion.block_motion import apply_block_motion, count_blocks
+from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
                               frame_layout, point_budget)
@@ -350,15 +350,16 @@ class SpcReader:
             pred_voxels, pred_colours = reference.get()[2].predict(motion)
             if ids.CHUNK_BLOCK_MOTION in fc.chunks:
                 blk = fc.chunks[ids.CHUNK_BLOCK_MOTION]
+                blocks: dict[int, tuple[int, np.ndarray]] = {}   # numbered once, used twice
                 try:
-                    log2, offsets = read_block_motion(
-                        blk.payload, lambda b: count_blocks(pred_voxels, b))
+                    log2, offsets = read_block_motion(blk.payload, lambda b: blocks.setdefault(
+                        b, block_index(pred_voxels, b))[0])
                 except CorruptStreamError as e:
                     raise CorruptStreamError(str(e), offset=blk.offset,
                                              frame=fh.frame_index) from None
                 if log2:
                     pred_voxels, pred_colours = apply_block_motion(
-                        pred_voxels, pred_colours, offsets, log2, seq.grid_bits)
+                        pred_voxels, pred_colours, offsets, log2, seq.grid_bits, blocks[log2])
             _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
             voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
                                      fh.num_points, prediction=pred_voxels)

@@ -129,3 +129,14 @@ def test_streams_with_block_motion(small_walk, tmp_path, monkeypatch):
         for a, b in zip(r, p):
             assert np.array_equal(a.voxels, b.voxels)
     assert lossless.reports[1].residual_voxels < plain.reports[1].residual_voxels
+
+
+def test_block_numbering_does_not_depend_on_voxel_order(rng):
+    from pccodec.morton import morton_codes
+    vox = np.unique(rng.integers(0, 200, (3000, 3)), axis=0)
+    vox = vox[np.argsort(morton_codes(vox))]                        # Morton order (one pass)
+    perm = rng.permutation(len(vox))                                 # any order (sorts)
+    n, idx = block_index(vox, 4)
+    n2, idx2 = block_index(vox[perm], 4)
+    assert n == n2 and np.array_equal(idx2, idx[perm])
+    assert idx[0] == 0 and idx[-1] == n - 1 and np.all(np.diff(idx) >= 0)
