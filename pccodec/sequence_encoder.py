@@ -21,8 +21,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .geometry.octree_encoder import encode_geometry
 from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
                                        target_codes)
-from .motion.block_motion import apply_block_motion
-from .motion.block_search import BLOCK_LOG2, RADIUS, search_block_offsets
+from .motion.block_search import BLOCK_LOG2, RADIUS, refine_by_blocks
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
@@ -264,11 +263,10 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
 
 def _block_motion(pred, colours, target, depth):
     """The prediction refined by block offsets, and the BLKM payload (empty: none moved)."""
-    offsets = search_block_offsets(pred, target, BLOCK_LOG2, RADIUS)
+    moved, moved_colours, offsets = refine_by_blocks(pred, colours, target, depth)
     if not offsets.any() or len(offsets) > MAX_MOTION_BLOCKS:
         return pred, colours, b""
-    pred, colours = apply_block_motion(pred, colours, offsets, BLOCK_LOG2, depth)
-    return pred, colours, write_block_motion(offsets, BLOCK_LOG2, RADIUS)
+    return moved, moved_colours, write_block_motion(offsets, BLOCK_LOG2, RADIUS)
 
 
 def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: int) -> None:

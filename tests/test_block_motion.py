@@ -104,11 +104,11 @@ def test_tool_is_unknown_before_version_1_3():
 
 
 def test_streams_with_block_motion(small_walk, tmp_path, monkeypatch):
-    import pccodec.sequence_encoder as se
     from pccodec.motion import block_search
     # The 8-bit test body is small: let a block move for any gain, so that offsets are coded.
-    monkeypatch.setattr(se, "search_block_offsets",
-                        lambda p, t, b, r: block_search.search_block_offsets(p, t, b, r, 1))
+    search = block_search.search_block_offsets
+    monkeypatch.setattr(block_search, "search_block_offsets",
+                        lambda p, t, b, r: search(p, t, b, r, 1))
     kw = dict(skeleton=small_walk.skeleton_path, gop_threshold=1, geometry_only=True)
     lossless = pccodec.encode(small_walk.ply_paths, tmp_path / "l.spc", block_motion=True, **kw)
     lossy = pccodec.encode(small_walk.ply_paths, tmp_path / "t.spc", tolerance=1, **kw)

@@ -37,8 +37,7 @@ if str(ROOT) not in sys.path:
 
 from pccodec.datasets import loot_frame  # noqa: E402
 from pccodec.errors import PccodecError  # noqa: E402
-from pccodec.motion.block_motion import apply_block_motion  # noqa: E402
-from pccodec.motion.block_search import BLOCK_LOG2, RADIUS, search_block_offsets  # noqa: E402
+from pccodec.motion.block_search import refine_by_blocks  # noqa: E402
 from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
                                               residual_count, target_codes)
 from pccodec.motion.predict import key_frame_skin, predict_frame  # noqa: E402
@@ -98,8 +97,7 @@ def generate(out: Path, frames: int, quiet: bool) -> list[tuple[str, Path]]:
 
 
 def _with_blocks(pred: np.ndarray, target: np.ndarray, depth: int) -> np.ndarray:
-    offsets = search_block_offsets(pred, target, BLOCK_LOG2, RADIUS)
-    return apply_block_motion(pred, None, offsets, BLOCK_LOG2, depth)[0]
+    return refine_by_blocks(pred, None, target, depth)[0]
 
 
 def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,

@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from ..morton import morton_codes, spread3
+from .block_motion import apply_block_motion
 
 BLOCK_LOG2 = 4          # 16³ blocks: 8³ costs three times the offsets, 32³ fits worse
 RADIUS = 3              # 343 candidates: on loot 6 % fewer bits than 2, as good as 4
@@ -101,6 +102,16 @@ def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2:
     starts = np.flatnonzero(np.r_[True, pcell[1:] != pcell[:-1], True]).astype(np.int64)
     return _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius,
                           offset_order(radius), min_gain)
+
+
+def refine_by_blocks(prediction: np.ndarray, colours: np.ndarray | None, target: np.ndarray,
+                     depth: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The encoder's block motion with its defaults: (moved prediction, its colours, offsets);
+    the prediction as it is when no block moves."""
+    offsets = search_block_offsets(prediction, target, BLOCK_LOG2, RADIUS)
+    if offsets.any():
+        prediction, colours = apply_block_motion(prediction, colours, offsets, BLOCK_LOG2, depth)
+    return prediction, colours, offsets
 
 
 def search_block_offsets_reference(prediction, target, block_log2=BLOCK_LOG2, radius=RADIUS,
