@@ -12,6 +12,7 @@ from pccodec.motion.block_search import (offset_order, search_block_offsets,
                                          search_block_offsets_reference)
 from pccodec.motion.motion_syntax import (MAX_MOTION_BLOCKS, read_block_motion,
                                           write_block_motion)
+from pccodec.motion.reference import ref_read_block_motion
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -71,6 +72,38 @@ def _forged(log2: int, radius: int, offsets) -> bytes:
         for a in range(3):
             w.sint(ms.BLOCK_GROUP_OFFSET[a], int(o[a]))
     return w.finish()
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_reader_kernel_matches_reference(seed):
+    """The offsets kernel of read_block_motion against its plain-Python twin, on valid payloads
+    and on the same payloads forged, cut or flipped: equal offsets, or both refuse."""
+    rng = np.random.default_rng(seed)
+    n, radius = int(rng.integers(1, 300)), int(rng.integers(1, 6))
+    offs = rng.integers(-radius, radius + 1, (n, 3)) * (rng.random((n, 1)) < 0.4)
+    data = bytearray(_forged(int(rng.integers(2, 9)), radius, offs))
+    damage = seed % 5
+    if damage == 1:
+        data = data[: int(rng.integers(1, len(data) + 1))]
+    elif damage == 2:
+        pos = int(rng.integers(0, len(data)))
+        data[pos] ^= 1 << int(rng.integers(0, 8))
+    elif damage == 3:
+        data = _forged(4, radius, offs + rng.integers(-2, 3, (n, 3)))
+    elif damage == 4:                                     # an offset too long to be legal
+        offs[int(rng.integers(0, n)), int(rng.integers(0, 3))] = 40
+        data = _forged(4, radius, offs)
+    log2, rad, want, problem = ref_read_block_motion(bytes(data), n)
+    if problem is None:
+        got_log2, got = read_block_motion(bytes(data), lambda b: n)
+        assert got_log2 == log2 and got.tolist() == want
+    else:
+        reason = {"integer too long": "longer than", "offset beyond the radius": "exceeds",
+                  "parameters out of range": "out of range", "truncated": "truncated"}
+        with pytest.raises(CorruptStreamError, match=reason[problem]):
+            read_block_motion(bytes(data), lambda b: n)
+    if damage == 0:
+        assert problem is None and want == offs.tolist()
 
 
 @pytest.mark.parametrize("case", ["radius", "log2", "radius0", "truncated", "count", "garbage"])

@@ -8,6 +8,7 @@ raise CorruptStreamError on anything else, so hostile bytes never reach the skin
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
@@ -165,6 +166,9 @@ BLOCK_GROUPS = 4
 BLOCK_LOG2_RANGE = (2, 8)          # blocks of 4³ to 256³ voxels
 BLOCK_MAX_RADIUS = 15
 MAX_MOTION_BLOCKS = 1 << 16        # format limit: a prediction with more blocks cannot be coded
+OFFSET_MAX_BITS = 6                # Exp-Golomb prefix limit of an offset (zigzag ≤ 30)
+_OFFSET_TOO_LONG = 1
+_OFFSET_BEYOND_RADIUS = 2
 
 
 def write_block_motion(offsets: np.ndarray, block_log2: int, radius: int) -> bytes:
@@ -203,15 +207,33 @@ def read_block_motion(data: bytes, count_blocks) -> tuple[int, np.ndarray]:
     if n > MAX_MOTION_BLOCKS:
         raise LimitExceededError(f"block_motion: the prediction has {n} blocks of "
                                  f"2^{block_log2} voxels, more than {MAX_MOTION_BLOCKS}")
+    o, status, k, v = _read_block_offsets(r.st, r.data, r.model, n, radius)
+    if status == _OFFSET_TOO_LONG:
+        raise CorruptStreamError(f"block_motion: integer longer than {OFFSET_MAX_BITS} bits")
+    if status == _OFFSET_BEYOND_RADIUS:
+        raise CorruptStreamError(f"block_motion: block {k} offset {v} exceeds the "
+                                 f"radius {radius}")
+    r.done()
+    return block_log2, o
+
+
+@njit(cache=True, nogil=True)
+def _read_block_offsets(st, data, model, n, radius):
+    """The offsets part of read_block_motion, in one kernel (a Python loop cost ~50 ms per
+    loot frame). Returns (offsets, status, block, value): status 0, or _OFFSET_TOO_LONG, or
+    _OFFSET_BEYOND_RADIUS for `value` in `block`. A truncated payload stops after the block
+    where the overrun passes OVERRUN_SLACK; the caller's done() reports it."""
     o = np.zeros((n, 3), dtype=np.int64)
     for k in range(n):
         for a in range(3):
-            v = r.sint(BLOCK_GROUP_OFFSET[a], 6)
+            u = rc.dec_uint(st, data, model, BLOCK_GROUP_OFFSET[a] * PREFIX_CONTEXTS,
+                            PREFIX_CONTEXTS, OFFSET_MAX_BITS)
+            if u < 0:
+                return o, _OFFSET_TOO_LONG, k, 0
+            v = rc.unzigzag(u)
             if abs(v) > radius:
-                raise CorruptStreamError(f"block_motion: block {k} offset {v} exceeds the "
-                                         f"radius {radius}")
+                return o, _OFFSET_BEYOND_RADIUS, k, v
             o[k, a] = v
-        if int(r.st[rc.D_OVER]) > OVERRUN_SLACK:
-            break               # truncated: done() reports it
-    r.done()
-    return block_log2, o
+        if st[rc.D_OVER] > OVERRUN_SLACK:
+            break
+    return o, 0, n, 0

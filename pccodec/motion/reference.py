@@ -1,10 +1,15 @@
-"""Plain-Python reference of skinning weights, fixed-point skinning and voxelisation.
+"""Plain-Python reference of skinning weights, fixed-point skinning, voxelisation and the
+block_motion() reader.
 
 Written straight from docs/motion-prediction.md with Python integers (no overflow, no numpy in
 the arithmetic), for tests to compare with the numba kernels bit for bit. Slow on purpose.
 """
 from __future__ import annotations
 
+from ..entropy.model_common import OVERRUN_SLACK
+from ..entropy.reference import RefDecoder, RefModel
+from .motion_syntax import (BLOCK_GROUP_OFFSET, BLOCK_GROUP_PARAM, BLOCK_GROUPS,
+                            BLOCK_LOG2_RANGE, BLOCK_MAX_RADIUS, OFFSET_MAX_BITS, PREFIX_CONTEXTS)
 from .skeleton_model import PARENTS
 from .skinning_common import (RATIO_BITS, ROT_BITS, SKIN_COORD_BITS, SKIN_SOFTEN,
                               TRANS_BITS, WEIGHT_BITS)
@@ -149,3 +154,46 @@ def ref_bone_score(voxels, accs, wbs, rot_b, off_b, depth: int, target: set) -> 
         if all(0 <= c < 2 ** depth for c in p):
             cells.add(p)
     return len(cells) - 2 * len(cells & target)
+
+
+def _ref_uint(dec, model, ctx0: int, n_ctx: int, max_bits: int) -> int:
+    """Adaptive Exp-Golomb (rangecoder.dec_uint); -1 when the prefix passes max_bits."""
+    nb = 0
+    while dec.bit(model, ctx0 + min(nb, n_ctx - 1)):
+        nb += 1
+        if nb > max_bits:
+            return -1
+    return ((1 << nb) | dec.bypass(nb)) - 1
+
+
+def ref_read_block_motion(data: bytes, n_blocks: int) -> tuple[int, int, list, str | None]:
+    """block_motion() of a prediction with n_blocks blocks: (block_log2, radius, offsets,
+    problem), problem None or the first rule the payload breaks, checked in the order of
+    docs/motion-prediction.md §6.1 (the count limit is the caller's)."""
+    dec, model = RefDecoder(bytes(data)), RefModel(BLOCK_GROUPS * PREFIX_CONTEXTS)
+    params = [_ref_uint(dec, model, BLOCK_GROUP_PARAM * PREFIX_CONTEXTS, PREFIX_CONTEXTS, 5)
+              for _ in range(2)]
+    if min(params) < 0:
+        return 0, 0, [], "integer too long"
+    log2, radius = params
+    if not (BLOCK_LOG2_RANGE[0] <= log2 <= BLOCK_LOG2_RANGE[1]
+            and 1 <= radius <= BLOCK_MAX_RADIUS):
+        return log2, radius, [], "parameters out of range"
+    offsets = []
+    for _ in range(n_blocks):
+        block = []
+        for a in range(3):
+            u = _ref_uint(dec, model, BLOCK_GROUP_OFFSET[a] * PREFIX_CONTEXTS, PREFIX_CONTEXTS,
+                          OFFSET_MAX_BITS)
+            if u < 0:
+                return log2, radius, offsets, "integer too long"
+            v = (u >> 1) if u % 2 == 0 else -((u + 1) >> 1)
+            if abs(v) > radius:
+                return log2, radius, offsets, "offset beyond the radius"
+            block.append(v)
+        offsets.append(block)
+        if dec.overrun > OVERRUN_SLACK:
+            break
+    if dec.overrun > OVERRUN_SLACK:
+        return log2, radius, offsets, "truncated"
+    return log2, radius, offsets, None
