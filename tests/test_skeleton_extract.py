@@ -78,6 +78,19 @@ def test_missing_arm_gives_skeleton_and_warning():
     assert np.linalg.norm(seq.positions[2, arm] - gt[2, arm], axis=-1).mean() < 0.15
 
 
+def test_arm_missing_from_the_start_takes_its_first_seen_pose():
+    frames, gt = walk_frames(4, drop={0: ("LArm",)})
+    st = extract_stages(frames, up_axis="y")
+    assert "frame 0: LArm posed as in frame 1, the first that shows it" in st.warnings
+    arm, cs = list(COMPONENTS["LArm"]), J["CShoulder"]
+    # Frame 0 holds frame 1's arm relative to CShoulder, not the standing template's.
+    assert np.allclose(st.matched[0, arm] - st.matched[0, cs],
+                       st.matched[1, arm] - st.matched[1, cs])
+    assert np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean() < 0.15
+    template_err = np.linalg.norm(st.initial[0, arm] - gt[0, arm], axis=-1).mean()
+    assert np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean() < template_err
+
+
 def test_frames_swapped_in_time_give_warning():
     frames, gt = walk_frames(8)
     frames[4], frames[5] = frames[5], frames[4]

@@ -5,8 +5,10 @@ target voxels the way a video encoder searches motion vectors (scipy allowed: en
    other bone by the smallest rotation taking its key direction (after its parent's rotation) to
    its target direction — axis from the cross product, angle from atan2 — about its parent
    joint, and the parent joint's displacement as translation.
-2. Refinement, per bone: a few trimmed ICP iterations (key voxels the bone dominates → nearest
-   target voxels → weighted Kabsch); then, from the guess or the ICP fit, whichever the
+2. Refinement, per bone: trimmed point-to-plane ICP (key voxels the bone dominates → nearest
+   target voxels → a damped linearised rigid step along the target's normals; point-to-point
+   ICP needed ten times the iterations for the same fit); then, from the guess or one of the
+   ICP fits (after 4, 12 and 40 iterations), whichever the
    decoder's fixed-point skinning scores better on that bone's voxels (motion_search), a
    pattern search over the bone's 6 rigid parameters down to 1/4 voxel, like a video encoder's
    motion-vector search. The refined set is kept only when the decoder's own predict_frame
@@ -29,8 +31,12 @@ from .motion_search import bone_score, cell_table, split_blend
 from ..morton import morton_codes
 
 ROOT_FIT_JOINTS = (1, 5, 9, 10, 11)   # joints that move rigidly with the upper torso
-ICP_ITERATIONS = 4
-ICP_SAMPLES = 1500                    # key voxels per bone in the ICP (a subsample)
+ICP_SNAPSHOTS = (4, 12, 40)           # ICP fits offered to the search, by iteration count
+ICP_DAMPING = 1e-5                    # of the 6×6 normal equations, relative to their trace
+ICP_CONVERGED = 0.02                  # voxels: a step moving a bone less than this ends ICP
+ICP_LEVER = 50.0                      # voxels: rotation step × this counts as a movement
+ICP_SAMPLES = 600                     # key voxels per bone in the ICP (a subsample)
+NORMAL_NEIGHBOURS = 10                # target points in a normal's plane fit
 ICP_MIN_POINTS = 30
 ICP_DOMINANT = WEIGHT_ONE // 2        # a voxel takes part in its nearest bone's ICP above this
 ICP_TRIM_FACTOR = 2.5                 # drop pairs farther than this × the median distance
@@ -101,6 +107,11 @@ def _axis_angle_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     else:
         axis = axis / s
         theta = np.arctan2(s, c)
+    return _axis_rotation(axis, theta)
+
+
+def _axis_rotation(axis: np.ndarray, theta: float) -> np.ndarray:
+    """Rotation by theta about a unit axis (Rodrigues)."""
     kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
 
@@ -193,26 +204,68 @@ def residual_count(pred_voxels: np.ndarray, codes_t: np.ndarray) -> int:
 
 # --- refinement ------------------------------------------------------------------------------
 
+class _Normals:
+    """Surface normals of the target points, computed on first use (a fit touches few)."""
+
+    def __init__(self, tree: cKDTree, pts: np.ndarray) -> None:
+        self.tree, self.pts = tree, pts
+        self.n = np.full(pts.shape, np.nan)
+
+    def __call__(self, idx: np.ndarray) -> np.ndarray:
+        need = np.unique(idx[np.isnan(self.n[idx, 0])])
+        if need.size:
+            _, nb = self.tree.query(self.pts[need], k=NORMAL_NEIGHBOURS)
+            nbp = self.pts[nb] - self.pts[nb].mean(axis=1, keepdims=True)
+            cov = np.einsum("mki,mkj->mij", nbp, nbp)
+            self.n[need] = np.linalg.eigh(cov)[1][:, :, 0]
+        return self.n[idx]
+
+
 def _icp_bone(src: np.ndarray, wts: np.ndarray, tree: cKDTree, target: np.ndarray,
-              rot: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    for _ in range(ICP_ITERATIONS):
+              normals: _Normals, rot: np.ndarray, shift: np.ndarray
+              ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Trimmed point-to-plane ICP of one bone's key voxels, linearised and damped (sliding
+    along a limb, which the surface does not constrain, is left alone). Returns the fit after
+    each of ICP_SNAPSHOTS iterations (the last one repeated once it has converged): the
+    search scores them all, since the distance ICP minimises is not the residual."""
+    out = []
+    for it in range(1, ICP_SNAPSHOTS[-1] + 1):
         moved = src @ rot.T + shift
         dist, nn = tree.query(moved, k=1)
         lim = max(ICP_TRIM_MIN, ICP_TRIM_FACTOR * float(np.median(dist)))
         keep = dist <= lim
         if np.count_nonzero(keep) < ICP_MIN_POINTS:
             break
-        rot, shift = _kabsch(src[keep], target[nn[keep]], wts[keep])
-    return rot, shift
+        p, q, w = moved[keep], target[nn[keep]], wts[keep]
+        n = normals(nn[keep])
+        c = (w @ p) / w.sum()
+        a = np.hstack([np.cross(p - c, n), n])
+        b = np.einsum("ij,ij->i", q - p, n)
+        aw = a * w[:, None]
+        h = aw.T @ a
+        h += np.eye(6) * (ICP_DAMPING * np.trace(h) / 6 + 1e-9)
+        x = np.linalg.solve(h, aw.T @ b)
+        angle = float(np.linalg.norm(x[:3]))
+        d = _axis_rotation(x[:3] / angle, angle) if angle > 1e-12 else np.eye(3)
+        rot, shift = d @ rot, d @ (shift - c) + c + x[3:]
+        if it in ICP_SNAPSHOTS:
+            out.append((rot, shift))
+        if angle * ICP_LEVER + float(np.linalg.norm(x[3:])) < ICP_CONVERGED:
+            break
+    return out + [(rot, shift)] * (len(ICP_SNAPSHOTS) - len(out))
 
 
 def _icp_all(kv: np.ndarray, skin: KeyFrameSkin, rots: np.ndarray, shifts: np.ndarray,
              tv: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Per bone, the trimmed-ICP fit of the key voxels it dominates (a subsample)."""
+    """Per bone, the ICP fits of the key voxels it dominates (a subsample): arrays of
+    len(ICP_SNAPSHOTS) rotation sets and shift sets, the skeleton's guess where a bone
+    dominates too few voxels."""
     # Every other target voxel is plenty for a fit the search then polishes; halves the tree.
     target_f = tv[::2].astype(np.float64)
     tree = cKDTree(target_f)
-    cand_r, cand_s = rots.copy(), shifts.copy()
+    normals = _Normals(tree, target_f)
+    k = len(ICP_SNAPSHOTS)
+    cand_r, cand_s = np.repeat(rots[None], k, axis=0), np.repeat(shifts[None], k, axis=0)
     top = skin.bones[:, 0]
     w0 = skin.weights[:, 0]
     for b in range(NUM_BONES):
@@ -221,9 +274,10 @@ def _icp_all(kv: np.ndarray, skin: KeyFrameSkin, rots: np.ndarray, shifts: np.nd
             continue
         if idx.size > ICP_SAMPLES:
             idx = rng.choice(idx, ICP_SAMPLES, replace=False)
-        cand_r[b], cand_s[b] = _icp_bone(kv[idx].astype(np.float64),
-                                         w0[idx].astype(np.float64), tree, target_f,
-                                         rots[b], shifts[b])
+        fits = _icp_bone(kv[idx].astype(np.float64), w0[idx].astype(np.float64), tree,
+                         target_f, normals, rots[b], shifts[b])
+        for m, (r, t) in enumerate(fits):
+            cand_r[m, b], cand_s[m, b] = r, t
     return cand_r, cand_s
 
 
@@ -288,9 +342,10 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
 
         r_b, s_b = rots[b], shifts[b]
         best = score(r_b, s_b)
-        icp_score = score(icp_r[b], icp_s[b])
-        if icp_score < best:
-            best, r_b, s_b = icp_score, icp_r[b], icp_s[b].copy()
+        for m in range(icp_r.shape[0]):
+            icp_score = score(icp_r[m, b], icp_s[m, b])
+            if icp_score < best:
+                best, r_b, s_b = icp_score, icp_r[m, b], icp_s[m, b].copy()
         for step in SEARCH_STEPS:
             for _ in range(SEARCH_MOVES):
                 moved = False

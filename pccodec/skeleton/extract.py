@@ -53,6 +53,7 @@ class FrameExtractor:
         # Per frame: its downsampled points (float32), normalisation and facing, so that
         # joints moved later (by the adjustment) can be put back inside the body.
         self.bodies: list[tuple[np.ndarray, pre.Normalisation, np.ndarray]] = []
+        self.found: list[set[str]] = []          # per frame: the limbs seen in it
 
     def push(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(initial joints, matched joints) in input coordinates, and warnings, for one frame."""
@@ -85,6 +86,7 @@ class FrameExtractor:
                 found = set(_ATTACH)
         self.bodies.append((q.astype(np.float32), fn, self.forward if self.forward is not None
                             else np.array([0.0, 0.0, 1.0])))
+        self.found.append(set(found))
         initial = sn.forward(fn.inverse(joints))
         seq = initial.copy()
         if self.prev is not None:
@@ -131,13 +133,32 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
         warns += w
     if not init:
         raise InputError("no frames to extract skeletons from")
-    m_seq = fx.to_sequence_coords(np.stack(matched))
+    matched, filled = _back_fill(np.stack(matched), fx.found)
+    warns += filled
+    m_seq = fx.to_sequence_coords(matched)
     warns += order_warnings(m_seq)
     # The adjustment averages a joint's positions over time; in a thick part (the trunk, a
     # knee) that can take it deeper than any one frame put it, so it is brought back.
     adjusted = fx.keep_inside(fx.from_sequence_coords(adjust(m_seq, adjust_params)))
     swaps = _swaps(np.stack(init), np.stack(matched))
     return Stages(np.stack(init), np.stack(matched), adjusted, warns, swaps)
+
+
+def _back_fill(matched: np.ndarray, found: list[set[str]]) -> tuple[np.ndarray, list[str]]:
+    """A limb missed from the first frame on (an arm against the body) carried a standing
+    template's pose until it was first seen; it takes the pose it had then instead, relative
+    to where it hangs, which is nearer the truth than the template's. (On a generated walk
+    whose left arm swings against the body for 5 frames: arm joints 10–14 → 6–8 cm off.)"""
+    out, warns = matched.copy(), []
+    for comp, anchor in _ATTACH.items():
+        first = next((t for t, f in enumerate(found) if comp in f), None)
+        if not first:
+            continue
+        a, idx = JOINT_INDEX[anchor], list(COMPONENTS[comp])
+        out[:first, idx] = out[first, idx] - out[first, a] + out[:first, a][:, None]
+        span = "frame 0" if first == 1 else f"frames 0-{first - 1}"
+        warns.append(f"{span}: {comp} posed as in frame {first}, the first that shows it")
+    return out, warns
 
 
 def _swaps(init: np.ndarray, matched: np.ndarray) -> list[tuple[int, str]]:
