@@ -7,8 +7,8 @@ target voxels the way a video encoder searches motion vectors (scipy allowed: en
    joint, and the parent joint's displacement as translation.
 2. Refinement, per bone: trimmed point-to-plane ICP (key voxels the bone dominates → nearest
    target voxels → a damped linearised rigid step along the target's normals; point-to-point
-   ICP needed ten times the iterations for the same fit); then, from the guess or one of the
-   ICP fits (after 4, 12 and 40 iterations), whichever the
+   ICP needed 128 iterations for the bits 40 of these reach on loot); then, from the guess or
+   one of the ICP fits (after 4, 12 and 40 iterations), whichever the
    decoder's fixed-point skinning scores better on that bone's voxels (motion_search), a
    pattern search over the bone's 6 rigid parameters down to 1/4 voxel, like a video encoder's
    motion-vector search. The refined set is kept only when the decoder's own predict_frame
