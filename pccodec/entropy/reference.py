@@ -121,10 +121,13 @@ class RefDecoder:
             v = (v << 1) | self.bit_p(PROB_HALF)
         return v
 
-    def uint(self, model: RefModel, ctx0: int, nctx: int) -> int:
+    def uint(self, model: RefModel, ctx0: int, nctx: int, max_bits: int | None = None) -> int:
+        """Adaptive Exp-Golomb; -1 when the prefix passes max_bits (as dec_uint)."""
         nb = 0
         while self.bit(model, ctx0 + min(nb, nctx - 1)):
             nb += 1
+            if max_bits is not None and nb > max_bits:
+                return -1
         return ((1 << nb) | self.bypass(nb)) - 1
 
 

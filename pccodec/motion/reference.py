@@ -156,22 +156,12 @@ def ref_bone_score(voxels, accs, wbs, rot_b, off_b, depth: int, target: set) -> 
     return len(cells) - 2 * len(cells & target)
 
 
-def _ref_uint(dec, model, ctx0: int, n_ctx: int, max_bits: int) -> int:
-    """Adaptive Exp-Golomb (rangecoder.dec_uint); -1 when the prefix passes max_bits."""
-    nb = 0
-    while dec.bit(model, ctx0 + min(nb, n_ctx - 1)):
-        nb += 1
-        if nb > max_bits:
-            return -1
-    return ((1 << nb) | dec.bypass(nb)) - 1
-
-
 def ref_read_block_motion(data: bytes, n_blocks: int) -> tuple[int, int, list, str | None]:
     """block_motion() of a prediction with n_blocks blocks: (block_log2, radius, offsets,
     problem), problem None or the first rule the payload breaks, checked in the order of
     docs/motion-prediction.md §6.1 (the count limit is the caller's)."""
     dec, model = RefDecoder(bytes(data)), RefModel(BLOCK_GROUPS * PREFIX_CONTEXTS)
-    params = [_ref_uint(dec, model, BLOCK_GROUP_PARAM * PREFIX_CONTEXTS, PREFIX_CONTEXTS, 5)
+    params = [dec.uint(model, BLOCK_GROUP_PARAM * PREFIX_CONTEXTS, PREFIX_CONTEXTS, 5)
               for _ in range(2)]
     if min(params) < 0:
         return 0, 0, [], "integer too long"
@@ -183,8 +173,8 @@ def ref_read_block_motion(data: bytes, n_blocks: int) -> tuple[int, int, list, s
     for _ in range(n_blocks):
         block = []
         for a in range(3):
-            u = _ref_uint(dec, model, BLOCK_GROUP_OFFSET[a] * PREFIX_CONTEXTS, PREFIX_CONTEXTS,
-                          OFFSET_MAX_BITS)
+            u = dec.uint(model, BLOCK_GROUP_OFFSET[a] * PREFIX_CONTEXTS, PREFIX_CONTEXTS,
+                         OFFSET_MAX_BITS)
             if u < 0:
                 return log2, radius, offsets, "integer too long"
             v = (u >> 1) if u % 2 == 0 else -((u + 1) >> 1)
