@@ -93,8 +93,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
-    tolerance: lossy predicted geometry, in voxels (Euclidean): predicted voxels that close to
-    the target are kept; prune: missed specks of at most this many voxels are dropped too
+    tolerance: lossy predicted geometry, in voxels (Euclidean, at most 8): predicted voxels
+    that close to the target are kept; prune: missed specks of at most this many voxels are dropped too
     (0: every target voxel ends within `tolerance` of the decoded frame).
     block_motion: predicted frames also move blocks of the prediction by searched offsets
     (bitstream 1.3). None (default): with a tolerance only, where it saves a third of the
@@ -103,6 +103,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
     """
+    from .geometry.tolerance import MAX_TOLERANCE
     from .sequence_encoder import EncoderOptions, SequenceEncoder
     from .voxelize import choose_grid, merge_duplicates
 
@@ -116,9 +117,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("--colour-qp must be 0..63")
     if colour == "lossy" and qp == 0:
         raise InputError("lossy colour needs --colour-qp > 0")
-    if not 0 <= tolerance < float("inf") or prune < 0 or max_gop < 1 or not gop_threshold >= 0:
-        raise InputError("tolerance >= 0, prune >= 0, max_gop >= 1 and gop_threshold >= 0 "
-                         "are required")
+    if not 0 <= tolerance <= MAX_TOLERANCE or prune < 0 or max_gop < 1 or not gop_threshold >= 0:
+        raise InputError(f"tolerance in [0, {MAX_TOLERANCE:g}], prune >= 0, max_gop >= 1 and "
+                         "gop_threshold >= 0 are required")
     if not 1 <= threads <= 64:
         raise InputError("threads must be 1..64")
     frames = list(frames)

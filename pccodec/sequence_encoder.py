@@ -12,6 +12,7 @@ from typing import BinaryIO, Callable
 
 import numpy as np
 
+from .attributes.colour_common import read_skip_levels
 from .attributes.colour_encoder import encode_colours
 from .bitstream import ids
 from .bitstream.container import ChunkWriter
@@ -19,6 +20,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
                                write_end, write_frame_header, write_frame_index,
                                write_sequence_header)
 from .geometry.octree_encoder import encode_geometry
+from .geometry.tolerance import apply_tolerance
 from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
                                        target_codes)
 from .motion.block_search import BLOCK_LOG2, RADIUS, refine_by_blocks
@@ -53,11 +55,16 @@ class FrameReport:
     bytes: dict[str, int] = field(default_factory=dict)
     missed_fraction: float | None = None    # target voxels the prediction does not contain
     residual_voxels: int | None = None      # |target XOR prediction| before any tolerance
-    cost_ratio: float | None = None         # predicted-frame bytes / estimated key-frame bytes
+    cost_ratio: float | None = None         # predicted / estimated key-frame bytes, no colour
 
     @property
     def total_bytes(self) -> int:
         return sum(self.bytes.values())
+
+    @property
+    def shape_bytes(self) -> int:
+        """Everything but colour: what the GOP decision weighs (docs/design.md)."""
+        return self.total_bytes - self.bytes.get("colour", 0)
 
 
 @dataclass
@@ -67,7 +74,7 @@ class _Key:
     colours: np.ndarray | None
     joints: np.ndarray | None
     predictor: KeyFramePredictor
-    bytes_per_point: float
+    shape_bytes_per_point: float
     prev_motion: np.ndarray | None = None
     gop_len: int = 1
 
@@ -106,6 +113,7 @@ class SequenceEncoder:
         self._index = FrameIndex()
         self._key: _Key | None = None
         self._n = 0
+        self._skips: tuple[int, int] | None = None     # skip levels of the last lossy colour
         # Motion searches started ahead (prefetch): frame -> (key frame index, voxels, future).
         self._pool = (ThreadPoolExecutor(options.threads, thread_name_prefix="spc-motion")
                       if options.threads > 1 and self._joints is not None else None)
@@ -137,6 +145,14 @@ class SequenceEncoder:
         if ahead is not None:
             ahead[2].cancel()
         return self._search(key, i, voxels)
+
+    def _colours(self, voxels: np.ndarray, colours: np.ndarray, ref: np.ndarray | None) -> bytes:
+        """A colour payload; lossy, its skip search starts at the last frame's choice."""
+        payload = encode_colours(voxels, colours, self.seq.grid_bits, qp=self.opt.colour_qp,
+                                 reference=ref, skip_hint=self._skips)
+        if self.opt.colour_qp:
+            self._skips = read_skip_levels(payload, payload[1], self.seq.grid_bits)
+        return payload
 
     # --- frame decisions ----------------------------------------------------------------------
     def add_frame(self, voxels: np.ndarray, colours: np.ndarray | None,
@@ -170,7 +186,7 @@ class SequenceEncoder:
                   (ids.CHUNK_GEOMETRY, payload)]
         if colours is not None:
             colours = colours[order]
-            cpay = encode_colours(voxels, colours, seq.grid_bits, qp=self.opt.colour_qp)
+            cpay = self._colours(voxels, colours, None)
             chunks.append((ids.CHUNK_COLOUR, cpay))
         joints = None
         if self._joints is not None:
@@ -185,7 +201,7 @@ class SequenceEncoder:
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
             self._key = _Key(i, voxels, dec_colours, joints,
                              KeyFramePredictor(voxels, dec_colours, joints, seq.grid_bits),
-                             report.total_bytes / max(len(voxels), 1))
+                             report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
     def _try_predicted(self, i, target, colours, npts):
@@ -204,7 +220,7 @@ class SequenceEncoder:
         common = (len(target) + len(pred_voxels) - residual) // 2
         missed = 1.0 - common / len(target) if len(target) else 0.0
         if self.opt.tolerance:
-            target, colours = _apply_tolerance(target, pred_voxels, self.opt.tolerance,
+            target, colours = apply_tolerance(target, pred_voxels, self.opt.tolerance,
                                                colours, self.opt.prune)
         chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
         if motion is not None:
@@ -218,17 +234,19 @@ class SequenceEncoder:
         if colours is not None:
             colours = colours[order]
             ref = carry_colours(target, pred_voxels, pred_colours)
-            chunks.append((ids.CHUNK_COLOUR, encode_colours(target, colours, seq.grid_bits,
-                                                            qp=self.opt.colour_qp,
-                                                            reference=ref)))
+            chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
         chunks[0] = (ids.CHUNK_FRAME_HEADER, write_frame_header(
             FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
         report.residual_voxels = residual
         # The residual measure for the GOP decision: this frame's bytes over what a key frame
-        # would cost (the key frame's bytes per point times this frame's points).
-        report.cost_ratio = report.total_bytes / max(key.bytes_per_point * len(target), 1e-9)
+        # would cost (the key frame's bytes per point times this frame's points), colour left
+        # out: a predicted frame's colour falls back to intra coding when that is cheaper, so
+        # it never gains from a key frame, and lossless colour (90 % of loot's bits) would
+        # otherwise hide what the prediction saves.
+        report.cost_ratio = report.shape_bytes / max(key.shape_bytes_per_point * len(target),
+                                                     1e-9)
         if self.opt.gop_threshold < 1 and report.cost_ratio > self.opt.gop_threshold:
             return None, None
         key.prev_motion = motion
@@ -273,35 +291,3 @@ def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: i
     if points > point_budget(geometry_bytes, prediction_points):
         raise InputError(f"frame {i}: {points} points in {geometry_bytes} bytes of geometry is "
                          "beyond the format's point budget (docs/bitstream.md §9)")
-
-
-def _apply_tolerance(target, pred, tol, colours, prune=0):
-    """Lossy predicted geometry: keep the predicted voxels within `tol` (Euclidean, in voxels)
-    of the target, and the target voxels the kept ones do not come that close to ("missed").
-
-    prune > 0 also drops missed voxels that are specks — at most `prune` missed voxels in their
-    3×3×3 neighbourhood, themselves included — lying within 2·tol of a kept voxel. Capture noise
-    makes such specks: each costs several bits as an isolated octree leaf, and leaving it out
-    moves the cloud by little (on loot, 7 % fewer bits at tolerance 1.8 for 0.05 dB of D1,
-    docs/motion-prediction.md). Every target voxel stays within 2·tol of the result
-    (within tol when prune is 0)."""
-    from scipy.spatial import cKDTree
-    if len(target) == 0 or len(pred) == 0:
-        return target, colours
-    eps = 1e-9      # squared distances between voxels are integers: T = sqrt(2) means <= sqrt(2)
-    d_pred, nn_t = cKDTree(target).query(pred, k=1, workers=-1)
-    keep_pred = d_pred <= tol + eps
-    d_tgt, _ = cKDTree(pred[keep_pred]).query(target, k=1, workers=-1) \
-        if keep_pred.any() else (np.full(len(target), np.inf), None)
-    keep_tgt = d_tgt > tol + eps
-    if prune > 0 and keep_tgt.any():
-        missed = np.flatnonzero(keep_tgt)
-        near = cKDTree(target[missed]).query_ball_point(target[missed], 1.0, p=np.inf,
-                                                        workers=-1, return_length=True)
-        speck = (near <= prune) & (d_tgt[missed] <= 2.0 * tol + eps)
-        keep_tgt[missed[speck]] = False
-    out = np.concatenate([pred[keep_pred], target[keep_tgt]])
-    out_col = None
-    if colours is not None:
-        out_col = np.concatenate([colours[nn_t[keep_pred]], colours[keep_tgt]])
-    return out, out_col

@@ -101,7 +101,7 @@ def test_tolerance_keeps_voxels_near_target(small_walk, tmp_path, prune, missed_
 
 
 def test_tolerance_prunes_specks_only():
-    from pccodec.sequence_encoder import _apply_tolerance
+    from pccodec.geometry.tolerance import apply_tolerance
     plane = np.array([[x, y, 0] for x in range(12) for y in range(12)])
     pred = plane.copy()
     # The target: the plane lifted by one voxel (within T = 1), a missed slab two and three
@@ -110,12 +110,12 @@ def test_tolerance_prunes_specks_only():
     slab = np.array([[x, y, z] for x in range(4) for y in range(4) for z in (2, 3)])
     near_speck, far_speck = (8, 8, 2), (20, 0, 1)
     target = np.concatenate([plane + [0, 0, 1], slab, [near_speck, far_speck]])
-    out, _ = _apply_tolerance(target, pred, 1.0, None, prune=4)
+    out, _ = apply_tolerance(target, pred, 1.0, None, prune=4)
     got = {tuple(v) for v in out}
     assert {tuple(v) for v in pred} <= got                    # the prediction stays
     assert {tuple(v) for v in slab} <= got                    # a missed surface is coded
     assert near_speck not in got and far_speck in got
-    out0, _ = _apply_tolerance(target, pred, 1.0, None, prune=0)
+    out0, _ = apply_tolerance(target, pred, 1.0, None, prune=0)
     assert {near_speck, far_speck} <= {tuple(v) for v in out0}
 
 

@@ -32,6 +32,19 @@ def test_search_kernel_matches_reference(seed):
     assert len(got) == block_index(pred, b)[0] and np.abs(got).max() <= r
 
 
+@pytest.mark.parametrize("radius, n, box", [(3, 6000, 32), (9, 1500, 24)])
+def test_search_kernel_dense_blocks(radius, n, box):
+    """Blocks full enough that the kernel's packed counters are emptied many times, and radii
+    whose z window spans several 7-bit chunks."""
+    rng = np.random.default_rng(radius)
+    pred = np.unique(rng.integers(0, box, (n, 3)), axis=0)
+    target = np.unique(np.concatenate([pred[rng.random(len(pred)) < 0.6] + [2, -1, 3],
+                                       rng.integers(0, box + 8, (n // 2, 3))]), axis=0)
+    target = target[(target >= 0).all(1)]
+    got = search_block_offsets(pred, target, 4, radius, 0)
+    assert np.array_equal(got, search_block_offsets_reference(pred, target, 4, radius, 0))
+
+
 def test_search_finds_a_shifted_block_and_zero_wins_ties():
     pred = np.array([[x, y, 5] for x in range(16) for y in range(4, 16)])
     got = search_block_offsets(pred, pred + [1, -2, 0], 4, 2, 1)

@@ -139,3 +139,26 @@ def test_loot_frame_lossless_exact_and_below_tmc13():
     assert np.array_equal(decode_colours(vox, payload, 10), pc.colours)
     # TMC13 v23 lossless RAHT spends 8.63 colour bits per point on this frame (anchors)
     assert len(payload) * 8 / vox.shape[0] < 8.63
+
+
+@pytest.mark.parametrize("reference", ["near", "junk"])
+def test_screened_modes_pick_what_coding_every_mode_picks(monkeypatch, reference):
+    """Clouds big enough for the mode screen (a prefix of the points): the payload is the one
+    coding all three modes in full gives, whichever mode wins."""
+    from pccodec.attributes import colour_encoder as ce
+    vox, _ = shell_cloud(11, 70000, depth=9)
+    assert len(vox) // ce.SCREEN_FRACTION >= ce.SCREEN_MIN_POINTS
+    rng = np.random.default_rng(11)
+    smooth = 128 + 60 * np.sin(vox[:, [0, 1, 2]] / np.array([40.0, 55.0, 70.0]))
+    col = np.clip(smooth + rng.normal(0, 25, size=vox.shape), 0, 255).astype(np.uint8)
+    ref = (np.clip(col.astype(int) + rng.integers(-2, 3, size=col.shape), 0, 255)
+           if reference == "near" else rng.integers(0, 256, size=col.shape)).astype(np.uint8)
+    calls = []
+    real = ce._encode_predictive
+    monkeypatch.setattr(ce, "_encode_predictive",
+                        lambda sig, *a: calls.append(len(sig)) or real(sig, *a))
+    screened = encode_colours(vox, col, 9, reference=ref)
+    assert sum(n == len(vox) for n in calls) == 1           # one mode coded in full
+    monkeypatch.setattr(ce, "SCREEN_MIN_POINTS", 10 ** 9)
+    assert screened == encode_colours(vox, col, 9, reference=ref)
+    assert (cc.read_header(screened, len(vox))[3] == cc.REF_NONE) == (reference == "junk")

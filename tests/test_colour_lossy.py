@@ -139,3 +139,26 @@ def test_encoder_skips_fine_levels_at_low_rates():
     full_rgb = cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order)
     assert len(payload) < cc.body_start(cc.METHOD_RAHT_MIX) + len(full)
     assert _y_psnr(col, decode_colours(vox, payload, 8)) > _y_psnr(col, full_rgb) - 0.5
+
+
+def test_screened_lossy_modes_and_the_skip_hint(monkeypatch):
+    """Above the screening size the lossy modes are screened at the skip search's first point:
+    same payload as coding both in full. Starting the skip search at its own answer (what the
+    sequence encoder passes on from the previous frame) keeps that answer."""
+    from pccodec.attributes import colour_encoder as ce
+    vox, col = shell_cloud(12, 9000, depth=8, noise=30.0)
+    assert len(vox) >= ce.SCREEN_MIN_POINTS
+    rng = np.random.default_rng(12)
+    for ref in (np.clip(col.astype(int) + rng.integers(-1, 2, size=col.shape), 0, 255),
+                rng.integers(0, 256, size=col.shape)):
+        ref = ref.astype(np.uint8)
+        screened = encode_colours(vox, col, 8, qp=22, reference=ref)
+        with monkeypatch.context() as m:
+            m.setattr(ce, "SCREEN_MIN_POINTS", 10 ** 9)
+            assert screened == encode_colours(vox, col, 8, qp=22, reference=ref)
+    for qp in (16, 34):
+        plain = encode_colours(vox, col, 8, qp=qp)
+        skips = cc.read_skip_levels(plain, plain[1], 8)
+        assert encode_colours(vox, col, 8, qp=qp, skip_hint=skips) == plain
+        decoded = decode_colours(vox, encode_colours(vox, col, 8, qp=qp, skip_hint=(20, 24)), 8)
+        assert _y_psnr(col, decoded) > 20                    # any start gives a valid payload

@@ -254,6 +254,15 @@ def default_chroma_qp_offset(qp: int) -> int:
     return min(MAX_CHROMA_QP_OFFSET, DEFAULT_CHROMA_QP_OFFSET + max(0, (qp - 28) // 2))
 
 
+# A predicted frame's colour modes (intra, reference, reference + neighbours) are screened
+# before one is coded in full, and only those within 3 % of the best are. Lossless each is
+# coded on the first 1/16 of the points in decode order (on loot intra won by 19-27 % in every
+# frame measured, with or without a tolerance, on the prefix as in full); lossy by the size at
+# the skip search's first point, over all points (on a prefix the wrong mode won at qp 40:
+# coarse levels, which a prefix does not have, dominate at low rates).
+SCREEN_FRACTION = 16
+SCREEN_MIN_POINTS = 4096
+SCREEN_MARGIN = 0.03
 RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's choice (measured)
 
 
@@ -282,34 +291,50 @@ def _skip_start(qp: int) -> int:
     return max(0, (qp - 30) // 2)
 
 
-def _search_skips(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray,
-                  level_start: np.ndarray, step_y: int, step_c: int, qp: int,
-                  depth: int) -> tuple[int, int, bytes]:
+class _SkipSearch:
     """The encoder's choice of skipped levels: least J = SSE_Y/step_y² + SSE_C/step_c² +
     λ·bits (the per-coefficient quantiser's trade-off), by local descent over the luma count
-    (chroma six levels deeper), then the chroma count. Returns (skip_y, skip_c, body)."""
-    top = 3 * depth
-    sig = np.ascontiguousarray(sig, dtype=np.int64)
-    w = np.array([1.0 / step_y ** 2, 1.0 / step_c ** 2, 1.0 / step_c ** 2])
-    memo: dict[tuple[int, int], tuple[float, bytes]] = {}
+    (chroma six levels deeper), then the chroma count. `start()` is the size at the descent's
+    first point (a screening cost), `run()` the descent: (skip_y, skip_c, body).
+    `hint` (the previous frame's choice) starts the luma descent there and the chroma descent
+    at its chroma count: consecutive frames' optima are close, and at qp 16 the descent from
+    chroma = luma + 6 took 9 trial codings where 4 reach the same choice."""
 
-    def cost(sy: int, sc: int) -> float:
-        if (sy, sc) not in memo:
-            body, mean = _encode_raht(sig, codes, pairs, level_start, step_y, step_c,
-                                      cc.skip_array(sy, sc))
-            d = (((mean - sig).astype(np.float64) ** 2).sum(axis=0) * w).sum()
-            memo[sy, sc] = (d + RDO_LAMBDA * 8 * len(body), body)
-        return memo[sy, sc][0]
+    def __init__(self, sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray,
+                 level_start: np.ndarray, step_y: int, step_c: int, qp: int, depth: int,
+                 hint: tuple[int, int] | None = None):
+        self.sig = np.ascontiguousarray(sig, dtype=np.int64)
+        self.args = (codes, pairs, level_start, step_y, step_c)
+        self.w = np.array([1.0 / step_y ** 2, 1.0 / step_c ** 2, 1.0 / step_c ** 2])
+        self.top = 3 * depth
+        self.first = min(_skip_start(qp) if hint is None else hint[0], self.top)
+        self.hint_c = None if hint is None else min(hint[1], self.top)
+        self.memo: dict[tuple[int, int], tuple[float, bytes]] = {}
 
-    def descend(at: int, f) -> int:
-        for step in (1, -1):
-            while 0 <= at + step <= top and f(at + step) < f(at):
-                at += step
-        return at
+    def cost(self, sy: int, sc: int) -> float:
+        if (sy, sc) not in self.memo:
+            body, mean = _encode_raht(self.sig, *self.args, cc.skip_array(sy, sc))
+            d = (((mean - self.sig).astype(np.float64) ** 2).sum(axis=0) * self.w).sum()
+            self.memo[sy, sc] = (d + RDO_LAMBDA * 8 * len(body), body)
+        return self.memo[sy, sc][0]
 
-    sy = descend(min(_skip_start(qp), top), lambda k: cost(k, min(k + 6, top)))
-    sc = descend(min(sy + 6, top), lambda k: cost(sy, k))
-    return sy, sc, memo[sy, sc][1]
+    def start(self) -> int:
+        """Bytes at the descent's first point (candidates are finally compared by bytes)."""
+        at = (self.first, min(self.first + 6, self.top))
+        self.cost(*at)
+        return len(self.memo[at][1])
+
+    def run(self) -> tuple[int, int, bytes]:
+        def descend(at: int, f) -> int:
+            for step in (1, -1):
+                while 0 <= at + step <= self.top and f(at + step) < f(at):
+                    at += step
+            return at
+
+        sy = descend(self.first, lambda k: self.cost(k, min(k + 6, self.top)))
+        sc = descend(min(sy + 6, self.top) if self.hint_c is None else self.hint_c,
+                     lambda k: self.cost(sy, k))
+        return sy, sc, self.memo[sy, sc][1]
 
 
 def merge_duplicate_colours(voxels: np.ndarray,
@@ -341,13 +366,16 @@ def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
 
 def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
                    reference: np.ndarray | None = None,
-                   chroma_qp_offset: int | None = None) -> bytes:
+                   chroma_qp_offset: int | None = None,
+                   skip_hint: tuple[int, int] | None = None) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
     qp 0 is lossless; 1..63 is lossy (the step doubles every 6 qp, §6). `reference`, N×3 uint8, is
     the colour the decoder will already have for each voxel (a predicted frame); the encoder then
     keeps the cheapest of intra and reference-based coding. `chroma_qp_offset` moves the chroma
     qp of the lossy method (clamped to 1..63; default: `default_chroma_qp_offset(qp)`).
+    `skip_hint`, lossy only: the (luma, chroma) skipped levels of the previous frame, where the
+    search for this frame's starts.
     """
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
@@ -360,11 +388,18 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     if qp == 0:
         ycc = cc.rgb_to_ycocg(cc.in_decode_order(c, order))
         ref_ycc = None if ref is None else cc.rgb_to_ycocg(cc.in_decode_order(ref, order))
-        nb, nd = cc.find_neighbours(cc.in_decode_order(v, order), codes, depth)
+        vd = cc.in_decode_order(v, order)
+        nb, nd = cc.find_neighbours(vd, codes, depth)
         modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT, cc.REF_DPCM]
+        sigs = {m: np.ascontiguousarray(ycc if m == cc.REF_NONE else ycc - ref_ycc)
+                for m in modes}
+        k = n // SCREEN_FRACTION
+        if len(modes) > 1 and k >= SCREEN_MIN_POINTS:
+            nbk, ndk = cc.find_neighbours(vd[:k], codes[:k], depth)
+            modes = _screened({m: len(_encode_predictive(sigs[m][:k], nbk, ndk, m))
+                               for m in modes})
         for mode in modes:
-            sig = ycc if mode == cc.REF_NONE else ycc - ref_ycc
-            body = _encode_predictive(np.ascontiguousarray(sig), nb, nd, mode)
+            body = _encode_predictive(sigs[mode], nb, nd, mode)
             candidates.append(cc.write_header(cc.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
     else:
         if chroma_qp_offset is None:
@@ -374,10 +409,21 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
         yuv = cc.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
         modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT]
         ref_yuv = None if ref is None else cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
+        searches = {m: _SkipSearch(yuv if m == cc.REF_NONE else yuv - ref_yuv, codes, pairs,
+                                   level_start, cc.qp_step(qp), cc.qp_step(qp_c), qp, depth,
+                                   skip_hint)
+                    for m in modes}
+        if len(modes) > 1 and n >= SCREEN_MIN_POINTS:
+            modes = _screened({m: searches[m].start() for m in modes})
         for mode in modes:
-            sig = yuv if mode == cc.REF_NONE else yuv - ref_yuv
-            sy, sc, body = _search_skips(sig, codes, pairs, level_start, cc.qp_step(qp),
-                                         cc.qp_step(qp_c), qp, depth)
+            sy, sc, body = searches[mode].run()
             candidates.append(cc.write_header(cc.METHOD_RAHT_MIX, qp, qp_c, mode, n)
                               + bytes([sy, sc]) + body)
     return min(candidates, key=len)
+
+
+def _screened(costs: dict[int, int]) -> list[int]:
+    """The candidate modes worth coding in full: those whose screening cost is within
+    SCREEN_MARGIN of the best (in their original order)."""
+    best = min(costs.values())
+    return [m for m, c in costs.items() if c <= best * (1 + SCREEN_MARGIN)]

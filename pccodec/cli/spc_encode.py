@@ -54,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--tolerance", type=float, default=0, metavar="T",
                    help="lossy predicted geometry: keep predicted voxels within T voxels "
                         "(Euclidean; 1 = face neighbours, 1.8 = the whole 3x3x3) of the target "
-                        "and code only what they miss (default 0: lossless)")
+                        "and code only what they miss; at most 8 (default 0: lossless)")
     m.add_argument("--prune", type=int, default=4, metavar="N",
                    help="with --tolerance: also drop missed specks of at most N voxels within "
                         "2T of the prediction, capture noise that costs many bits (default 4; "

@@ -33,11 +33,32 @@ def _sorted_by_block(v: np.ndarray, block_log2: int):
     return np.ascontiguousarray(v[order]), np.ascontiguousarray(cells[order])
 
 
+def _spread_table(width: int, field_bits: int) -> np.ndarray:
+    """Bit k of a 7-bit chunk moved to bit k·field_bits: a row window's hits become counter
+    increments."""
+    t = np.zeros(128, dtype=np.int64)
+    for w in range(128):
+        for k in range(min(7, width)):
+            if w >> k & 1:
+                t[w] |= 1 << (k * field_bits)
+    return t
+
+
 @njit(cache=True, nogil=True)
-def _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius, offs, min_gain):
+def _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius, offs, min_gain, spread):
+    # The target near a block is held as bit rows along z, so one lookup gives the hits of all
+    # 2r+1 z offsets of an (x, y) offset at once; they are added to packed counters (fields of
+    # field_bits bits, emptied before they can overflow) instead of one by one.
     side = (1 << block_log2) + 2 * radius
-    cube = np.zeros(side * side * side, dtype=np.uint8)
+    width = 2 * radius + 1
+    fbits = 64 // width
+    fmask = (np.int64(1) << fbits) - 1
+    wmask = (np.int64(1) << width) - 1
+    chunks = (width + 6) // 7
+    rows = np.zeros(side * side, dtype=np.int64)
     filled = np.empty(tv.shape[0] if tv.shape[0] > 0 else 1, dtype=np.int64)
+    acc = np.zeros(width * width, dtype=np.int64)
+    cnt = np.zeros((width * width, width), dtype=np.int64)
     nb = starts.shape[0] - 1
     out = np.zeros((nb, 3), dtype=np.int64)
     hits = np.zeros(offs.shape[0], dtype=np.int64)
@@ -61,17 +82,37 @@ def _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius, offs, min_g
                     while i < tcell.shape[0] and tcell[i] == code:
                         qx, qy, qz = tv[i, 0] - lx, tv[i, 1] - ly, tv[i, 2] - lz
                         if 0 <= qx < side and 0 <= qy < side and 0 <= qz < side:
-                            c = (qx * side + qy) * side + qz
-                            cube[c] = 1
+                            c = qx * side + qy
+                            rows[c] |= np.int64(1) << qz
                             filled[nf] = c
                             nf += 1
                         i += 1
+        cnt[:, :] = 0
+        acc[:] = 0
+        pending = 0
+        for i in range(a, b):
+            # block voxels sit radius or more inside the window, so x - r + ox etc. stay in it
+            x0 = pv[i, 0] - lx - radius
+            y0 = pv[i, 1] - ly - radius
+            z0 = pv[i, 2] - lz - radius
+            for ox in range(width):
+                base = (x0 + ox) * side + y0
+                for oy in range(width):
+                    w = (rows[base + oy] >> z0) & wmask
+                    inc = spread[w & 127]
+                    for c in range(1, chunks):
+                        inc += spread[(w >> (7 * c)) & 127] << (7 * c * fbits)
+                    acc[ox * width + oy] += inc
+            pending += 1
+            if pending == fmask or i == b - 1:
+                for m in range(width * width):
+                    v = acc[m]
+                    for f in range(width):
+                        cnt[m, f] += (v >> (f * fbits)) & fmask
+                    acc[m] = 0
+                pending = 0
         for j in range(offs.shape[0]):
-            h = 0
-            ox, oy, oz = offs[j, 0] - lx, offs[j, 1] - ly, offs[j, 2] - lz
-            for i in range(a, b):
-                h += cube[((pv[i, 0] + ox) * side + pv[i, 1] + oy) * side + pv[i, 2] + oz]
-            hits[j] = h
+            hits[j] = cnt[(offs[j, 0] + radius) * width + offs[j, 1] + radius, offs[j, 2] + radius]
         best = 0
         for j in range(1, offs.shape[0]):
             if hits[j] > hits[best]:
@@ -81,13 +122,14 @@ def _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius, offs, min_g
             out[k, 1] = offs[best, 1]
             out[k, 2] = offs[best, 2]
         for f in range(nf):
-            cube[filled[f]] = 0
+            rows[filled[f]] = 0
     return out
 
 
 def _check(block_log2: int, radius: int) -> None:
-    if not 1 <= radius <= (1 << block_log2):
-        raise ValueError("the search radius must be 1..block edge")
+    if not 1 <= radius <= (1 << block_log2) or (1 << block_log2) + 2 * radius > 64:
+        raise ValueError("the search radius must be 1..block edge, and block edge + twice the "
+                         "radius at most 64")
 
 
 def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2: int = BLOCK_LOG2,
@@ -100,8 +142,9 @@ def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2:
     if len(pv) == 0:
         return np.zeros((0, 3), dtype=np.int64)
     starts = np.flatnonzero(np.r_[True, pcell[1:] != pcell[:-1], True]).astype(np.int64)
+    fbits = 64 // (2 * radius + 1)
     return _search_kernel(pv, pcell, starts, tv, tcell, block_log2, radius,
-                          offset_order(radius), min_gain)
+                          offset_order(radius), min_gain, _spread_table(2 * radius + 1, fbits))
 
 
 def refine_by_blocks(prediction: np.ndarray, colours: np.ndarray | None, target: np.ndarray,
