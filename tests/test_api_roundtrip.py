@@ -100,6 +100,23 @@ def test_tolerance_keeps_voxels_near_target(small_walk, tmp_path, prune, missed_
             assert d.max() <= missed_bound + 1e-9           # nothing missed beyond T (2T pruned)
 
 
+def test_gop_decision_leaves_colour_out(tmp_path, rng):
+    """Still geometry, fresh noise for colour in every frame: the prediction saves nearly all
+    the geometry bits, while colour, coded intra either way, is most of each frame. With the
+    threshold between the two ratios, a rule on total bytes would make every frame a key frame;
+    this one keeps one GOP."""
+    pos, _ = _blob(rng, n=6000)
+    frames = [(pos, rng.integers(0, 256, size=pos.shape, dtype=np.uint8)) for _ in range(3)]
+    s = pccodec.encode(frames, tmp_path / "g.spc", motion="none", gop_threshold=0.5)
+    key, *pred = s.reports
+    assert [r.frame_type for r in s.reports] == [ids.FRAME_KEY] + [ids.FRAME_PREDICTED] * 2
+    for r in pred:
+        assert r.total_bytes > 0.5 * key.total_bytes * r.points / key.points
+        assert r.cost_ratio == pytest.approx((r.total_bytes - r.bytes["colour"]) / (
+            (key.total_bytes - key.bytes["colour"]) * r.points / key.points))
+        assert r.cost_ratio < 0.5
+
+
 def test_tolerance_prunes_specks_only():
     from pccodec.geometry.tolerance import apply_tolerance
     plane = np.array([[x, y, 0] for x in range(12) for y in range(12)])

@@ -72,10 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r[0]:<24}{r[1]:>10,}{r[2]:>8.3f}{r[3]:>8.3f}{r[4]:>8.3f}{r[5]:>7.3f}"
               f"{r[6]:>9.2f}{r[7]:>9.2f}  {r[8]:<14}{r[9]}")
-    print("\nGOPs: K = key frame, p = predicted frame. A predicted frame is kept only when it "
-          "costs\nat most 0.98 × a key frame (--gop-threshold); with --tolerance the encoder "
-          "keeps\npredicted voxels within T voxels of the capture and codes only the rest (specks of\n"
-          "capture noise left out).")
+    print("\nGOPs: K = key frame, p = predicted frame. A predicted frame is kept only when its "
+          "geometry and\nside information cost at most 0.98 × a key frame's (--gop-threshold). "
+          "With --tolerance the\nencoder keeps predicted voxels within T voxels of the capture "
+          "and codes only the rest\n(specks of capture noise left out).")
     print(f"\nstreams in {out}/ — try: .venv/bin/spc-info {out}/demo-predicted.spc")
     return 0
 

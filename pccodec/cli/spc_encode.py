@@ -64,9 +64,10 @@ def parser() -> argparse.ArgumentParser:
                         "searched offsets (needs a version 1.3 decoder); auto: with --tolerance "
                         "only, where it saves about a third of the bits (default auto)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
-                   help="start a new key frame when a predicted frame would cost more than R "
-                        "times a key frame (the residual is too large); R >= 1: the residual "
-                        "never forces a key frame, only --max-gop does (default 0.98)")
+                   help="start a new key frame when a predicted frame's geometry and side "
+                        "information would cost more than R times a key frame's (the residual "
+                        "is too large; colour falls back to intra by itself); R >= 1: the "
+                        "residual never forces a key frame, only --max-gop does (default 0.98)")
     m.add_argument("--max-gop", type=int, default=32, metavar="N", help="longest GOP (default 32)")
     p.add_argument("--threads", type=int, metavar="N", default=default_threads(),
                    help="search the motion of N later frames while a frame is coded; the "
