@@ -4,7 +4,10 @@ skeleton-driven, and at several tolerances), on loot frames and/or generated seq
 table: bits per input point by component (geometry, colour, skeleton side information), D1 PSNR,
 the residual |target XOR prediction| with and without skeletal deformation, GOP structure, and
 encode/decode frames/s (decode also with --threads frame threads: a GOP's predicted frames
-decode at once once its key frame is decoded).
+decode at once once its key frame is decoded) and the process's peak resident memory while
+encoding and while decoding with frame threads (it also holds the input clouds). On loot the
+table ends with the anchors' lossless rows (../shared/anchors): TMC13 v23 intra on the same
+frames, TMC13's inter coding and PCL's octree I- and XOR P-frames on loot 1-30.
 
 Loot frames get skeletons from the encoder's own extractor; generated sequences
 (tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
@@ -18,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchlib import dump_json, parse_frames, print_table
+from benchlib import anchors, dump_json, parse_frames, peak_rss, print_table
 
 import pccodec
 from pccodec.datasets import loot_frame
@@ -42,8 +45,9 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
     o = dict(opts)
     if skeleton is not None and o.get("motion") != "none":
         o["skeleton"] = skeleton
-    s = pccodec.encode(files, path, geometry_only=not colour, max_gop=len(files),
-                       threads=threads, **o)
+    with peak_rss() as enc_mem:
+        s = pccodec.encode(files, path, geometry_only=not colour, max_gop=len(files),
+                           threads=threads, **o)
     t0 = time.perf_counter()
     with pccodec.open(path) as r:
         dec = list(r)
@@ -56,12 +60,14 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
            "skel_bpp": 8 * comp.get("skeleton", 0) / n,
            "gop": "".join("K" if r.frame_type == 0 else "p" for r in s.reports),
            "residual": sum(r.residual_voxels or 0 for r in s.reports if r.frame_type == 1),
-           "enc_fps": len(files) / s.seconds, "dec_fps": len(files) / dt}
+           "enc_fps": len(files) / s.seconds, "dec_fps": len(files) / dt,
+           "enc_peak_mib": enc_mem["peak"] / 2**20}
     if threads > 1:
         t0 = time.perf_counter()
-        with pccodec.open(path, threads=threads) as r:
+        with peak_rss() as dec_mem, pccodec.open(path, threads=threads) as r:
             same = all(np.array_equal(f.voxels, g.voxels) for f, g in zip(r, dec))
         row["dec_fps_thr"] = len(files) / (time.perf_counter() - t0)
+        row["dec_peak_mib"] = dec_mem["peak"] / 2**20
         if not same:
             raise SystemExit(f"bench_inter: {name}: frame threads changed the output")
     if metrics and opts.get("tolerance"):
@@ -75,6 +81,29 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
     if not quiet:
         print(f"  {name}: {row['bpp']:.4f} bpp, GOPs {row['gop']}", file=sys.stderr)
     return row
+
+
+def anchor_rows(frames: list[int]) -> list[dict]:
+    """The anchors' lossless geometry rows: TMC13 intra summed over these frames, and the
+    30-frame sequence rows (TMC13 inter, PCL)."""
+    want = {f"loot_{i:04d}" for i in frames}
+    intra = [a for a in anchors() if a["frame"] in want and a["codec"].startswith("tmc13")
+             and a["setting"] == "lossless geometry"]
+    rows = []
+    if len(intra) == len(want):
+        pts = sum(int(a["points"]) for a in intra)
+        rows.append({"config": "tmc13-v23 intra (anchor)", "frames": len(intra),
+                     "bpp": 8 * sum(int(a["bytes"]) for a in intra) / pts,
+                     "enc_fps": len(intra) / sum(float(a["enc_s"]) for a in intra),
+                     "dec_fps": len(intra) / sum(float(a["dec_s"]) for a in intra),
+                     "gop": "K" * len(intra)})
+    for a in anchors():
+        if a["frame"] == "loot_0001..0030" and a["setting"].startswith("lossless geometry") \
+                and "colour" not in a["setting"]:
+            setting = a["setting"].removeprefix("lossless geometry, ").removesuffix(", 30 frames")
+            rows.append({"config": f"{a['codec'].split('-octree')[0]} {setting} "
+                                   "(anchor, loot 1-30)", "frames": 30, "bpp": float(a["bpp"])})
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             print("bench_inter: error: loot frames not available", file=sys.stderr)
             return 1
         sources.append((f"loot {a.loot}", paths, None, 1023.0))
+        loot_anchors = anchor_rows(parse_frames(a.loot))
     for d in a.sequence:
         d = Path(d)
         files = sorted(d.glob("frame_*.ply"))
@@ -129,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         for r in rs:
             r["vs_intra"] = r["bpp"] / intra
             r["residual_vs_none"] = r["residual"] / none if none and r["residual"] else None
+        if label.startswith("loot"):
+            rs = rs + loot_anchors
         print(f"\n{label}")
         print_table(rs, [("config", "config", ""), ("bpp", "bpp", ".4f"),
                          ("vs_intra", "× intra", ".3f"), ("geom_bpp", "geom", ".4f"),
@@ -136,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
                          ("d1_psnr", "D1 dB", ".2f"), ("residual", "residual vox", ",d"),
                          ("residual_vs_none", "÷ none", ".3f"), ("enc_fps", "enc f/s", ".2f"),
                          ("dec_fps", "dec f/s", ".2f"),
-                         ("dec_fps_thr", f"dec f/s {a.threads} thr", ".2f"), ("gop", "GOPs", "")])
+                         ("dec_fps_thr", f"dec f/s {a.threads} thr", ".2f"),
+                         ("enc_peak_mib", "enc peak MiB", ".0f"),
+                         ("dec_peak_mib", "dec peak MiB", ".0f"), ("gop", "GOPs", "")])
     dump_json(rows, a.json)
     return 0
 
