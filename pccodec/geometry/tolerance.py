@@ -206,7 +206,9 @@ def apply_tolerance(target: np.ndarray, pred: np.ndarray, tol: float,
                      lambda: _nearest_rows(t, p, keep_pred, hit, ball), keep_t)
 
 
-def apply_tolerance_reference(target, pred, tol, colours=None, prune=0):
+def apply_tolerance_reference(target: np.ndarray, pred: np.ndarray, tol: float,
+                              colours: np.ndarray | None = None, prune: int = 0
+                              ) -> tuple[np.ndarray, np.ndarray | None]:
     """Plain-Python statement of apply_tolerance (brute force: small inputs only)."""
     t, p = _check(target, pred, tol)
     if len(t) == 0 or len(p) == 0:
