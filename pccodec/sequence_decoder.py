@@ -17,6 +17,7 @@ from typing import BinaryIO, Callable, Iterator
 import numpy as np
 
 from .attributes import colour_common
+from .attributes.carry import carry_colours
 from .attributes.colour_decoder import decode_colours
 from .bitstream import ids
 from .bitstream.container import Chunk, ChunkReader
@@ -28,8 +29,8 @@ from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceed
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
-from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, carry_colours,
-                              frame_layout, point_budget)
+from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, frame_layout,
+                              point_budget)
 from .morton import morton_codes
 
 

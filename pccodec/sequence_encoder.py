@@ -12,6 +12,7 @@ from typing import BinaryIO, Callable
 
 import numpy as np
 
+from .attributes.carry import carry_colours
 from .attributes.colour_common import read_skip_levels
 from .attributes.colour_encoder import encode_colours
 from .bitstream import ids
@@ -27,7 +28,7 @@ from .motion.block_search import BLOCK_LOG2, RADIUS, refine_by_blocks
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
-from .sequence_common import KeyFramePredictor, carry_colours, point_budget
+from .sequence_common import KeyFramePredictor, point_budget
 from .voxelize import Grid
 
 
@@ -222,7 +223,8 @@ class SequenceEncoder:
         if self.opt.tolerance:
             target, colours = apply_tolerance(target, pred_voxels, self.opt.tolerance,
                                                colours, self.opt.prune)
-        chunks = [(ids.CHUNK_FRAME_HEADER, b"")]
+        chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
+            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))]
         if motion is not None:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
         if blocks is not None:
@@ -231,24 +233,23 @@ class SequenceEncoder:
         _check_budget(i, len(target), len(payload), len(pred_voxels))
         target = target[order]
         chunks.append((ids.CHUNK_GEOMETRY, payload))
-        if colours is not None:
-            colours = colours[order]
-            ref = carry_colours(target, pred_voxels, pred_colours)
-            chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
-        chunks[0] = (ids.CHUNK_FRAME_HEADER, write_frame_header(
-            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))
-        report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
-        report.missed_fraction = missed
-        report.residual_voxels = residual
         # The residual measure for the GOP decision: this frame's bytes over what a key frame
         # would cost (the key frame's bytes per point times this frame's points), colour left
         # out: a predicted frame's colour falls back to intra coding when that is cheaper, so
         # it never gains from a key frame, and lossless colour (90 % of loot's bits) would
-        # otherwise hide what the prediction saves.
-        report.cost_ratio = report.shape_bytes / max(key.shape_bytes_per_point * len(target),
-                                                     1e-9)
-        if self.opt.gop_threshold < 1 and report.cost_ratio > self.opt.gop_threshold:
+        # otherwise hide what the prediction saves. So it is decided before colour is coded.
+        cost_ratio = (_report(i, ids.FRAME_PREDICTED, len(target), npts, chunks).total_bytes
+                      / max(key.shape_bytes_per_point * len(target), 1e-9))
+        if self.opt.gop_threshold < 1 and cost_ratio > self.opt.gop_threshold:
             return None, None
+        if colours is not None:
+            colours = colours[order]
+            ref = carry_colours(target, pred_voxels, pred_colours)
+            chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
+        report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
+        report.missed_fraction = missed
+        report.residual_voxels = residual
+        report.cost_ratio = cost_ratio
         key.prev_motion = motion
         key.gop_len += 1
         return chunks, report

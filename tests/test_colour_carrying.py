@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from pccodec.morton import morton_codes
-from pccodec.sequence_common import carry_colours, carry_colours_reference
+from pccodec.attributes.carry import carry_colours, carry_colours_reference
 
 
 @pytest.mark.parametrize("seed", range(16))
