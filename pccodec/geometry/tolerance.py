@@ -21,7 +21,7 @@ from numba import njit
 
 from ..errors import InputError
 from ..morton import spread3
-from ..motion.motion_search import _slot
+from .octree_common import hash_build, hash_find, hash_slot
 
 MAX_TOLERANCE = 8.0     # voxels; the offsets to look at grow as T³ (2T for specks)
 _EPS = 1e-9             # squared distances are integers: T = sqrt(2) means "at most sqrt(2)"
@@ -75,7 +75,7 @@ def _bricks(vox, use):
             continue
         c = _code(vox[i, 0], vox[i, 1], vox[i, 2])
         b = c >> 9
-        s = _slot(b, mask)
+        s = hash_slot(vox[i, 0] >> 3, vox[i, 1] >> 3, vox[i, 2] >> 3, mask)
         while keys[s] != -1 and keys[s] != b:
             s = (s + 1) & mask
         if keys[s] == -1:
@@ -93,7 +93,7 @@ def _has(keys, ids, bits, x, y, z):
     c = _code(x, y, z)
     b = c >> 9
     mask = keys.shape[0] - 1
-    s = _slot(b, mask)
+    s = hash_slot(x >> 3, y >> 3, z >> 3, mask)
     while keys[s] != -1:
         if keys[s] == b:
             return (bits[ids[s], (c >> 6) & 7] >> (c & 63)) & 1 == 1
@@ -145,30 +145,14 @@ def _tolerance_kernel(target, pred, ball, ball2, cube, prune):
 @njit(cache=True, nogil=True)
 def _nearest_rows(target, pred, keep_pred, hit, ball):
     """Row of each kept predicted voxel's nearest target voxel (the one its hit offset names)."""
-    n = target.shape[0]
-    size = 1
-    while size < 2 * n + 2:
-        size *= 2
-    keys = np.full(size, -1, dtype=np.int64)
-    rows = np.zeros(size, dtype=np.int64)
-    mask = size - 1
-    for i in range(n):
-        c = _code(target[i, 0], target[i, 1], target[i, 2])
-        s = _slot(c, mask)
-        while keys[s] != -1 and keys[s] != c:
-            s = (s + 1) & mask
-        keys[s] = c
-        rows[s] = i
+    tx, ty, tz = target[:, 0].copy(), target[:, 1].copy(), target[:, 2].copy()
+    table = hash_build(tx, ty, tz)
     out = np.full(pred.shape[0], -1, dtype=np.int64)
     for i in range(pred.shape[0]):
-        if not keep_pred[i]:
-            continue
-        k = hit[i]
-        c = _code(pred[i, 0] + ball[k, 0], pred[i, 1] + ball[k, 1], pred[i, 2] + ball[k, 2])
-        s = _slot(c, mask)
-        while keys[s] != c:
-            s = (s + 1) & mask
-        out[i] = rows[s]
+        if keep_pred[i]:
+            k = hit[i]
+            out[i] = hash_find(table, tx, ty, tz, pred[i, 0] + ball[k, 0],
+                               pred[i, 1] + ball[k, 1], pred[i, 2] + ball[k, 2])
     return out
 
 
