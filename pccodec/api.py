@@ -94,8 +94,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
     tolerance: lossy predicted geometry, in voxels (Euclidean, at most 8): predicted voxels
-    that close to the target are kept; prune: missed specks of at most this many voxels are dropped too
-    (0: every target voxel ends within `tolerance` of the decoded frame).
+    that close to the target are kept; prune: missed specks of at most this many voxels are
+    dropped too (0: every target voxel ends within `tolerance` of the decoded frame).
     block_motion: predicted frames also move blocks of the prediction by searched offsets
     (bitstream 1.3). None (default): with a tolerance only, where it saves a third of the
     bits; lossless it saves geometry bits but costs more in offsets (docs/motion-prediction.md).
