@@ -171,7 +171,7 @@ def _assemble(target, pred, colours, keep_pred, nearest, keep_t):
     out = np.concatenate([pred[keep_pred], target[keep_t]])
     if colours is None:
         return out, None
-    return out, np.concatenate([colours[nearest()[keep_pred]], colours[keep_t]])
+    return out, np.concatenate([colours[nearest[keep_pred]], colours[keep_t]])
 
 
 def apply_tolerance(target: np.ndarray, pred: np.ndarray, tol: float,
@@ -186,8 +186,8 @@ def apply_tolerance(target: np.ndarray, pred: np.ndarray, tol: float,
     ball = ball_offsets(tol)
     keep_pred, hit, keep_t = _tolerance_kernel(t, p, ball, ball_offsets(2.0 * tol), _CUBE,
                                                int(prune))
-    return _assemble(t, p, colours, keep_pred,
-                     lambda: _nearest_rows(t, p, keep_pred, hit, ball), keep_t)
+    nearest = None if colours is None else _nearest_rows(t, p, keep_pred, hit, ball)
+    return _assemble(t, p, colours, keep_pred, nearest, keep_t)
 
 
 def apply_tolerance_reference(target: np.ndarray, pred: np.ndarray, tol: float,
@@ -224,4 +224,4 @@ def apply_tolerance_reference(target: np.ndarray, pred: np.ndarray, tol: float,
         drop = [k and sum(max(abs(v[a] - w[a]) for a in range(3)) <= 1 for w in missed) <= prune
                 and nearest(v, kept, rr2) >= 0 for v, k in zip(tl, keep_t)]
         keep_t &= ~np.array(drop, dtype=bool)
-    return _assemble(t, p, colours, keep_pred, lambda: np.array(near_t, dtype=np.int64), keep_t)
+    return _assemble(t, p, colours, keep_pred, np.array(near_t, dtype=np.int64), keep_t)
