@@ -85,7 +85,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            colour: str = "lossless", colour_qp: int | None = None,
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
            skeleton: object = None, tolerance: float = 0, prune: int = 4,
-           block_motion: bool | None = None,
+           block_motion: bool | None = None, reference: str = "key",
            gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
            progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
@@ -99,6 +99,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     block_motion: predicted frames also move blocks of the prediction by searched offsets
     (bitstream 1.3). None (default): with a tolerance only, where it saves a third of the
     bits; lossless it saves geometry bits but costs more in offsets (docs/motion-prediction.md).
+    reference: "key" predicts every frame of a GOP from its key frame (frames decode in
+    parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
+    in time: fewer bits, but frames decode one after another and the encoder cannot search
+    ahead.
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
@@ -112,6 +116,13 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("colour must be 'lossless' or 'lossy'")
     if motion not in ("skeleton", "none"):
         raise InputError("motion must be 'skeleton' or 'none'")
+    if reference not in ("key", "previous"):
+        raise InputError("reference must be 'key' or 'previous'")
+    if reference == "previous" and tolerance:
+        # Each decoded frame keeps only what lies within T of its target, so a frame predicted
+        # from it starts thinner, and the loss compounds along the GOP (docs/motion-prediction.md).
+        raise InputError("--reference previous is for lossless geometry: with --tolerance each "
+                         "frame would be predicted from one that already lost voxels")
     qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 16)
     if not 0 <= qp <= 63:
         raise InputError("--colour-qp must be 0..63")
@@ -143,7 +154,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                           block_motion=bool(tolerance > 0 if block_motion is None
                                             else block_motion),
                           gop_threshold=gop_threshold,
-                          max_gop=max_gop, threads=threads)
+                          max_gop=max_gop, reference=reference, threads=threads)
     path = Path(path)
     summary = EncodeSummary(path, grid, notes=notes)
     try:

@@ -25,8 +25,11 @@ def frame_layout(seq: SequenceHeader, frame_type: int) -> tuple[bytes, ...]:
         return ((ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
                 + ((ids.CHUNK_KEY_SKELETON,) if skel else ()))
     blocks = bool(seq.tools & ids.TOOL_BLOCK_MOTION)
+    # A frame that the next one may be predicted from carries its own skeleton, as a key does.
+    own = skel and bool(seq.tools & ids.TOOL_PREVIOUS_REFERENCE)
     return (((ids.CHUNK_BONE_MOTION,) if skel else ()) + ((ids.CHUNK_BLOCK_MOTION,) if blocks else ())
-            + (ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ()))
+            + (ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
+            + ((ids.CHUNK_KEY_SKELETON,) if own else ()))
 
 
 @dataclass
@@ -63,9 +66,10 @@ def point_budget(geometry_bytes: int, prediction_points: int = 0) -> int:
             + prediction_points)
 
 
-class KeyFramePredictor:
-    """The reference of a GOP: the decoded key frame, its skeleton and (computed once, on first
-    use) its skinning weights. Encoder and decoder both predict through this object."""
+class ReferencePredictor:
+    """What a predicted frame is predicted from: a decoded frame (the GOP's key frame, or with
+    TOOL_PREVIOUS_REFERENCE the frame before), its skeleton and (computed once, on first use)
+    its skinning weights. Encoder and decoder both predict through this object."""
 
     def __init__(self, voxels: np.ndarray, colours: np.ndarray | None,
                  joints_q: np.ndarray | None, depth: int) -> None:
@@ -86,3 +90,10 @@ class KeyFramePredictor:
             return predict_frame(self.voxels, self.colours, None, None, self.depth)
         return predict_frame(self.voxels, self.colours, self.joints_q, motion, self.depth,
                              self.skin)
+
+    def successor(self, voxels: np.ndarray, colours: np.ndarray | None,
+                  joints_q: np.ndarray | None) -> "ReferencePredictor":
+        """The reference that a predicted frame, decoded to `voxels` (Morton order) and
+        `colours` with its own skeleton `joints_q` (its SKEL chunk), leaves to the frame after
+        it; its weights are computed afresh when first used."""
+        return ReferencePredictor(voxels, colours, joints_q, self.depth)

@@ -29,7 +29,7 @@ from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceed
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
-from .sequence_common import (COMPONENT_NAMES, DecodedFrame, KeyFramePredictor, frame_layout,
+from .sequence_common import (COMPONENT_NAMES, DecodedFrame, ReferencePredictor, frame_layout,
                               point_budget)
 from .morton import morton_codes
 
@@ -79,10 +79,14 @@ class _Once:
 
 
 def _kept(e: BaseException) -> BaseException:
-    """An exception to store: a typed stream error loses its traceback, whose frames would
-    hold this frame's arrays and, through the storing object, form a reference cycle that
-    keeps them until the garbage collector runs (a decoder fed many bad streams grew)."""
-    return e.with_traceback(None) if isinstance(e, PccodecError) else e
+    """An exception to store: a typed stream error loses its traceback, and the exception it
+    was raised while handling, whose frames would hold this frame's arrays and, through the
+    storing object, form a reference cycle that keeps them until the garbage collector runs
+    (a decoder fed many bad streams grew)."""
+    if not isinstance(e, PccodecError):
+        return e
+    e.__context__ = e.__cause__ = None
+    return e.with_traceback(None)
 
 
 def _run_now(job: Callable[[], DecodedFrame]) -> Future:
@@ -118,9 +122,11 @@ def _frame_errors(frame: int) -> Iterator[None]:
 @dataclass
 class _KeyState:
     index: int
-    decoded: _Once                             # -> (voxels, colours, KeyFramePredictor)
+    decoded: _Once                             # -> (voxels, colours, ReferencePredictor)
     prev_motion: np.ndarray | None = None     # last decoded bone motion of this GOP
     motion_frame: int = -1                     # the frame prev_motion belongs to
+    last: _Once | None = None                  # TOOL_PREVIOUS_REFERENCE: the same for the
+    last_index: int = -1                       # latest predicted frame of the GOP
 
 
 @dataclass
@@ -311,7 +317,7 @@ class SpcReader:
         if ids.CHUNK_KEY_SKELETON in fc.chunks:
             joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
 
-        def decode() -> tuple[np.ndarray, np.ndarray | None, KeyFramePredictor | None]:
+        def decode() -> tuple[np.ndarray, np.ndarray | None, ReferencePredictor | None]:
             voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
                                      max_depth=None if full else self.max_depth)
             colours = None
@@ -320,7 +326,7 @@ class SpcReader:
                                          seq.grid_bits, minor=self.version[1])
             predictor = None
             if seq.tools & ids.TOOL_PREDICTED_FRAMES:
-                predictor = KeyFramePredictor(voxels, colours, joints, seq.grid_bits)
+                predictor = ReferencePredictor(voxels, colours, joints, seq.grid_bits)
             return voxels, colours, predictor
 
         key = _Once(decode)
@@ -335,9 +341,15 @@ class SpcReader:
     def _prepare_predicted(self, fc: FrameChunks) -> Callable[[], DecodedFrame]:
         fh, seq = fc.header, self.header
         key = self._key
-        if key is None or key.index != fh.ref_index:
-            raise CorruptStreamError(f"predicted frame refers to key frame {fh.ref_index}, "
-                                     "which is not the current key frame")
+        chained = bool(seq.tools & ids.TOOL_PREVIOUS_REFERENCE)
+        if key is not None and fh.ref_index == key.index:
+            reference = key.decoded
+        elif key is not None and chained and fh.ref_index == fh.frame_index - 1 == key.last_index:
+            reference = key.last
+        else:
+            raise CorruptStreamError(f"predicted frame refers to frame {fh.ref_index}, which is "
+                                     "not the current key frame" + (" nor the frame before it"
+                                                                     if chained else ""))
         motion = None
         if ids.CHUNK_BONE_MOTION in fc.chunks:
             if key.motion_frame != fh.frame_index - 1:
@@ -345,10 +357,13 @@ class SpcReader:
             motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion)
             key.prev_motion = motion
         key.motion_frame = fh.frame_index
-        reference = key.decoded
+        joints = None
+        if ids.CHUNK_KEY_SKELETON in fc.chunks:
+            joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
 
-        def decode() -> DecodedFrame:
-            pred_voxels, pred_colours = reference.get()[2].predict(motion)
+        def decode_state() -> tuple[np.ndarray, np.ndarray | None, ReferencePredictor | None]:
+            predictor = reference.get()[2]
+            pred_voxels, pred_colours = predictor.predict(motion)
             if ids.CHUNK_BLOCK_MOTION in fc.chunks:
                 blk = fc.chunks[ids.CHUNK_BLOCK_MOTION]
                 blocks: dict[int, tuple[int, np.ndarray]] = {}   # numbered once, used twice
@@ -369,6 +384,15 @@ class SpcReader:
                 ref = carry_colours(voxels, pred_voxels, pred_colours)
                 colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
                                          seq.grid_bits, reference=ref, minor=self.version[1])
+            return (voxels, colours,
+                    predictor.successor(voxels, colours, joints) if chained else None)
+
+        state = _Once(decode_state)
+        if chained:                     # the next frame may be predicted from this one
+            key.last, key.last_index = state, fh.frame_index
+
+        def decode() -> DecodedFrame:
+            voxels, colours, _ = state.get()
             return self._finish(fh, voxels, colours, True)
         return decode
 
@@ -415,6 +439,8 @@ class SpcReader:
                     job = self._prepare(fc)
                     if i >= start:
                         pending.append(pool.submit(job) if pool else _run_now(job))
+                    elif self.header.tools & ids.TOOL_PREVIOUS_REFERENCE:
+                        job()           # a later frame may be predicted from this one
                 except PccodecError as e:
                     pending.append(_failed(e))
                     break
@@ -493,6 +519,19 @@ class SpcReader:
     def __getitem__(self, i: int) -> DecodedFrame:
         i = i % len(self) if -len(self) <= i < 0 else i
         fc = self.frame_chunks(i)
+        if fc.header.frame_type == ids.FRAME_PREDICTED and (self.header.tools
+                                                            & ids.TOOL_PREVIOUS_REFERENCE):
+            # Frame i may need every frame before it in its GOP: unless the reader has just
+            # decoded frame i - 1, decode from the key frame on.
+            key = self._key
+            if (key is not None and key.motion_frame == i - 1
+                    and fc.header.ref_index in (key.index, key.last_index)):
+                return self._decode(fc)
+            frames = self.frames(i, i + 1)
+            try:
+                return next(frames)
+            finally:
+                frames.close()
         if fc.header.frame_type == ids.FRAME_PREDICTED:
             ref = fc.header.ref_index
             if self._key is None or self._key.index != ref:

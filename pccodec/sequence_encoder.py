@@ -1,7 +1,7 @@
 """Writing .spc streams: grid choice, key/predicted frame decisions, chunk layout.
 
 Mirrors sequence_decoder.py step for step; the encoder runs the decoder's own prediction
-(KeyFramePredictor) so both sides predict from identical integers.
+(ReferencePredictor) so both sides predict from identical integers.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from .motion.block_search import BLOCK_LOG2, RADIUS, refine_by_blocks
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
-from .sequence_common import KeyFramePredictor, point_budget
+from .sequence_common import ReferencePredictor, point_budget
 from .voxelize import Grid
 
 
@@ -44,6 +44,7 @@ class EncoderOptions:
     gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
+    reference: str = "key"              # "key" | "previous": what predicted frames start from
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
 
 
@@ -71,13 +72,15 @@ class FrameReport:
 @dataclass
 class _Key:
     index: int
-    voxels: np.ndarray
-    colours: np.ndarray | None
-    joints: np.ndarray | None
-    predictor: KeyFramePredictor
+    predictor: ReferencePredictor        # what the next predicted frame is predicted from
     shape_bytes_per_point: float
+    ref_index: int = -1                  # the frame `predictor` holds (the key frame at first)
     prev_motion: np.ndarray | None = None
     gop_len: int = 1
+
+    def __post_init__(self) -> None:
+        if self.ref_index < 0:
+            self.ref_index = self.index
 
 
 class SequenceEncoder:
@@ -96,7 +99,9 @@ class SequenceEncoder:
                  | (ids.TOOL_PREDICTED_FRAMES if predicted else 0)
                  | (ids.TOOL_SKELETON_MOTION if use_skeleton else 0)
                  | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0)
-                 | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0))
+                 | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0)
+                 | (ids.TOOL_PREVIOUS_REFERENCE if predicted and options.reference == "previous"
+                    else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
                                   grid.voxel_size,
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
@@ -104,7 +109,8 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        minor = (ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
+        minor = (ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
+                 else ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
                  else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
         self._w = ChunkWriter(f, minor)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
@@ -116,8 +122,11 @@ class SequenceEncoder:
         self._n = 0
         self._skips: tuple[int, int] | None = None     # skip levels of the last lossy colour
         # Motion searches started ahead (prefetch): frame -> (key frame index, voxels, future).
+        # Not when frames are predicted from the frame before: that reference is not known
+        # until the frame before is coded.
         self._pool = (ThreadPoolExecutor(options.threads, thread_name_prefix="spc-motion")
-                      if options.threads > 1 and self._joints is not None else None)
+                      if options.threads > 1 and self._joints is not None
+                      and not tools & ids.TOOL_PREVIOUS_REFERENCE else None)
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
 
     def prefetch(self, i: int, voxels: np.ndarray) -> None:
@@ -136,8 +145,9 @@ class SequenceEncoder:
         self._ahead[i] = (key.index, voxels, self._pool.submit(self._search, key, i, voxels))
 
     def _search(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
-        return estimate_motion(key.voxels, key.joints, voxels, self._joints(i),
-                               self.seq.grid_bits, skin=key.predictor.skin)
+        ref = key.predictor
+        return estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
+                               self.seq.grid_bits, skin=ref.skin)
 
     def _motion(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
         ahead = self._ahead.pop(i, None)
@@ -200,13 +210,13 @@ class SequenceEncoder:
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
-            self._key = _Key(i, voxels, dec_colours, joints,
-                             KeyFramePredictor(voxels, dec_colours, joints, seq.grid_bits),
+            self._key = _Key(i, ReferencePredictor(voxels, dec_colours, joints, seq.grid_bits),
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
     def _try_predicted(self, i, target, colours, npts):
-        """Code frame i against the key frame; None when a key frame is the better choice."""
+        """Code frame i against its reference (the key frame, or the frame before); None when a
+        key frame is the better choice."""
         seq, key = self.seq, self._key
         motion = None
         if self._joints is not None:
@@ -224,7 +234,7 @@ class SequenceEncoder:
             target, colours = apply_tolerance(target, pred_voxels, self.opt.tolerance,
                                                colours, self.opt.prune)
         chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
-            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.index)))]
+            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.ref_index)))]
         if motion is not None:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
         if blocks is not None:
@@ -238,7 +248,12 @@ class SequenceEncoder:
         # out: a predicted frame's colour falls back to intra coding when that is cheaper, so
         # it never gains from a key frame, and lossless colour (90 % of loot's bits) would
         # otherwise hide what the prediction saves. So it is decided before colour is coded.
-        cost_ratio = (_report(i, ids.FRAME_PREDICTED, len(target), npts, chunks).total_bytes
+        joints = skel = None
+        if seq.tools & ids.TOOL_PREVIOUS_REFERENCE and self._joints is not None:
+            joints = quantise_key_skeleton(self._joints(i), seq.grid_bits)
+            skel = (ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints))
+        cost_ratio = (_report(i, ids.FRAME_PREDICTED, len(target), npts,
+                              chunks + ([skel] if skel else [])).total_bytes
                       / max(key.shape_bytes_per_point * len(target), 1e-9))
         if self.opt.gop_threshold < 1 and cost_ratio > self.opt.gop_threshold:
             return None, None
@@ -246,6 +261,14 @@ class SequenceEncoder:
             colours = colours[order]
             ref = carry_colours(target, pred_voxels, pred_colours)
             chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
+            if seq.tools & ids.TOOL_PREVIOUS_REFERENCE and self.opt.colour_qp:
+                from .attributes.colour_decoder import decode_colours
+                colours = decode_colours(target, chunks[-1][1], seq.grid_bits, reference=ref)
+        if skel:
+            chunks.append(skel)
+        if seq.tools & ids.TOOL_PREVIOUS_REFERENCE:   # the next frame starts from this one
+            key.predictor = key.predictor.successor(target, colours, joints)
+            key.ref_index = i
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
         report.residual_voxels = residual

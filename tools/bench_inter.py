@@ -9,6 +9,10 @@ encoding and while decoding with frame threads (it also holds the input clouds).
 table ends with the anchors' lossless rows (../shared/anchors): TMC13 v23 intra on the same
 frames, TMC13's inter coding and PCL's octree I- and XOR P-frames on loot 1-30.
 
+--previous adds lossless rows whose frames are each predicted from the frame before
+(--reference previous, bitstream 1.4), with and without block motion; their residual is
+compared with that of the frame before used as it is.
+
 Loot frames get skeletons from the encoder's own extractor; generated sequences
 (tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
 from __future__ import annotations
@@ -29,14 +33,23 @@ from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 
-def configs(tolerances: list[float]) -> list[tuple[str, dict]]:
+def configs(tolerances: list[float], previous: bool) -> list[tuple[str, dict]]:
     out = [("intra-only", {"intra_only": True}),
            ("predicted, motion none", {"motion": "none", "gop_threshold": 1}),
            ("predicted, skeleton", {"gop_threshold": 1}),
            ("predicted, skeleton, auto GOP", {})]
+    if previous:
+        prev = {"gop_threshold": 1, "reference": "previous"}
+        out += [("predicted, skeleton + blocks", {"gop_threshold": 1, "block_motion": True}),
+                (f"{PREVIOUS}, motion none", {"motion": "none", **prev}),
+                (f"{PREVIOUS}, skeleton", prev),
+                (f"{PREVIOUS}, skeleton + blocks", {"block_motion": True, **prev})]
     out += [(f"predicted, tolerance {t:g}", {"tolerance": t, "gop_threshold": 1})
             for t in tolerances]
     return out
+
+
+PREVIOUS = "from the frame before"     # the rows of --reference previous
 
 
 def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool, peak: float,
@@ -116,6 +129,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="extract skeletons even where a skeleton.json exists")
     ap.add_argument("--tolerances", default="1,2,4", help="tolerances to run (default 1,2,4)")
     ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
+    ap.add_argument("--previous", action="store_true",
+                    help="also code lossless rows with each frame predicted from the frame "
+                         "before (--reference previous), and with block motion; their residual "
+                         "is compared with the frame before as it is")
     ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
     ap.add_argument("--threads", type=int, default=2,
                     help="encode with this many motion threads, and also decode with this many "
@@ -147,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             clouds = [read_ply(f) for f in files]
             if not a.quiet:
                 print(f"{label}: {len(files)} frames", file=sys.stderr)
-            for name, opts in configs(tols):
+            for name, opts in configs(tols, a.previous):
                 row = run(name, files, clouds, skel, opts, a.colour, peak, Path(td),
                           not a.no_metrics, a.quiet, a.threads)
                 row["source"] = label
@@ -155,10 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     for label in dict.fromkeys(r["source"] for r in rows):
         rs = [r for r in rows if r["source"] == label]
         intra = rs[0]["bpp"]
-        none = next(r["residual"] for r in rs if r["config"] == "predicted, motion none")
+        none = {ref: next((r["residual"] for r in rs if r["config"] == f"{ref}, motion none"), 0)
+                for ref in ("predicted", PREVIOUS)}
         for r in rs:
             r["vs_intra"] = r["bpp"] / intra
-            r["residual_vs_none"] = r["residual"] / none if none and r["residual"] else None
+            base = none[PREVIOUS if r["config"].startswith(PREVIOUS) else "predicted"]
+            r["residual_vs_none"] = r["residual"] / base if base and r["residual"] else None
         if label.startswith("loot"):
             rs = rs + loot_anchors
         print(f"\n{label}")

@@ -40,10 +40,11 @@ from pccodec.errors import PccodecError  # noqa: E402
 from pccodec.motion.block_search import refine_by_blocks  # noqa: E402
 from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
                                               residual_count, target_codes)
-from pccodec.motion.predict import key_frame_skin, predict_frame  # noqa: E402
+from pccodec.motion.predict import predict_frame  # noqa: E402
 from pccodec.motion.skeleton_io import read_skeleton_json  # noqa: E402
 from pccodec.motion.voxelise import voxelise  # noqa: E402
 from pccodec.ply import read_ply  # noqa: E402
+from pccodec.sequence_common import ReferencePredictor  # noqa: E402
 
 NAME = "bench_residual"
 
@@ -100,53 +101,60 @@ def _with_blocks(pred: np.ndarray, target: np.ndarray, depth: int) -> np.ndarray
     return refine_by_blocks(pred, None, target, depth)[0]
 
 
+def _weighted(ref: ReferencePredictor) -> tuple[ReferencePredictor, float]:
+    """The reference with its skinning weights computed, and the seconds that took."""
+    t0 = time.perf_counter()
+    _ = ref.skin
+    return ref, time.perf_counter() - t0
+
+
 def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
           key_interval: int, reference: str, progress: bool) -> dict:
-    """Residuals of every predicted frame of one sequence."""
+    """Residuals of every predicted frame of one sequence, through the codec's own reference
+    (ReferencePredictor): with --reference previous each frame is predicted from the one before
+    and its skeleton, as the stream carries it (SKEL). The frames are coded losslessly, so a
+    decoded frame is the frame itself."""
     rows = []
     n = len(frames)
-    pairs = []
-    for f in range(n):
-        key = f - 1 if reference == "previous" else (f // key_interval) * key_interval
-        if key != f and key >= 0:
-            pairs.append((key, f))
-    skins: dict[int, tuple] = {}
-    if pairs:   # load the numba kernels before anything is timed
-        k, f = pairs[0]
-        kq = quantise_key_skeleton(joints[k], depth)
-        estimate_motion(frames[k][:3000], joints[k], frames[f][:3000], joints[f], depth)
-        predict_frame(frames[k][:3000], None, kq, None, depth)
-    bar = tqdm(pairs, desc=label, disable=not progress, file=sys.stderr)
-    for key, f in bar:
-        kv = frames[key]
-        if key not in skins:
-            skins.clear()
-            kq = quantise_key_skeleton(joints[key], depth)
-            t0 = time.perf_counter()
-            skins[key] = (kq, key_frame_skin(kv, kq, depth), time.perf_counter() - t0)
-        kq, skin, weights_s = skins[key]
+    if n > 1:   # load the numba kernels before anything is timed
+        kq = quantise_key_skeleton(joints[0], depth)
+        estimate_motion(frames[0][:3000], kq, frames[1][:3000], joints[1], depth)
+        predict_frame(frames[0][:3000], None, kq, None, depth)
+    bar = tqdm(range(n), desc=label, disable=not progress, file=sys.stderr)
+    ref, ref_index, key, weights_s = None, -1, -1, 0.0
+    for f in bar:
         tv = frames[f]
+        if f % key_interval == 0:
+            ref, weights_s = _weighted(ReferencePredictor(
+                tv, None, quantise_key_skeleton(joints[f], depth), depth))
+            ref_index = key = f
+            continue
+        skin = ref.skin
         codes = target_codes(tv, depth)
-        still = predict_frame(kv, None, kq, None, depth)[0]
+        still = ref.predict(None)[0]
         none = residual_count(still, codes)
         none_blocks = residual_count(_with_blocks(still, tv, depth), codes)
         stats: dict = {}
         t0 = time.perf_counter()
-        tq = estimate_motion(kv, joints[key], tv, joints[f], depth, refine=True, skin=skin,
-                             stats=stats)
+        tq = estimate_motion(ref.voxels, ref.joints_q, tv, joints[f], depth, refine=True,
+                             skin=skin, stats=stats)
         est_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        pred, _ = predict_frame(kv, None, kq, tq, depth, skin)
+        pred, _ = ref.predict(tq)
         predict_s = time.perf_counter() - t0
         refined = residual_count(pred, codes)
         blocks = residual_count(_with_blocks(pred, tv, depth), codes)
-        rows.append({"frame": f, "key": key, "distance": f - key, "points": int(len(tv)),
+        rows.append({"frame": f, "key": key, "reference": ref_index, "distance": f - ref_index,
+                     "points": int(len(tv)),
                      "none": none, "none_blocks": none_blocks, "initial": stats["initial"],
                      "refined": refined, "blocks": blocks,
                      "ratio_initial": none / max(1, stats["initial"]),
                      "ratio_refined": none / max(1, refined),
                      "ratio_blocks": none / max(1, blocks),
                      "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s})
+        if reference == "previous":
+            (ref, weights_s), ref_index = _weighted(ref.successor(
+                tv, None, quantise_key_skeleton(joints[f], depth))), f
     tot = {k: int(sum(r[k] for r in rows))
            for k in ("none", "none_blocks", "initial", "refined", "blocks")}
     return {"sequence": label, "depth": depth, "frames": n, "reference": reference,
@@ -158,8 +166,8 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
 
 
 def _print(res: dict) -> None:
-    ref = ("previous frame" if res["reference"] == "previous"
-           else f"key frame every {res['key_interval']}")
+    ref = (f"key frame every {res['key_interval']}"
+           + (", the frame before" if res["reference"] == "previous" else ""))
     print(f"\n{res['sequence']}: depth {res['depth']}, reference {ref}")
     print(f"{'frame':>5} {'key':>4} {'points':>7} {'none':>8} {'none+blk':>8} {'initial':>8} "
           f"{'refined':>8} {'blocks':>8} {'ratio':>6} {'ratio+b':>7} {'est s':>6} {'pred s':>6}")
@@ -189,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a key frame every N frames; the others are predicted from it "
                          "(default 10)")
     ap.add_argument("--reference", choices=("key", "previous"), default="key",
-                    help="predict from the GOP's key frame, or from the previous frame")
+                    help="predict from the GOP's key frame, or from the frame before "
+                         "(spc-encode --reference previous)")
     ap.add_argument("--json", metavar="FILE", nargs="?", const="-",
                     help="write the results as JSON to FILE (or stdout)")
     ap.add_argument("--quiet", action="store_true", help="no progress bars or tables")

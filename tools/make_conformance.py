@@ -304,6 +304,27 @@ FEATURES = [
     Feature("predicted-tolerance-blocks", "The same frames coded with geometry tolerance 1.8 "
             "and block motion (lossy predicted geometry).",
             lambda: _sliding_half(1.8), version="1.3"),
+    Feature("predicted-previous", "One GOP of four frames, each predicted from the frame before "
+            "it (TOOL_PREVIOUS_REFERENCE): skeleton motion, the reference skeleton moved by each "
+            "frame's motion, lossless geometry and colour.",
+            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, reference="previous"),
+            version="1.4"),
+    Feature("predicted-previous-random-access", "Six frames in GOPs of three, each predicted "
+            "from the frame before, decoded by random access from frame 5: key frame 3 and "
+            "frame 4 are decoded in full first.",
+            lambda: _seq(6, voxel_size=1.0, gop_threshold=1.0, max_gop=3, reference="previous"),
+            {"max_depth": None, "frames": [5, 6]}, version="1.4"),
+    Feature("predicted-previous-lossy-colour", "Frames predicted from the frame before with "
+            "lossy colour (colour_qp 34): each reference carries decoded, not input, colours.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34,
+                         reference="previous"), version="1.4"),
+    Feature("predicted-previous-no-motion", "Frames predicted from the frame before without "
+            "motion (--motion none): the previous frame itself is the prediction.",
+            lambda: _seq(3, voxel_size=1.0, motion="none", gop_threshold=1.0,
+                         reference="previous"), version="1.4"),
+    Feature("predicted-previous-blocks", "The sliding-half frames coded losslessly with block "
+            "motion, each predicted from the frame before.",
+            lambda: _sliding_half(reference="previous"), version="1.4"),
 ]
 
 
@@ -668,6 +689,32 @@ def invalid_streams_v13(blk: bytes) -> list[tuple[str, str, str, Callable[[], by
     ]
 
 
+# Invalid streams of version 1.4, from its base stream.
+BASE_STREAM_V14 = "predicted-previous"
+VERSION_V14 = "1.4"
+
+
+def invalid_streams_v14(prev: bytes, nomo: bytes
+                        ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.4 streams; `prev` is one
+    GOP of four frames, each predicted from the frame before, `nomo` the same without motion
+    (so without SKEL chunks in its predicted frames)."""
+    return [
+        ("prev-ref-tool-in-v1.3", "CorruptStreamError", "the stream is labelled version 1.3 but "
+         "its sequence header sets TOOL_PREVIOUS_REFERENCE, which version 1.4 added",
+         lambda: _relabel_minor(prev, 3)),
+        ("prev-ref-without-tool", "CorruptStreamError", "TOOL_PREVIOUS_REFERENCE cleared in the "
+         "sequence header: frame 2 then refers to frame 1, which is not its key frame",
+         lambda: _patched(nomo, b"SHDR", sm.SHDR, "tools",
+                          _tools(nomo) & ~ids.TOOL_PREVIOUS_REFERENCE)),
+        ("prev-ref-skips-a-frame", "CorruptStreamError", "frame 3 refers to frame 1, which is "
+         "neither its key frame nor the frame before it",
+         lambda: _patched(prev, b"FHDR", sm.FHDR, "ref_index", 1, nth=3)),
+        ("prev-ref-self", "CorruptStreamError", "frame 2 refers to itself",
+         lambda: _patched(prev, b"FHDR", sm.FHDR, "ref_index", 2, nth=2)),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -795,6 +842,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"invalid/: NOT GENERATED: base stream missing: {blk.name}")
         return 1
     todo += [(*t, blk, VERSION_V13) for t in invalid_streams_v13(blk.read_bytes())]
+    prev = valid_dir / f"v{VERSION_V14}-{BASE_STREAM_V14}.spc"
+    if not prev.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {prev.name}")
+        return 1
+    prev_nomo = valid_dir / f"v{VERSION_V14}-predicted-previous-no-motion.spc"
+    todo += [(*t, prev_nomo if t[0] == "prev-ref-without-tool" else prev, VERSION_V14)
+             for t in invalid_streams_v14(prev.read_bytes(), prev_nomo.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

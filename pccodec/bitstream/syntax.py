@@ -106,7 +106,7 @@ def read_sequence_header(payload: bytes, offset: int = 0,
     if (bool(tools & ids.TOOL_COLOUR) != (colour_format != ids.COLOUR_NONE)
             or bool(tools & ids.TOOL_SKELETON_MOTION) != (skeleton_model != ids.SKELETON_NONE)
             or (tools & (ids.TOOL_SKELETON_MOTION | ids.TOOL_GEOMETRY_TOLERANCE
-                         | ids.TOOL_BLOCK_MOTION)
+                         | ids.TOOL_BLOCK_MOTION | ids.TOOL_PREVIOUS_REFERENCE)
                 and not tools & ids.TOOL_PREDICTED_FRAMES)):
         raise CorruptStreamError(f"sequence header tools 0x{tools:x} disagree with colour_format "
                                  f"{colour_format} / skeleton_model {skeleton_model}", **where)
@@ -124,7 +124,7 @@ class FrameHeader:
     frame_type: int
     pts: int                 # presentation time in units of fps_den / fps_num seconds
     num_points: int
-    ref_index: int           # key frame this frame is predicted from (itself for a key frame)
+    ref_index: int           # frame this one is predicted from (itself for a key frame)
 
 
 def write_frame_header(h: FrameHeader) -> bytes:
@@ -159,7 +159,7 @@ def read_frame_header(payload: bytes, offset: int, seq: SequenceHeader) -> Frame
     if frame_type == ids.FRAME_KEY and ref_index != frame_index:
         raise CorruptStreamError("a key frame must reference itself", **where)
     if frame_type == ids.FRAME_PREDICTED and ref_index >= frame_index:
-        raise CorruptStreamError("a predicted frame must reference an earlier key frame", **where)
+        raise CorruptStreamError("a predicted frame must reference an earlier frame", **where)
     return FrameHeader(frame_index, frame_type, pts, num_points, ref_index)
 
 

@@ -63,6 +63,11 @@ def parser() -> argparse.ArgumentParser:
                    help="refine the skinned prediction by moving blocks of 16³ voxels by "
                         "searched offsets (needs a version 1.3 decoder); auto: with --tolerance "
                         "only, where it saves about a third of the bits (default auto)")
+    m.add_argument("--reference", choices=("key", "previous"), default="key",
+                   help="what a predicted frame is predicted from: its GOP's key frame, or the "
+                        "frame before it (nearer in time, so fewer bits; needs a version 1.4 "
+                        "decoder, which then decodes a GOP's frames one after another) "
+                        "(default key)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's (the residual "
@@ -86,7 +91,7 @@ def body(a: argparse.Namespace) -> int:
                    intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
                    tolerance=a.tolerance, prune=a.prune,
                    block_motion={"auto": None, "on": True, "off": False}[a.block_motion],
-                   gop_threshold=a.gop_threshold, max_gop=a.max_gop,
+                   reference=a.reference, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
                    threads=a.threads, progress=prog)
     finally:
         prog.close()

@@ -18,7 +18,8 @@ colours carried from the key frame). Nothing is decoded, so it is fast on any si
 TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
               ids.TOOL_SKELETON_MOTION: "skeleton-motion",
               ids.TOOL_GEOMETRY_TOLERANCE: "geometry-tolerance",
-              ids.TOOL_BLOCK_MOTION: "block-motion"}
+              ids.TOOL_BLOCK_MOTION: "block-motion",
+              ids.TOOL_PREVIOUS_REFERENCE: "previous-reference"}
 
 
 def parser() -> argparse.ArgumentParser:
