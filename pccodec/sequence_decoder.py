@@ -154,7 +154,9 @@ class SpcReader:
 
     threads > 1: iteration decodes up to that many frames at once (key frames, and the
     predicted frames of a GOP once its key frame is decoded), with the same output. Memory
-    grows by about one frame decoder (~300 MB for a 780k-point frame) per extra thread."""
+    grows by about one frame decoder (~300 MB for a 780k-point frame) per extra thread. A
+    stream whose frames are predicted from the frame before (TOOL_PREVIOUS_REFERENCE) decodes
+    one frame at a time whatever `threads` says."""
 
     def __init__(self, source: str | Path | BinaryIO | bytes, max_depth: int | None = None,
                  threads: int = 1):
@@ -426,8 +428,12 @@ class SpcReader:
         self._reader.seek(self._entry(first).offset if first else self._frames_start)
         self._key = None
         seen: list[tuple[int, int, int, int]] = []
+        # A GOP whose frames are predicted from the frame before decodes one frame at a time
+        # anyway; frame threads would only move each frame to the other core, away from its
+        # reference's data (10-15 % slower on loot).
         pool = (ThreadPoolExecutor(self.threads, thread_name_prefix="spc-frame")
-                if self.threads > 1 else None)
+                if self.threads > 1 and not self.header.tools & ids.TOOL_PREVIOUS_REFERENCE
+                else None)
         pending: deque[Future] = deque()
         try:
             for i in range(first, stop):

@@ -97,6 +97,8 @@ def test_decode_threads_write_the_same_files(plydir, tmp_path):
     ("spc_encode", ["{tmp}/nothing", "-o", "{tmp}/x.spc"], "no such file"),
     ("spc_encode", ["{tmp}/bad.ply", "-o", "{tmp}/x.spc"], "not a PLY"),
     ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--bits", "0"], "--bits"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--reference", "previous", "--tolerance",
+                    "1"], "lossless geometry"),
     ("spc_decode", ["{tmp}/bad.ply", "-o", "{tmp}/o"], "wrong magic"),
     ("spc_decode", ["{tmp}/missing.spc", "-o", "{tmp}/o"], "cannot open"),
     ("spc_info", ["{tmp}/trunc.spc"], "truncated"),
@@ -111,3 +113,14 @@ def test_errors_are_one_line(plydir, tmp_path, module, args, needle):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{module.replace('_', '-')}: error:")
     assert needle in lines[0] and "Traceback" not in r.stderr
+
+
+def test_previous_reference_from_the_command_line(plydir, tmp_path, capsys):
+    spc = tmp_path / "p.spc"
+    assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--motion", "none",
+                            "--gop-threshold", "1", "--reference", "previous"]) == 0
+    assert spc_info.main([str(spc), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert "previous-reference" in info["tools"]
+    assert [f["ref"] for f in info["frames_detail"]] == [0, 0, 1]
+

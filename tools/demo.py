@@ -47,11 +47,14 @@ def main(argv: list[str] | None = None) -> int:
           "afterwards)")
 
     rows = []
-    for name, opts in (("intra-only", {"intra_only": True}),
-                       ("predicted", {"skeleton": seq_dir / "skeleton.json"}),
-                       ("predicted, tolerance 1", {"skeleton": seq_dir / "skeleton.json",
-                                                   "tolerance": 1})):
-        spc = out / f"demo-{name.split(',')[0]}{'-t1' if 'tolerance' in name else ''}.spc"
+    skel = seq_dir / "skeleton.json"
+    for name, stem, opts in (
+            ("intra-only", "intra-only", {"intra_only": True}),
+            ("predicted", "predicted", {"skeleton": skel}),
+            ("predicted, frame before", "predicted-previous",
+             {"skeleton": skel, "reference": "previous"}),
+            ("predicted, tolerance 1", "predicted-t1", {"skeleton": skel, "tolerance": 1})):
+        spc = out / f"demo-{stem}.spc"
         s = pccodec.encode(clouds, spc, threads=a.threads, **opts)
         t0 = time.perf_counter()
         with pccodec.open(spc, threads=a.threads) as r:
@@ -72,10 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r[0]:<24}{r[1]:>10,}{r[2]:>8.3f}{r[3]:>8.3f}{r[4]:>8.3f}{r[5]:>7.3f}"
               f"{r[6]:>9.2f}{r[7]:>9.2f}  {r[8]:<14}{r[9]}")
-    print("\nGOPs: K = key frame, p = predicted frame. A predicted frame is kept only when its "
-          "geometry and\nside information cost at most 0.98 × a key frame's (--gop-threshold). "
-          "With --tolerance the\nencoder keeps predicted voxels within T voxels of the capture "
-          "and codes only the rest\n(specks of capture noise left out).")
+    print("\nGOPs: K = key frame, p = predicted frame, predicted from its GOP's key frame (or, "
+          "'frame before',\nfrom the frame before it: --reference previous). A predicted frame "
+          "is kept only when its\ngeometry and side information cost at most 0.98 × a key "
+          "frame's (--gop-threshold).\nWith --tolerance the encoder keeps predicted voxels "
+          "within T voxels of the capture and\ncodes only the rest (specks of capture noise "
+          "left out).")
     print(f"\nstreams in {out}/ — try: .venv/bin/spc-info {out}/demo-predicted.spc")
     return 0
 

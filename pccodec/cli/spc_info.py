@@ -9,10 +9,10 @@ from ..sequence_decoder import SpcReader
 from .common import formatter, print_json, run
 
 DESCRIPTION = """\
-Show a .spc stream's header and, per frame: index, type (key/predicted), the key frame it is
-predicted from, points, bytes per component (geometry, colour, skeleton side information,
-other) and how the colour is coded (method, luma/chroma qp, "+ref" when coded against the
-colours carried from the key frame). Nothing is decoded, so it is fast on any size of stream.
+Show a .spc stream's header and, per frame: index, type (key/predicted), the frame it is
+predicted from (its key frame, or the frame before with --reference previous), points, bytes
+per component (geometry, colour, skeleton side information, other) and how the colour is coded
+(method, luma/chroma qp, "+ref" when coded against the colours carried from the reference). Nothing is decoded, so it is fast on any size of stream.
 """
 
 TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
