@@ -90,10 +90,3 @@ class ReferencePredictor:
             return predict_frame(self.voxels, self.colours, None, None, self.depth)
         return predict_frame(self.voxels, self.colours, self.joints_q, motion, self.depth,
                              self.skin)
-
-    def successor(self, voxels: np.ndarray, colours: np.ndarray | None,
-                  joints_q: np.ndarray | None) -> "ReferencePredictor":
-        """The reference that a predicted frame, decoded to `voxels` (Morton order) and
-        `colours` with its own skeleton `joints_q` (its SKEL chunk), leaves to the frame after
-        it; its weights are computed afresh when first used."""
-        return ReferencePredictor(voxels, colours, joints_q, self.depth)

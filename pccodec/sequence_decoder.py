@@ -386,8 +386,10 @@ class SpcReader:
                 ref = carry_colours(voxels, pred_voxels, pred_colours)
                 colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
                                          seq.grid_bits, reference=ref, minor=self.version[1])
-            return (voxels, colours,
-                    predictor.successor(voxels, colours, joints) if chained else None)
+            # With TOOL_PREVIOUS_REFERENCE this frame, with its own skeleton, may be the next
+            # frame's reference.
+            return (voxels, colours, ReferencePredictor(voxels, colours, joints, seq.grid_bits)
+                    if chained else None)
 
         state = _Once(decode_state)
         if chained:                     # the next frame may be predicted from this one

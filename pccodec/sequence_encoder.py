@@ -73,14 +73,10 @@ class FrameReport:
 class _Key:
     index: int
     predictor: ReferencePredictor        # what the next predicted frame is predicted from
+    ref_index: int                       # the frame `predictor` holds (the key frame at first)
     shape_bytes_per_point: float
-    ref_index: int = -1                  # the frame `predictor` holds (the key frame at first)
     prev_motion: np.ndarray | None = None
     gop_len: int = 1
-
-    def __post_init__(self) -> None:
-        if self.ref_index < 0:
-            self.ref_index = self.index
 
 
 class SequenceEncoder:
@@ -210,7 +206,7 @@ class SequenceEncoder:
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
-            self._key = _Key(i, ReferencePredictor(voxels, dec_colours, joints, seq.grid_bits),
+            self._key = _Key(i, ReferencePredictor(voxels, dec_colours, joints, seq.grid_bits), i,
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
@@ -267,7 +263,7 @@ class SequenceEncoder:
         if skel:
             chunks.append(skel)
         if seq.tools & ids.TOOL_PREVIOUS_REFERENCE:   # the next frame starts from this one
-            key.predictor = key.predictor.successor(target, colours, joints)
+            key.predictor = ReferencePredictor(target, colours, joints, seq.grid_bits)
             key.ref_index = i
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed

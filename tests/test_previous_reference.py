@@ -76,20 +76,20 @@ def test_chained_lossy_colour_predicts_from_decoded_colours(small_walk, tmp_path
     hold, not the input's: both sides' references are recorded and compared."""
     from pccodec.sequence_common import ReferencePredictor
     seen: list[tuple[np.ndarray, np.ndarray]] = []
-    successor = ReferencePredictor.successor
+    init = ReferencePredictor.__init__
 
-    def record(self, voxels, colours, joints):
+    def record(self, voxels, colours, joints_q, depth):
         seen.append((voxels.copy(), colours.copy()))
-        return successor(self, voxels, colours, joints)
-    monkeypatch.setattr(ReferencePredictor, "successor", record)
+        init(self, voxels, colours, joints_q, depth)
+    monkeypatch.setattr(ReferencePredictor, "__init__", record)
     path = tmp_path / "c.spc"
     pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
                    gop_threshold=1, reference="previous", colour="lossy", colour_qp=24)
     encoder_side, seen[:] = list(seen), []
     with pccodec.open(path) as r:
         decoded = [f.colours.copy() for f in r]
-    assert len(encoder_side) == len(seen) == 3
-    for (ev, ec), (dv, dc), out in zip(encoder_side, seen, decoded[1:]):
+    assert len(encoder_side) == len(seen) == 4          # the key frame and three successors
+    for (ev, ec), (dv, dc), out in zip(encoder_side, seen, decoded):
         assert np.array_equal(ev, dv) and np.array_equal(ec, dc) and np.array_equal(dc, out)
     src = read_ply(small_walk.ply_paths[1]).colours
     assert not np.array_equal(np.sort(src, axis=0), np.sort(decoded[1], axis=0))   # lossy

@@ -153,8 +153,8 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
                      "ratio_blocks": none / max(1, blocks),
                      "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s})
         if reference == "previous":
-            (ref, weights_s), ref_index = _weighted(ref.successor(
-                tv, None, quantise_key_skeleton(joints[f], depth))), f
+            (ref, weights_s), ref_index = _weighted(ReferencePredictor(
+                tv, None, quantise_key_skeleton(joints[f], depth), depth)), f
     tot = {k: int(sum(r[k] for r in rows))
            for k in ("none", "none_blocks", "initial", "refined", "blocks")}
     return {"sequence": label, "depth": depth, "frames": n, "reference": reference,
