@@ -101,8 +101,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     bits; lossless it saves geometry bits but costs more in offsets (docs/motion-prediction.md).
     reference: "key" predicts every frame of a GOP from its key frame (frames decode in
     parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
-    in time: fewer bits, but frames decode one after another and the encoder cannot search
-    ahead.
+    in time: fewer bits, but a GOP's frames decode one after another.
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
@@ -178,7 +177,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                     if a not in ready:
                         ready[a] = voxels(a)
                     if a > k:
-                        enc.prefetch(a, ready[a][0])
+                        enc.prefetch(a, ready[a][0], ready[a - 1][0])
                 vox, col = ready.pop(k)
                 summary.reports.append(enc.add_frame(vox, col, len(c)))
                 summary.input_points += len(c)

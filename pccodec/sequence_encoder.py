@@ -20,6 +20,7 @@ from .bitstream.container import ChunkWriter
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
                                write_end, write_frame_header, write_frame_index,
                                write_sequence_header)
+from .geometry.octree_common import morton_order
 from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
 from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
@@ -117,41 +118,72 @@ class SequenceEncoder:
         self._key: _Key | None = None
         self._n = 0
         self._skips: tuple[int, int] | None = None     # skip levels of the last lossy colour
-        # Motion searches started ahead (prefetch): frame -> (key frame index, voxels, future).
-        # Not when frames are predicted from the frame before: that reference is not known
-        # until the frame before is coded.
+        # Motion searches started ahead (prefetch): frame -> (reference frame, voxels, future).
         self._pool = (ThreadPoolExecutor(options.threads, thread_name_prefix="spc-motion")
-                      if options.threads > 1 and self._joints is not None
-                      and not tools & ids.TOOL_PREVIOUS_REFERENCE else None)
+                      if options.threads > 1 and self._joints is not None else None)
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
+        self._chained = bool(tools & ids.TOOL_PREVIOUS_REFERENCE)
+        self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
 
-    def prefetch(self, i: int, voxels: np.ndarray) -> None:
-        """Start the motion search of frame i against the current key frame in the background
-        (with threads > 1). add_frame(i, voxels) — the same array object — then uses it if frame
-        i is still tried against that key frame; otherwise it searches again. The result is the
-        same either way: the search depends only on the key frame and frame i."""
+    def prefetch(self, i: int, voxels: np.ndarray, previous: np.ndarray | None = None) -> None:
+        """Start the motion search of frame i in the background (with threads > 1), against
+        the current key frame, or with --reference previous against frame i - 1, whose voxels
+        are `previous` (geometry is lossless there, so they are its decoded voxels whether it
+        becomes a key or a predicted frame, and it carries its own skeleton). add_frame(i,
+        voxels) — the same array object — then uses the result if frame i is still predicted
+        from that reference; otherwise it searches again. The stream is the same either way:
+        the search depends only on the reference and frame i."""
         key = self._key
-        if self._pool is None or key is None:
+        if self._pool is None:
             return
+        if self._chained:
+            if previous is None or i < 1 or i in self._ahead:
+                return
+            ref_index, ref = i - 1, self._built_ahead(i - 1, previous)
+        elif key is None:
+            return
+        else:
+            ref_index, ref = key.ref_index, key.predictor
         old = self._ahead.get(i)
         if old is not None:
-            if old[0] == key.index and old[1] is voxels:
+            if old[0] == ref_index and old[1] is voxels:
                 return
             old[2].cancel()             # started against an earlier key frame
-        self._ahead[i] = (key.index, voxels, self._pool.submit(self._search, key, i, voxels))
+        self._ahead[i] = (ref_index, voxels, self._pool.submit(self._search, ref, i, voxels))
 
-    def _search(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
-        ref = key.predictor
+    def _built_ahead(self, j: int, voxels: np.ndarray) -> ReferencePredictor:
+        """Frame j as the next frame's reference, built before frame j is coded (chained)."""
+        if j not in self._refs:
+            depth = self.seq.grid_bits
+            v = voxels[morton_order(voxels, depth)]
+            self._refs[j] = ReferencePredictor(v, None, quantise_key_skeleton(self._joints(j),
+                                                                              depth), depth)
+        return self._refs[j]
+
+    def _reference(self, i: int, voxels: np.ndarray, colours: np.ndarray | None,
+                   joints: np.ndarray | None) -> ReferencePredictor:
+        """The reference frame i leaves to the frames after it: the one the motion threads
+        built ahead when it holds the same frame (so its weights are computed once)."""
+        ahead = self._refs.pop(i, None)
+        for j in [j for j in self._refs if j < i]:
+            del self._refs[j]
+        if (ahead is not None and joints is not None and np.array_equal(ahead.voxels, voxels)
+                and np.array_equal(ahead.joints_q, joints)):
+            ahead.colours = colours
+            return ahead
+        return ReferencePredictor(voxels, colours, joints, self.seq.grid_bits)
+
+    def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray) -> np.ndarray:
         return estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
                                self.seq.grid_bits, skin=ref.skin)
 
     def _motion(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
         ahead = self._ahead.pop(i, None)
-        if ahead is not None and ahead[0] == key.index and ahead[1] is voxels:
+        if ahead is not None and ahead[0] == key.ref_index and ahead[1] is voxels:
             return ahead[2].result()
         if ahead is not None:
             ahead[2].cancel()
-        return self._search(key, i, voxels)
+        return self._search(key.predictor, i, voxels)
 
     def _colours(self, voxels: np.ndarray, colours: np.ndarray, ref: np.ndarray | None) -> bytes:
         """A colour payload; lossy, its skip search starts at the last frame's choice."""
@@ -206,7 +238,7 @@ class SequenceEncoder:
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
-            self._key = _Key(i, ReferencePredictor(voxels, dec_colours, joints, seq.grid_bits), i,
+            self._key = _Key(i, self._reference(i, voxels, dec_colours, joints), i,
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
@@ -263,7 +295,7 @@ class SequenceEncoder:
         if skel:
             chunks.append(skel)
         if seq.tools & ids.TOOL_PREVIOUS_REFERENCE:   # the next frame starts from this one
-            key.predictor = ReferencePredictor(target, colours, joints, seq.grid_bits)
+            key.predictor = self._reference(i, target, colours, joints)
             key.ref_index = i
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
@@ -286,6 +318,7 @@ class SequenceEncoder:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
         self._ahead.clear()
+        self._refs.clear()
 
 
 def _report(i, ftype, points, npts, chunks) -> FrameReport:

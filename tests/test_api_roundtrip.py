@@ -181,16 +181,20 @@ def test_corrupt_stream_is_typed(tmp_path, rng):
             list(r)
 
 
+@pytest.mark.parametrize("reference", ["key", "previous"])
 @pytest.mark.parametrize("max_gop, gop_threshold", [(2, 1.0), (32, 1.0), (32, 0.0)])
-def test_encoder_threads_write_the_same_stream(small_walk, tmp_path, max_gop, gop_threshold):
-    # Motion searches run ahead against the key frame of their time; when a frame turns into
-    # a key frame (max_gop, or a threshold that makes every frame a key frame) they are
-    # stale and searched again. The stream must not change.
+def test_encoder_threads_write_the_same_stream(small_walk, tmp_path, max_gop, gop_threshold,
+                                               reference):
+    # Motion searches run ahead against the key frame of their time (or the frame before);
+    # when a frame turns into a key frame (max_gop, or a threshold that makes every frame a
+    # key frame) those against a key frame are stale and searched again. The stream must not
+    # change.
     out = []
     for threads in (1, 3):
         path = tmp_path / f"t{threads}.spc"
         s = pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
-                           gop_threshold=gop_threshold, max_gop=max_gop, threads=threads)
+                           gop_threshold=gop_threshold, max_gop=max_gop, threads=threads,
+                           reference=reference)
         out.append((path.read_bytes(), [r.frame_type for r in s.reports]))
     assert out[0] == out[1]
     assert (ids.FRAME_KEY in out[0][1][1:]) == (max_gop == 2 or gop_threshold == 0.0)
