@@ -65,9 +65,9 @@ def parser() -> argparse.ArgumentParser:
                         "only, where it saves about a third of the bits (default auto)")
     m.add_argument("--reference", choices=("key", "previous"), default="key",
                    help="what a predicted frame is predicted from: its GOP's key frame, or the "
-                        "frame before it (nearer in time, so fewer bits; needs a version 1.4 "
-                        "decoder, which then decodes a GOP's frames one after another) "
-                        "(default key)")
+                        "frame before it (nearer in time, so fewer bits; lossless geometry "
+                        "only; needs a version 1.4 decoder, which then decodes a GOP's frames "
+                        "one after another) (default key)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's (the residual "
