@@ -137,7 +137,7 @@ class SequenceEncoder:
         if self._pool is None:
             return
         if self._chained:
-            if previous is None or i < 1 or i in self._ahead:
+            if previous is None or i < 1:
                 return
             ref_index, ref = i - 1, self._built_ahead(i - 1, previous)
         elif key is None:
@@ -277,7 +277,7 @@ class SequenceEncoder:
         # it never gains from a key frame, and lossless colour (90 % of loot's bits) would
         # otherwise hide what the prediction saves. So it is decided before colour is coded.
         joints = skel = None
-        if seq.tools & ids.TOOL_PREVIOUS_REFERENCE and self._joints is not None:
+        if self._chained and self._joints is not None:
             joints = quantise_key_skeleton(self._joints(i), seq.grid_bits)
             skel = (ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints))
         cost_ratio = (_report(i, ids.FRAME_PREDICTED, len(target), npts,
@@ -289,12 +289,12 @@ class SequenceEncoder:
             colours = colours[order]
             ref = carry_colours(target, pred_voxels, pred_colours)
             chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
-            if seq.tools & ids.TOOL_PREVIOUS_REFERENCE and self.opt.colour_qp:
+            if self._chained and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 colours = decode_colours(target, chunks[-1][1], seq.grid_bits, reference=ref)
         if skel:
             chunks.append(skel)
-        if seq.tools & ids.TOOL_PREVIOUS_REFERENCE:   # the next frame starts from this one
+        if self._chained:               # the next frame starts from this one
             key.predictor = self._reference(i, target, colours, joints)
             key.ref_index = i
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
