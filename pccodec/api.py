@@ -85,7 +85,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            colour: str = "lossless", colour_qp: int | None = None,
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
            skeleton: object = None, tolerance: float = 0, prune: int = 4,
-           block_motion: bool | None = None, reference: str = "key",
+           block_motion: bool | None = None, block_size: int | None = None,
+           reference: str = "key",
            gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
            progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
@@ -97,8 +98,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     that close to the target are kept; prune: missed specks of at most this many voxels are
     dropped too (0: every target voxel ends within `tolerance` of the decoded frame).
     block_motion: predicted frames also move blocks of the prediction by searched offsets
-    (bitstream 1.3). None (default): with a tolerance only, where it saves a third of the
-    bits; lossless it saves geometry bits but costs more in offsets (docs/motion-prediction.md).
+    (bitstream 1.3). None (default): on; with a tolerance it saves a third of the bits,
+    lossless 1–2 % (docs/motion-prediction.md). False writes streams a 1.0 decoder reads.
+    block_size: the blocks' edge in voxels, 8, 16 or 32; None (default): 32 lossless, 16 with
+    a tolerance.
     reference: "key" predicts every frame of a GOP from its key frame (frames decode in
     parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
     in time: fewer bits, but a GOP's frames decode one after another.
@@ -130,6 +133,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     if not 0 <= tolerance <= MAX_TOLERANCE or prune < 0 or max_gop < 1 or not gop_threshold >= 0:
         raise InputError(f"tolerance in [0, {MAX_TOLERANCE:g}], prune >= 0, max_gop >= 1 and "
                          "gop_threshold >= 0 are required")
+    if block_size not in (None, 8, 16, 32):
+        raise InputError("block_size must be 8, 16 or 32 voxels")
     if not 1 <= threads <= 64:
         raise InputError("threads must be 1..64")
     frames = list(frames)
@@ -150,8 +155,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
     opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
                           motion=motion, tolerance=float(tolerance), prune=int(prune),
-                          block_motion=bool(tolerance > 0 if block_motion is None
-                                            else block_motion),
+                          block_motion=block_motion is None or bool(block_motion),
+                          block_log2=None if block_size is None else block_size.bit_length() - 1,
                           gop_threshold=gop_threshold,
                           max_gop=max_gop, reference=reference, threads=threads)
     path = Path(path)

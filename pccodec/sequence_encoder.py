@@ -23,9 +23,10 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .geometry.octree_common import morton_order
 from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
+from .motion.block_motion import apply_block_motion
+from .motion.block_search import BLOCK_LOG2, BLOCK_LOG2_LOSSLESS, RADIUS, search_block_offsets
 from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
                                        target_codes)
-from .motion.block_search import BLOCK_LOG2, RADIUS, refine_by_blocks
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
@@ -42,6 +43,7 @@ class EncoderOptions:
     tolerance: float = 0.0              # lossy predicted geometry: voxels kept within T
     prune: int = 4                      # with a tolerance: drop missed specks this small
     block_motion: bool = False          # predicted frames refine the skinning per block
+    block_log2: int | None = None       # block edge 2^b; None: 32³ lossless, 16³ with a tolerance
     gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
@@ -123,6 +125,8 @@ class SequenceEncoder:
                       if options.threads > 1 and self._joints is not None else None)
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
         self._chained = bool(tools & ids.TOOL_PREVIOUS_REFERENCE)
+        self._block_log2 = (options.block_log2 if options.block_log2 is not None
+                            else BLOCK_LOG2 if options.tolerance else BLOCK_LOG2_LOSSLESS)
         self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
 
     def prefetch(self, i: int, voxels: np.ndarray, previous: np.ndarray | None = None) -> None:
@@ -173,11 +177,21 @@ class SequenceEncoder:
             return ahead
         return ReferencePredictor(voxels, colours, joints, self.seq.grid_bits)
 
-    def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray) -> np.ndarray:
-        return estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
-                               self.seq.grid_bits, skin=ref.skin)
+    def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Frame i's bone motion against `ref` and, in a block-motion stream, the block offsets
+        of the prediction it gives (so a motion thread does that search too)."""
+        motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
+                                 self.seq.grid_bits, skin=ref.skin)
+        return motion, self._block_offsets(ref.predict(motion)[0], voxels)
 
-    def _motion(self, key: "_Key", i: int, voxels: np.ndarray) -> np.ndarray:
+    def _block_offsets(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray | None:
+        if not self.seq.tools & ids.TOOL_BLOCK_MOTION:
+            return None
+        return search_block_offsets(pred, target, self._block_log2, RADIUS)
+
+    def _motion(self, key: "_Key", i: int, voxels: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray | None]:
         ahead = self._ahead.pop(i, None)
         if ahead is not None and ahead[0] == key.ref_index and ahead[1] is voxels:
             return ahead[2].result()
@@ -246,14 +260,16 @@ class SequenceEncoder:
         """Code frame i against its reference (the key frame, or the frame before); None when a
         key frame is the better choice."""
         seq, key = self.seq, self._key
-        motion = None
+        motion = offsets = None
         if self._joints is not None:
-            motion = self._motion(key, i, target)
+            motion, offsets = self._motion(key, i, target)
         pred_voxels, pred_colours = key.predictor.predict(motion)
         blocks = None
         if seq.tools & ids.TOOL_BLOCK_MOTION:
-            pred_voxels, pred_colours, blocks = _block_motion(pred_voxels, pred_colours, target,
-                                                              seq.grid_bits)
+            if offsets is None:
+                offsets = self._block_offsets(pred_voxels, target)
+            pred_voxels, pred_colours, blocks = _block_motion(pred_voxels, pred_colours, offsets,
+                                                              seq.grid_bits, self._block_log2)
         # target and prediction are both unique voxels: |XOR| = |T| + |P| - 2 |T ∩ P|
         residual = residual_count(pred_voxels, target_codes(target, seq.grid_bits))
         common = (len(target) + len(pred_voxels) - residual) // 2
@@ -332,12 +348,12 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
     return r
 
 
-def _block_motion(pred, colours, target, depth):
-    """The prediction refined by block offsets, and the BLKM payload (empty: none moved)."""
-    moved, moved_colours, offsets = refine_by_blocks(pred, colours, target, depth)
+def _block_motion(pred, colours, offsets, depth, block_log2):
+    """The prediction moved by its blocks' offsets, and the BLKM payload (empty: none moved)."""
     if not offsets.any() or len(offsets) > MAX_MOTION_BLOCKS:
         return pred, colours, b""
-    return moved, moved_colours, write_block_motion(offsets, BLOCK_LOG2, RADIUS)
+    moved, moved_colours = apply_block_motion(pred, colours, offsets, block_log2, depth)
+    return moved, moved_colours, write_block_motion(offsets, block_log2, RADIUS)
 
 
 def _check_budget(i: int, points: int, geometry_bytes: int, prediction_points: int) -> None:

@@ -6,7 +6,7 @@ import pytest
 import pccodec
 from pccodec.bitstream import ids
 from pccodec.bitstream.syntax import SequenceHeader, read_sequence_header, write_sequence_header
-from pccodec.errors import CorruptStreamError, LimitExceededError
+from pccodec.errors import CorruptStreamError, InputError, LimitExceededError
 from pccodec.motion.block_motion import apply_block_motion, block_index
 from pccodec.motion.block_search import (offset_order, search_block_offsets,
                                          search_block_offsets_reference)
@@ -150,18 +150,26 @@ def test_tool_is_unknown_before_version_1_3():
 
 
 def test_streams_with_block_motion(small_walk, tmp_path, monkeypatch):
-    from pccodec.motion import block_search
+    from pccodec import sequence_encoder
     # The 8-bit test body is small: let a block move for any gain, so that offsets are coded.
-    search = block_search.search_block_offsets
-    monkeypatch.setattr(block_search, "search_block_offsets",
-                        lambda p, t, b, r: search(p, t, b, r, 1))
+    sizes_searched = []
+
+    def any_gain(p, t, b, r):
+        sizes_searched.append(b)
+        return search_block_offsets(p, t, b, r, 1)
+    monkeypatch.setattr(sequence_encoder, "search_block_offsets", any_gain)
     kw = dict(skeleton=small_walk.skeleton_path, gop_threshold=1, geometry_only=True)
-    lossless = pccodec.encode(small_walk.ply_paths, tmp_path / "l.spc", block_motion=True, **kw)
+    n = len(small_walk.ply_paths) - 1                      # predicted frames of one GOP
+    lossless = pccodec.encode(small_walk.ply_paths, tmp_path / "l.spc", **kw)
     lossy = pccodec.encode(small_walk.ply_paths, tmp_path / "t.spc", tolerance=1, **kw)
-    plain = pccodec.encode(small_walk.ply_paths, tmp_path / "p.spc", **kw)
+    small = pccodec.encode(small_walk.ply_paths, tmp_path / "s.spc", block_size=8, **kw)
+    # by default lossless blocks are 32³, lossy ones 16³ (docs/motion-prediction.md §7)
+    assert sizes_searched == [5] * n + [4] * n + [3] * n
+    plain = pccodec.encode(small_walk.ply_paths, tmp_path / "p.spc", block_motion=False, **kw)
+    assert len(sizes_searched) == 3 * n
     with pccodec.open(tmp_path / "p.spc") as r:
         assert r.version == (1, 0) and not r.header.tools & ids.TOOL_BLOCK_MOTION
-    for s, path in ((lossless, "l.spc"), (lossy, "t.spc")):
+    for s, path in ((lossless, "l.spc"), (lossy, "t.spc"), (small, "s.spc")):
         with pccodec.open(tmp_path / path) as r:
             assert r.version == (1, 3) and r.header.tools & ids.TOOL_BLOCK_MOTION
             sizes = [len(r.frame_chunks(i).chunks[ids.CHUNK_BLOCK_MOTION].payload)
@@ -171,10 +179,13 @@ def test_streams_with_block_motion(small_walk, tmp_path, monkeypatch):
             again = [r[i].voxels for i in range(len(r) - 1, -1, -1)][::-1]
             assert all(np.array_equal(a, b) for a, b in zip(frames, again))
     # lossless with block motion still reproduces the input exactly
-    with pccodec.open(tmp_path / "l.spc") as r, pccodec.open(tmp_path / "p.spc") as p:
-        for a, b in zip(r, p):
-            assert np.array_equal(a.voxels, b.voxels)
+    for path in ("l.spc", "s.spc"):
+        with pccodec.open(tmp_path / path) as r, pccodec.open(tmp_path / "p.spc") as p:
+            for a, b in zip(r, p):
+                assert np.array_equal(a.voxels, b.voxels)
     assert lossless.reports[1].residual_voxels < plain.reports[1].residual_voxels
+    with pytest.raises(InputError, match="block_size"):
+        pccodec.encode(small_walk.ply_paths, tmp_path / "x.spc", block_size=64, **kw)
 
 
 def test_block_numbering_does_not_depend_on_voxel_order(rng):

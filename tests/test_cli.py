@@ -124,3 +124,15 @@ def test_previous_reference_from_the_command_line(plydir, tmp_path, capsys):
     assert "previous-reference" in info["tools"]
     assert [f["ref"] for f in info["frames_detail"]] == [0, 0, 1]
 
+
+
+@pytest.mark.parametrize("args, version, blocks", [([], "1.3", True),
+                                                   (["--block-size", "8"], "1.3", True),
+                                                   (["--block-motion", "off"], "1.0", False)])
+def test_block_motion_from_the_command_line(plydir, tmp_path, capsys, args, version, blocks):
+    spc = tmp_path / "b.spc"
+    assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--motion", "none",
+                            "--gop-threshold", "1", *args]) == 0
+    assert spc_info.main([str(spc), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["version"] == version and ("block-motion" in info["tools"]) == blocks

@@ -10,7 +10,8 @@ table ends with the anchors' lossless rows (../shared/anchors): TMC13 v23 intra 
 frames, TMC13's inter coding and PCL's octree I- and XOR P-frames on loot 1-30.
 
 --previous adds lossless rows whose frames are each predicted from the frame before
-(--reference previous, bitstream 1.4), with and without block motion; their residual is
+(--reference previous, bitstream 1.4), with and without block motion (and with 16³ blocks,
+the tolerance's size, which leave a smaller residual than lossless 32³ ones); their residual is
 compared with that of the frame before used as it is.
 
 Loot frames get skeletons from the encoder's own extractor; generated sequences
@@ -34,16 +35,19 @@ from pccodec.ply import read_ply
 
 
 def configs(tolerances: list[float], previous: bool) -> list[tuple[str, dict]]:
+    # Without deformation and without blocks: the residual the skeleton is measured against.
+    plain = {"motion": "none", "block_motion": False}
     out = [("intra-only", {"intra_only": True}),
-           ("predicted, motion none", {"motion": "none", "gop_threshold": 1}),
+           ("predicted, motion none", {**plain, "gop_threshold": 1}),
+           ("predicted, skeleton, no blocks", {"gop_threshold": 1, "block_motion": False}),
            ("predicted, skeleton", {"gop_threshold": 1}),
            ("predicted, skeleton, auto GOP", {})]
     if previous:
         prev = {"gop_threshold": 1, "reference": "previous"}
-        out += [("predicted, skeleton + blocks", {"gop_threshold": 1, "block_motion": True}),
-                (f"{PREVIOUS}, motion none", {"motion": "none", **prev}),
+        out += [(f"{PREVIOUS}, motion none", {**plain, **prev}),
+                (f"{PREVIOUS}, skeleton, no blocks", {"block_motion": False, **prev}),
                 (f"{PREVIOUS}, skeleton", prev),
-                (f"{PREVIOUS}, skeleton + blocks", {"block_motion": True, **prev})]
+                (f"{PREVIOUS}, skeleton, 16³ blocks", {"block_size": 16, **prev})]
     out += [(f"predicted, tolerance {t:g}", {"tolerance": t, "gop_threshold": 1})
             for t in tolerances]
     return out
@@ -131,8 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
     ap.add_argument("--previous", action="store_true",
                     help="also code lossless rows with each frame predicted from the frame "
-                         "before (--reference previous), and with block motion; their residual "
-                         "is compared with the frame before as it is")
+                         "before (--reference previous), without block motion, with it, and "
+                         "with 16³ blocks; their residual is compared with the frame before as "
+                         "it is")
     ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
     ap.add_argument("--threads", type=int, default=2,
                     help="encode with this many motion threads, and also decode with this many "

@@ -8,6 +8,10 @@ bitstream 1.3); "none+blocks" gives the undeformed key frame the same block sear
 skeleton's own share shows. Ratios: none/refined, none/blocks. Timings: the encoder's motion
 estimation, the decoder's weights once per key frame and its prediction.
 
+--block-bits also codes each predicted frame's geometry (lossless) against the refined
+prediction moved by blocks of each listed size, radius and minimum gain, and sums geometry and
+BLKM payload bytes per setting: what block motion costs and saves in bits, not only in voxels.
+
 Sources:
   --sequence DIR      a sequence written by tools/make_sequence.py (frames + skeleton.json)
   --generate          write the MakeHuman + CMU 131_01 walk (30 fps, 10-bit) twice into a
@@ -18,6 +22,8 @@ Examples:
   .venv/bin/python tools/bench_residual.py --generate --frames 11 --key-interval 10
   .venv/bin/python tools/bench_residual.py --sequence out/ --reference previous --json r.json
   .venv/bin/python tools/bench_residual.py --loot 1:5
+  .venv/bin/python tools/bench_residual.py --loot 1:7 --reference previous --key-interval 30 \
+      --block-bits none,16:3:32,32:3:32
 """
 from __future__ import annotations
 
@@ -37,9 +43,12 @@ if str(ROOT) not in sys.path:
 
 from pccodec.datasets import loot_frame  # noqa: E402
 from pccodec.errors import PccodecError  # noqa: E402
-from pccodec.motion.block_search import refine_by_blocks  # noqa: E402
+from pccodec.geometry.octree_encoder import encode_geometry  # noqa: E402
+from pccodec.motion.block_motion import apply_block_motion  # noqa: E402
+from pccodec.motion.block_search import refine_by_blocks, search_block_offsets  # noqa: E402
 from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
                                               residual_count, target_codes)
+from pccodec.motion.motion_syntax import write_block_motion  # noqa: E402
 from pccodec.motion.predict import predict_frame  # noqa: E402
 from pccodec.motion.skeleton_io import read_skeleton_json  # noqa: E402
 from pccodec.motion.voxelise import voxelise  # noqa: E402
@@ -101,6 +110,38 @@ def _with_blocks(pred: np.ndarray, target: np.ndarray, depth: int) -> np.ndarray
     return refine_by_blocks(pred, None, target, depth)[0]
 
 
+def parse_block_settings(text: str) -> list[tuple[int, int, int] | None]:
+    """'none,16:3:32' -> [None, (4, 3, 32)]: block edge (a power of two), radius, min gain."""
+    out = []
+    for item in filter(None, text.split(",")):
+        if item == "none":
+            out.append(None)
+            continue
+        edge, radius, gain = (int(x) for x in item.split(":"))
+        if edge not in (4, 8, 16, 32):
+            raise ValueError(f"block edge {edge}: 4, 8, 16 or 32")
+        out.append((edge.bit_length() - 1, radius, gain))
+    return out
+
+
+def _block_bits(pred: np.ndarray, target: np.ndarray, depth: int,
+                setting: tuple[int, int, int] | None) -> tuple[int, int]:
+    """(geometry payload bytes, BLKM payload bytes) of target coded against pred moved by
+    blocks of `setting` (None: no blocks)."""
+    blkm = b""
+    if setting is not None:
+        log2, radius, gain = setting
+        off = search_block_offsets(pred, target, log2, radius, gain)
+        if off.any():
+            pred = apply_block_motion(pred, None, off, log2, depth)[0]
+            blkm = write_block_motion(off, log2, radius)
+    return len(encode_geometry(target, depth, prediction=pred)[0]), len(blkm)
+
+
+def _setting_name(setting: tuple[int, int, int] | None) -> str:
+    return "none" if setting is None else f"{1 << setting[0]}:{setting[1]}:{setting[2]}"
+
+
 def _weighted(ref: ReferencePredictor) -> tuple[ReferencePredictor, float]:
     """The reference with its skinning weights computed, and the seconds that took."""
     t0 = time.perf_counter()
@@ -109,7 +150,8 @@ def _weighted(ref: ReferencePredictor) -> tuple[ReferencePredictor, float]:
 
 
 def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
-          key_interval: int, reference: str, progress: bool) -> dict:
+          key_interval: int, reference: str, progress: bool,
+          block_settings: list | None = None) -> dict:
     """Residuals of every predicted frame of one sequence, through the codec's own reference
     (ReferencePredictor): with --reference previous each frame is predicted from the one before
     and its skeleton, as the stream carries it (SKEL). The frames are coded losslessly, so a
@@ -144,6 +186,7 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
         predict_s = time.perf_counter() - t0
         refined = residual_count(pred, codes)
         blocks = residual_count(_with_blocks(pred, tv, depth), codes)
+        bits = {_setting_name(b): _block_bits(pred, tv, depth, b) for b in block_settings or []}
         rows.append({"frame": f, "key": key, "reference": ref_index, "distance": f - ref_index,
                      "points": int(len(tv)),
                      "none": none, "none_blocks": none_blocks, "initial": stats["initial"],
@@ -151,13 +194,17 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
                      "ratio_initial": none / max(1, stats["initial"]),
                      "ratio_refined": none / max(1, refined),
                      "ratio_blocks": none / max(1, blocks),
-                     "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s})
+                     "estimate_s": est_s, "predict_s": predict_s, "weights_s": weights_s,
+                     "block_bits": bits})
         if reference == "previous":
             (ref, weights_s), ref_index = _weighted(ReferencePredictor(
                 tv, None, quantise_key_skeleton(joints[f], depth), depth)), f
     tot = {k: int(sum(r[k] for r in rows))
            for k in ("none", "none_blocks", "initial", "refined", "blocks")}
+    block_tot = {name: [sum(r["block_bits"][name][k] for r in rows) for k in (0, 1)]
+                 for name in (rows[0]["block_bits"] if rows else {})}
     return {"sequence": label, "depth": depth, "frames": n, "reference": reference,
+            "block_bits": block_tot,
             "key_interval": key_interval, "rows": rows, "total": tot,
             "ratio_initial": tot["none"] / max(1, tot["initial"]),
             "ratio_refined": tot["none"] / max(1, tot["refined"]),
@@ -181,6 +228,12 @@ def _print(res: dict) -> None:
           f"(x{res['ratio_initial']:.2f}), refined {t['refined']} (x{res['ratio_refined']:.2f}), "
           f"with blocks {t['blocks']} (x{res['ratio_blocks']:.2f}); "
           f"estimation {res['estimate_fps']:.2f} frames/s")
+    if res["block_bits"]:
+        base = res["block_bits"].get("none")
+        print("block edge:radius:gain   geometry B    BLKM B   total B   vs none")
+        for name, (geo, blk) in res["block_bits"].items():
+            vs = f"{(geo + blk) / sum(base) - 1:+8.2%}" if base else ""
+            print(f"{name:>22s} {geo:12d} {blk:9d} {geo + blk:9d} {vs}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,6 +252,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", choices=("key", "previous"), default="key",
                     help="predict from the GOP's key frame, or from the frame before "
                          "(spc-encode --reference previous)")
+    ap.add_argument("--block-bits", metavar="LIST", default="",
+                    help="also code each predicted frame losslessly with these block settings, "
+                         "comma-separated EDGE:RADIUS:MIN_GAIN or 'none' (e.g. "
+                         "none,16:3:32,32:3:32), and sum geometry and BLKM bytes")
     ap.add_argument("--json", metavar="FILE", nargs="?", const="-",
                     help="write the results as JSON to FILE (or stdout)")
     ap.add_argument("--quiet", action="store_true", help="no progress bars or tables")
@@ -209,6 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.sequence or args.generate or args.loot):
         ap.error("give --sequence DIR, --generate or --loot A:B")
     try:
+        block_settings = parse_block_settings(args.block_bits)
+    except ValueError as e:
+        ap.error(f"--block-bits: {e}")
+    try:
         results = []
         with tempfile.TemporaryDirectory(prefix="bench_residual_") as tmp:
             sources = [(str(p), p) for p in args.sequence]
@@ -217,11 +278,12 @@ def main(argv: list[str] | None = None) -> int:
             for label, folder in sources:
                 frames, joints, depth = load_sequence(folder)
                 results.append(study(label, frames, joints, depth, args.key_interval,
-                                     args.reference, progress))
+                                     args.reference, progress, block_settings))
             if args.loot:
                 frames, joints, depth = load_loot(args.loot, progress)
                 results.append(study(f"loot {args.loot}", frames, joints, depth,
-                                     args.key_interval, args.reference, progress))
+                                     args.key_interval, args.reference, progress,
+                                     block_settings))
     except PccodecError as e:
         print(f"{NAME}: error: {e}", file=sys.stderr)
         return 1

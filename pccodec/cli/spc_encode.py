@@ -59,10 +59,14 @@ def parser() -> argparse.ArgumentParser:
                    help="with --tolerance: also drop missed specks of at most N voxels within "
                         "2T of the prediction, capture noise that costs many bits (default 4; "
                         "0 keeps every target voxel within T)")
-    m.add_argument("--block-motion", choices=("auto", "on", "off"), default="auto",
-                   help="refine the skinned prediction by moving blocks of 16³ voxels by "
-                        "searched offsets (needs a version 1.3 decoder); auto: with --tolerance "
-                        "only, where it saves about a third of the bits (default auto)")
+    m.add_argument("--block-motion", choices=("on", "off"), default="on",
+                   help="refine the skinned prediction by moving blocks of voxels by searched "
+                        "offsets: with --tolerance it saves about a third of the bits, lossless "
+                        "1-2 %%; needs a version 1.3 decoder, 'off' writes streams a 1.0 "
+                        "decoder reads (default on)")
+    m.add_argument("--block-size", type=int, choices=(8, 16, 32), metavar="N",
+                   help="edge of the motion blocks in voxels: 8, 16 or 32 (default: 32 "
+                        "lossless, 16 with --tolerance)")
     m.add_argument("--reference", choices=("key", "previous"), default="key",
                    help="what a predicted frame is predicted from: its GOP's key frame, or the "
                         "frame before it (nearer in time, so fewer bits; lossless geometry "
@@ -90,7 +94,7 @@ def body(a: argparse.Namespace) -> int:
                    colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
                    intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
                    tolerance=a.tolerance, prune=a.prune,
-                   block_motion={"auto": None, "on": True, "off": False}[a.block_motion],
+                   block_motion=a.block_motion == "on", block_size=a.block_size,
                    reference=a.reference, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
                    threads=a.threads, progress=prog)
     finally:

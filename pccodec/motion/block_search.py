@@ -12,10 +12,14 @@ from numba import njit
 from ..morton import morton_codes, spread3
 from .block_motion import apply_block_motion
 
-BLOCK_LOG2 = 4          # 16³ blocks: 8³ costs three times the offsets, 32³ fits worse
+BLOCK_LOG2 = 4          # with a tolerance, 16³ blocks: 8³ costs three times the offsets, 32³
+                        # fits worse
+BLOCK_LOG2_LOSSLESS = 5  # lossless, 32³: a voxel landed on the target saves far fewer bits
+                         # there, so 16³ blocks' offsets cost as much as they save
 RADIUS = 3              # 343 candidates: on loot 6 % fewer bits than 2, as good as 4
 MIN_GAIN = 32           # a block moves only when that lands this many more voxels on the target
-                        # (loot, tolerance 1.8: fewer bits than 2, 8 or 64)
+                        # (loot, tolerance 1.8: fewer bits than 2, 8 or 64; lossless 32³: than
+                        # 16 or 48)
 
 
 def offset_order(radius: int) -> np.ndarray:
@@ -148,12 +152,13 @@ def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2:
 
 
 def refine_by_blocks(prediction: np.ndarray, colours: np.ndarray | None, target: np.ndarray,
-                     depth: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """The encoder's block motion with its defaults: (moved prediction, its colours, offsets);
-    the prediction as it is when no block moves."""
-    offsets = search_block_offsets(prediction, target, BLOCK_LOG2, RADIUS)
+                     depth: int, block_log2: int = BLOCK_LOG2
+                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The encoder's block motion, radius RADIUS: (moved prediction, its colours, offsets); the
+    prediction as it is when no block moves."""
+    offsets = search_block_offsets(prediction, target, block_log2, RADIUS)
     if offsets.any():
-        prediction, colours = apply_block_motion(prediction, colours, offsets, BLOCK_LOG2, depth)
+        prediction, colours = apply_block_motion(prediction, colours, offsets, block_log2, depth)
     return prediction, colours, offsets
 
 
