@@ -177,17 +177,18 @@ class SequenceEncoder:
             return ahead
         return ReferencePredictor(voxels, colours, joints, self.seq.grid_bits)
 
-    def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray
+    def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray, ahead: bool = True
                 ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Frame i's bone motion against `ref` and, in a block-motion stream, the block offsets
-        of the prediction it gives (so a motion thread does that search too)."""
+        """Frame i's bone motion against `ref` and, searched ahead in a block-motion stream, the
+        block offsets of the prediction it gives (so a motion thread does that search too; on
+        the coding thread they are searched once the prediction is made anyway)."""
         motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
                                  self.seq.grid_bits, skin=ref.skin)
+        if not ahead or not self.seq.tools & ids.TOOL_BLOCK_MOTION:
+            return motion, None
         return motion, self._block_offsets(ref.predict(motion)[0], voxels)
 
-    def _block_offsets(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray | None:
-        if not self.seq.tools & ids.TOOL_BLOCK_MOTION:
-            return None
+    def _block_offsets(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
         return search_block_offsets(pred, target, self._block_log2, RADIUS)
 
     def _motion(self, key: "_Key", i: int, voxels: np.ndarray
@@ -197,7 +198,7 @@ class SequenceEncoder:
             return ahead[2].result()
         if ahead is not None:
             ahead[2].cancel()
-        return self._search(key.predictor, i, voxels)
+        return self._search(key.predictor, i, voxels, ahead=False)
 
     def _colours(self, voxels: np.ndarray, colours: np.ndarray, ref: np.ndarray | None) -> bytes:
         """A colour payload; lossy, its skip search starts at the last frame's choice."""

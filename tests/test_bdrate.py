@@ -249,3 +249,57 @@ def test_bd_rate_tool_envelope_drops_a_dominated_point(tmp_path):
     assert best["test_points"] == 3 and every["test_points"] == 4
     assert abs(best["bd_rate_percent"] + 50.0) < 1e-6
     assert every["bd_rate_percent"] > best["bd_rate_percent"] + 1
+
+
+
+FAKE_TMC3 = """#!{python}
+# Stands in for MPEG's tmc3: mode 0 keeps every other input point as the "stream" (8 bytes per
+# coordinate), mode 1 writes them back as the reconstruction.
+import sys
+import numpy as np
+from pccodec.ply import read_ply, write_ply
+opts = dict(a[2:].split("=", 1) for a in sys.argv[1:])
+if opts["mode"] == "0":
+    assert opts["disableAttributeCoding"] == "1" and float(opts["positionQuantizationScale"]) > 0
+    pos = read_ply(opts["uncompressedDataPath"]).positions[::2]
+    open(opts["compressedStreamPath"], "wb").write(pos.astype("<f8").tobytes())
+else:
+    raw = open(opts["compressedStreamPath"], "rb").read()
+    write_ply(opts["reconstructedDataPath"], np.frombuffer(raw, "<f8").reshape(-1, 3))
+"""
+
+
+def test_sweep_runs_tmc3_frame_by_frame(tmp_path, capsys):
+    import sys
+    from pccodec.ply import write_ply
+    rd_sweep, _ = _tools()
+    tmc3 = tmp_path / "tmc3"
+    tmc3.write_text(FAKE_TMC3.format(python=sys.executable))
+    tmc3.chmod(0o755)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    rng = np.random.default_rng(2)
+    kept = 0
+    for i in range(2):
+        pos = np.unique(rng.integers(0, 50, (800 + i, 3)), axis=0) * 1.0
+        write_ply(frames / f"f{i}.ply", pos)
+        kept += (len(pos) + 1) // 2
+    out = tmp_path / "out"
+    assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--no-draco", "--no-d2",
+                          "--geometry-only", "--tmc3", str(tmc3), "--tmc3-scales", "0.5,0.25",
+                          "--quiet", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["setting"] for r in rows] == ["positionQuantizationScale 0.5",
+                                            "positionQuantizationScale 0.25"]
+    for r in rows:
+        assert r["curve"] == "tmc3 geometry (run here)" and r["frames"] == 2
+        assert r["bytes"] == 24 * kept                       # the stand-in's streams, summed
+        assert 0 < r["d1_psnr"] < 200                        # half the points: lossy
+    # a tmc3 that fails gives one line and a non-zero exit
+    bad = tmp_path / "bad"
+    bad.write_text("#!/bin/sh\necho 'Error: cannot open input' >&2\nexit 3\n")
+    bad.chmod(0o755)
+    assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--no-draco", "--no-d2",
+                          "--tmc3", str(bad), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rd_sweep: error: tmc3 --mode=0 failed (3)") and "\n" not in err

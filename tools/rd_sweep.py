@@ -36,6 +36,13 @@ DEFAULT_POINTS = ("voxel_size=8,colour=lossy,colour_qp=40;"
                   "voxel_size=1,colour=lossy,colour_qp=16;"
                   "voxel_size=1")
 DEFAULT_DRACO_QP = "6,7,8,9,10"
+# The shared anchors' TMC13 v23 lossy geometry: its positionQuantizationScale values and the
+# CTC octree configuration they list (../shared/anchors/README.md), geometry only.
+DEFAULT_TMC3_SCALES = "0.125,0.25,0.5,0.75,0.875,0.9375"
+TMC3_CONFIG = ("--trisoupNodeSizeLog2=0", "--mergeDuplicatedPoints=1",
+               "--neighbourAvailBoundaryLog2=8", "--intra_pred_max_node_size_log2=6",
+               "--inferredDirectCodingMode=1", "--maxNumQtBtBeforeOt=4", "--minQtbtSizeLog2=0",
+               "--planarEnabled=0", "--disableAttributeCoding=1")
 
 DESCRIPTION = f"""\
 Encode a sequence with pccodec at a list of operating points, decode it, and measure every frame
@@ -47,7 +54,10 @@ and on the grids of our voxel sizes. Writes to OUT:
   rd_frames.csv          one row per frame: type, bytes per component, PSNRs
   rd_d1.png rd_d2.png rd_y.png   RD curves (ours, Draco, TMC13/Draco anchors when on loot)
   frame_bits.png         bits of each frame per component, key frames marked: the GOP structure
-  bd.json                BD-rates against Draco and the anchors (also printed)
+  bd.json                BD-rates against Draco, TMC13 (--tmc3) and the anchors (also printed)
+With --tmc3 BIN, a TMC13 encoder/decoder (tmc3, e.g. built from MPEG's mpeg-pcc-tmc13 v23) codes
+the same frames' geometry at the shared anchors' scales and configuration, frame by frame (all
+intra), as the curve "tmc3 geometry (run here)": the anchors' figures for frames that have none.
 An operating point is a comma-separated list of pccodec.encode() options, points are separated
 by ';' (e.g. "voxel_size=2,colour=lossy,colour_qp=24;voxel_size=1,intra_only=true"). The key
 curve=NAME puts a point on a named curve (default "spc"). Default points:
@@ -62,6 +72,7 @@ examples:
   tools/rd_sweep.py --loot 1:9 -o out/gop \\
       --points "tolerance=1,curve=inter;tolerance=1,intra_only=true,curve=intra"
   tools/rd_sweep.py --loot 1:4 -o out/loot --markdown docs/results-loot.md
+  tools/rd_sweep.py /tmp/walk -o out/tmc --no-spc --no-draco --geometry-only --tmc3 ~/tmc3
 Timings are wall-clock on whatever else the machine is doing: read them as rough.
 """
 
@@ -320,6 +331,45 @@ def run_draco(ref: Reference, qp: int | None, voxel: float | None, peak: float, 
     return summarise(curve, "dracopy", setting, frames, total, ref.points, enc_s, dec_s), frames
 
 
+def run_tmc3(ref: Reference, binary: str, scale: float, peak: float, tmp: Path, progress
+             ) -> tuple[dict, list]:
+    """TMC13 (tmc3) lossy geometry of every frame at positionQuantizationScale `scale`."""
+    curve, setting = "tmc3 geometry (run here)", f"positionQuantizationScale {scale:g}"
+    stream, rec = tmp / "tmc3.bin", tmp / "tmc3_dec.ply"
+    frames, enc_s, dec_s, total = [], 0.0, 0.0, 0
+    for i, path in enumerate(ref.paths):
+        t0 = time.perf_counter()
+        _tmc3(binary, "--mode=0", f"--uncompressedDataPath={path}",
+              f"--compressedStreamPath={stream}", f"--positionQuantizationScale={scale:g}",
+              *TMC3_CONFIG)
+        t1 = time.perf_counter()
+        _tmc3(binary, "--mode=1", f"--compressedStreamPath={stream}",
+              f"--reconstructedDataPath={rec}")
+        dec_s += time.perf_counter() - t1
+        enc_s += t1 - t0
+        size = stream.stat().st_size
+        total += size
+        pos = read_ply(rec).positions
+        row = {"curve": curve, "codec": "tmc3", "setting": setting, "frame": i, "type": "key",
+               "input_points": len(ref.clouds[i]), "decoded_points": len(pos), "bytes": size,
+               "geometry_bytes": size, "colour_bytes": 0}
+        row.update(ref.measure(i, pos, None, peak))
+        frames.append(row)
+        progress()
+    return summarise(curve, "tmc3", setting, frames, total, ref.points, enc_s, dec_s), frames
+
+
+def _tmc3(binary: str, *args: str) -> None:
+    import subprocess
+    try:
+        r = subprocess.run([binary, *args], capture_output=True, text=True)
+    except OSError as e:
+        raise InputError(f"--tmc3 {binary}: cannot run: {e.strerror}") from None
+    if r.returncode != 0:
+        tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise InputError(f"tmc3 {args[0]} failed ({r.returncode}): {tail[0]}")
+
+
 # --- anchors and BD-rates ------------------------------------------------------------------------
 
 def anchor_rows(frame_names: list[str]) -> tuple[list[dict], str | None]:
@@ -366,7 +416,7 @@ def bd_comparisons(rows: list[dict], anchors: list[dict], best_only: bool = Fals
     results = []
     pool = rows + anchors
     ours = sorted({r["curve"] for r in rows if r["codec"] == "spc"})
-    refs = sorted({r["curve"] for r in rows if r["codec"] == "dracopy"})
+    refs = sorted({r["curve"] for r in rows if r["codec"] in ("dracopy", "tmc3")})
     pairs = []
     # Geometry quality against the bits of everything but colour, colour quality against all.
     for test in ours:
@@ -481,6 +531,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="add the Draco rows of an earlier rd_table.csv/.json of the same frames "
                          "to the tables, plots and BD-rates instead of re-measuring them "
                          "(repeatable; combine with --no-draco)")
+    ap.add_argument("--tmc3", metavar="BIN",
+                    help="also code the frames' geometry with this TMC13 binary (tmc3) at the "
+                         "anchors' scales and configuration (see above)")
+    ap.add_argument("--tmc3-scales", default=DEFAULT_TMC3_SCALES, metavar="LIST",
+                    help=f"TMC13 positionQuantizationScale values (default {DEFAULT_TMC3_SCALES})")
     ap.add_argument("--no-spc", action="store_true", help="skip our codec")
     ap.add_argument("--no-draco", action="store_true", help="skip Draco")
     ap.add_argument("--geometry-only", action="store_true",
@@ -521,6 +576,7 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         voxels = sorted({float(p["voxel_size"]) for p in points if "voxel_size" in p})
     else:
         voxels = [float(v) for v in a.draco_voxel.split(",") if v.strip()]
+    scales = [float(x) for x in a.tmc3_scales.split(",") if x.strip()] if a.tmc3 else []
     if points:
         _api()                    # fail before the slow part if the codec is not there
     a.out.mkdir(parents=True, exist_ok=True)
@@ -528,7 +584,7 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
     ref = Reference(paths, not a.no_d2, a.geometry_only)
     log(f"{label}: {len(paths)} frames, {ref.points:,} points")
 
-    runs = len(points) + len(qps) + len(voxels)
+    runs = len(points) + len(qps) + len(voxels) + len(scales)
     bar = None
     if not a.quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -547,6 +603,11 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
                 failed.append(f"operating point {point_label(opts)!r} failed: {e}")
                 print(f"{NAME}: warning: {failed[-1]}", file=sys.stderr)
                 continue
+            rows.append(row)
+            frames += fr
+            log(_row_line(row))
+        for scale in scales:
+            row, fr = run_tmc3(ref, a.tmc3, scale, a.peak, Path(tmp), tick)
             rows.append(row)
             frames += fr
             log(_row_line(row))
