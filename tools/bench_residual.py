@@ -44,8 +44,7 @@ if str(ROOT) not in sys.path:
 from pccodec.datasets import loot_frame  # noqa: E402
 from pccodec.errors import PccodecError  # noqa: E402
 from pccodec.geometry.octree_encoder import encode_geometry  # noqa: E402
-from pccodec.motion.block_motion import apply_block_motion  # noqa: E402
-from pccodec.motion.block_search import refine_by_blocks, search_block_offsets  # noqa: E402
+from pccodec.motion.block_search import refine_by_blocks  # noqa: E402
 from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
                                               residual_count, target_codes)
 from pccodec.motion.motion_syntax import write_block_motion  # noqa: E402
@@ -131,9 +130,8 @@ def _block_bits(pred: np.ndarray, target: np.ndarray, depth: int,
     blkm = b""
     if setting is not None:
         log2, radius, gain = setting
-        off = search_block_offsets(pred, target, log2, radius, gain)
+        pred, _, off = refine_by_blocks(pred, None, target, depth, log2, radius, gain)
         if off.any():
-            pred = apply_block_motion(pred, None, off, log2, depth)[0]
             blkm = write_block_motion(off, log2, radius)
     return len(encode_geometry(target, depth, prediction=pred)[0]), len(blkm)
 

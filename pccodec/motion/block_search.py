@@ -152,11 +152,12 @@ def search_block_offsets(prediction: np.ndarray, target: np.ndarray, block_log2:
 
 
 def refine_by_blocks(prediction: np.ndarray, colours: np.ndarray | None, target: np.ndarray,
-                     depth: int, block_log2: int = BLOCK_LOG2
+                     depth: int, block_log2: int = BLOCK_LOG2, radius: int = RADIUS,
+                     min_gain: int = MIN_GAIN
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """The encoder's block motion, radius RADIUS: (moved prediction, its colours, offsets); the
+    """Block motion searched and applied: (moved prediction, its colours, offsets); the
     prediction as it is when no block moves."""
-    offsets = search_block_offsets(prediction, target, block_log2, RADIUS)
+    offsets = search_block_offsets(prediction, target, block_log2, radius, min_gain)
     if offsets.any():
         prediction, colours = apply_block_motion(prediction, colours, offsets, block_log2, depth)
     return prediction, colours, offsets
