@@ -26,7 +26,7 @@ from pccodec.datasets import loot_frame, shared_dir  # noqa: E402
 from pccodec.errors import InputError, PccodecError  # noqa: E402
 from pccodec.metrics import compute_metrics, estimate_normals  # noqa: E402
 from pccodec.metrics.rdtable import json_safe, read_table, write_csv  # noqa: E402
-from pccodec.ply import PointCloud, read_ply  # noqa: E402
+from pccodec.ply import PointCloud, read_ply, write_ply  # noqa: E402
 
 NAME = "rd_sweep"
 
@@ -335,11 +335,13 @@ def run_tmc3(ref: Reference, binary: str, scale: float, peak: float, tmp: Path, 
              ) -> tuple[dict, list]:
     """TMC13 (tmc3) lossy geometry of every frame at positionQuantizationScale `scale`."""
     curve, setting = "tmc3 geometry (run here)", f"positionQuantizationScale {scale:g}"
-    stream, rec = tmp / "tmc3.bin", tmp / "tmc3_dec.ply"
+    src, stream, rec = tmp / "tmc3_in.ply", tmp / "tmc3.bin", tmp / "tmc3_dec.ply"
     frames, enc_s, dec_s, total = [], 0.0, 0.0, 0
-    for i, path in enumerate(ref.paths):
+    for i, cloud in enumerate(ref.clouds):
+        # tmc3 reads float coordinates only: the frame's positions go through a float PLY
+        write_ply(src, np.asarray(cloud.positions, dtype=np.float64))
         t0 = time.perf_counter()
-        _tmc3(binary, "--mode=0", f"--uncompressedDataPath={path}",
+        _tmc3(binary, "--mode=0", f"--uncompressedDataPath={src}",
               f"--compressedStreamPath={stream}", f"--positionQuantizationScale={scale:g}",
               *TMC3_CONFIG)
         t1 = time.perf_counter()
@@ -351,7 +353,7 @@ def run_tmc3(ref: Reference, binary: str, scale: float, peak: float, tmp: Path, 
         total += size
         pos = read_ply(rec).positions
         row = {"curve": curve, "codec": "tmc3", "setting": setting, "frame": i, "type": "key",
-               "input_points": len(ref.clouds[i]), "decoded_points": len(pos), "bytes": size,
+               "input_points": len(cloud), "decoded_points": len(pos), "bytes": size,
                "geometry_bytes": size, "colour_bytes": 0}
         row.update(ref.measure(i, pos, None, peak))
         frames.append(row)
@@ -592,6 +594,11 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
     tick = (lambda: bar.update(1)) if bar else (lambda: None)
     rows, frames, failed = [], [], []
     with tempfile.TemporaryDirectory(prefix="rd_sweep") as tmp:
+        for scale in scales:       # first: a tmc3 that does not run fails before the slow part
+            row, fr = run_tmc3(ref, a.tmc3, scale, a.peak, Path(tmp), tick)
+            rows.append(row)
+            frames += fr
+            log(_row_line(row))
         for opts in points:
             try:
                 row, fr = run_spc(ref, opts, a.peak, Path(tmp), tick)
@@ -603,11 +610,6 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
                 failed.append(f"operating point {point_label(opts)!r} failed: {e}")
                 print(f"{NAME}: warning: {failed[-1]}", file=sys.stderr)
                 continue
-            rows.append(row)
-            frames += fr
-            log(_row_line(row))
-        for scale in scales:
-            row, fr = run_tmc3(ref, a.tmc3, scale, a.peak, Path(tmp), tick)
             rows.append(row)
             frames += fr
             log(_row_line(row))
