@@ -430,7 +430,11 @@ def bd_comparisons(rows: list[dict], anchors: list[dict], best_only: bool = Fals
                 pairs.append((ref, test, "bpp", "y_psnr"))
             else:
                 pairs += [(ref, test, "non_colour_bpp", q) for q in ("d1_psnr", "d2_psnr")]
+    measured = {(r["curve"], q) for r in pool for q in ("d1_psnr", "d2_psnr", "y_psnr")
+                if r.get(q) is not None}
     for ref, test, rate, q in pairs:
+        if (ref, q) not in measured or (test, q) not in measured:
+            continue                # a quality this sweep did not measure (--no-d2, no colour)
         entry = {"anchor": ref, "test": test, "rate": rate, "quality": q}
         try:
             entry.update(compare(pool, f"curve={ref}", f"curve={test}", rate, q, best_only))
