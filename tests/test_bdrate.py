@@ -303,3 +303,6 @@ def test_sweep_runs_tmc3_frame_by_frame(tmp_path, capsys):
                           "--tmc3", str(bad), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("rd_sweep: error: tmc3 --mode=0 failed (3)") and "\n" not in err
+    assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--tmc3", str(tmc3),
+                          "--tmc3-scales", "half", "--quiet"]) == 1
+    assert "--tmc3-scales 'half'" in capsys.readouterr().err

@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shlex
+import subprocess
 import sys
 import tempfile
 import time
@@ -362,7 +363,6 @@ def run_tmc3(ref: Reference, binary: str, scale: float, peak: float, tmp: Path, 
 
 
 def _tmc3(binary: str, *args: str) -> None:
-    import subprocess
     try:
         r = subprocess.run([binary, *args], capture_output=True, text=True)
     except OSError as e:
@@ -582,7 +582,10 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         voxels = sorted({float(p["voxel_size"]) for p in points if "voxel_size" in p})
     else:
         voxels = [float(v) for v in a.draco_voxel.split(",") if v.strip()]
-    scales = [float(x) for x in a.tmc3_scales.split(",") if x.strip()] if a.tmc3 else []
+    try:
+        scales = [float(x) for x in a.tmc3_scales.split(",") if x.strip()] if a.tmc3 else []
+    except ValueError:
+        raise InputError(f"--tmc3-scales {a.tmc3_scales!r}: not a list of numbers") from None
     if points:
         _api()                    # fail before the slow part if the codec is not there
     a.out.mkdir(parents=True, exist_ok=True)
