@@ -18,8 +18,8 @@ BLOCK_LOG2_LOSSLESS = 5  # lossless, 32³: a voxel landed on the target saves fa
                          # there, so 16³ blocks' offsets cost as much as they save
 RADIUS = 3              # 343 candidates: on loot 6 % fewer bits than 2, as good as 4
 MIN_GAIN = 32           # a block moves only when that lands this many more voxels on the target
-                        # (loot, tolerance 1.8: fewer bits than 2, 8 or 64; lossless 32³: than
-                        # 16 or 48)
+                        # (loot, tolerance 1.8: fewer bits than 2, 8 or 64; lossless 32³: 16
+                        # and 48 are within 0.03 % of it)
 
 
 def offset_order(radius: int) -> np.ndarray:
