@@ -19,6 +19,27 @@ def _encode_kernel(ctxs, bits, uints, model, st, buf):
 
 
 @njit(cache=True)
+def _record_kernel(ctxs, bits, uints, model, st, buf, block):
+    """The same symbols as _encode_kernel, recorded (rc.record_*) in blocks of `block` places
+    that enc_run codes whenever the next symbol group might not fit."""
+    probs = np.empty(block, dtype=np.uint16)
+    rbits = np.empty(block, dtype=np.uint8)
+    t = 0
+    for i in range(bits.shape[0]):
+        if t > block - (1 + rc.RECORD_UINT_MAX + 10):
+            rc.enc_run(st, buf, probs, rbits, t)
+            t = 0
+        t = rc.record_bit(probs, rbits, t, model, ctxs[i], bits[i])
+        if i % 7 == 0:
+            t = rc.record_uint(probs, rbits, t, model, 0, 4, uints[i])
+        if i % 11 == 0:
+            for k in range(9, -1, -1):
+                t = rc.record_bit_p(probs, rbits, t, 32768, (uints[i] >> k) & 1)
+    rc.enc_run(st, buf, probs, rbits, t)
+    return rc.enc_finish(st, buf)
+
+
+@njit(cache=True)
 def _decode_kernel(data, n, model):
     n_ctx = model.shape[0]
     st = rc.dec_init(data, 0, data.shape[0])
@@ -93,6 +114,22 @@ def test_kernel_matches_reference(seed):
             assert dec.uint(model, 0, 4) == uints[i]
         if i % 11 == 0:
             dec.bypass(10)
+
+
+@pytest.mark.parametrize("seed,block", [(0, 200), (1, 1000), (2, 1 << 16)])
+def test_recorded_bits_code_the_same_bytes(seed, block):
+    """Modelling first and coding after (the colour encoders' way) writes what coding bit by
+    bit writes, whatever the block size; values up to 2^62 exercise the longest uint."""
+    n, n_ctx = 3000, 24
+    ctxs, bits, uints = _make_symbols(seed, n, n_ctx)
+    uints[::17] = np.random.default_rng(seed).integers(0, 1 << 62, size=uints[::17].shape[0])
+    buf = np.zeros(n * 8 + 64, dtype=np.uint8)
+    size = _encode(ctxs, bits, uints, n_ctx, buf)
+    rbuf = np.zeros_like(buf)
+    rsize = _record_kernel(ctxs, bits, uints, rc.new_model(n_ctx), rc.new_encoder_state(), rbuf,
+                           block)
+    assert rsize == size and bytes(rbuf[:rsize]) == bytes(buf[:size])
+    assert bytes(buf[:size]) == _reference_encode(ctxs, bits, uints, n_ctx)
 
 
 def test_skewed_source_compresses_near_entropy():

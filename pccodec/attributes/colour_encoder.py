@@ -16,23 +16,27 @@ from ..errors import InputError
 from . import colour_common as cc
 
 
+# Most places one point's three residuals can take in the record (zero, sign, unary, tail).
+_POINT_PLACES = 3 * (2 + cc.UNARY_BINS + rc.RECORD_UINT_MAX)
+
+
 @njit(cache=True, inline="always")
-def enc_residual(st, buf, model, ctx, ch, r):
-    """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5)."""
+def enc_residual(probs, bits, t, model, ctx, ch, r):
+    """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5), recorded from
+    place t (rc.record_bit); returns the next place."""
     if r == 0:
-        rc.enc_bit(st, buf, model, cc.CTX_ZERO + ctx, 0)
-        return
-    rc.enc_bit(st, buf, model, cc.CTX_ZERO + ctx, 1)
-    rc.enc_bit(st, buf, model, cc.CTX_SIGN + ch, 1 if r < 0 else 0)
+        return rc.record_bit(probs, bits, t, model, cc.CTX_ZERO + ctx, 0)
+    t = rc.record_bit(probs, bits, t, model, cc.CTX_ZERO + ctx, 1)
+    t = rc.record_bit(probs, bits, t, model, cc.CTX_SIGN + ch, 1 if r < 0 else 0)
     m = (r if r > 0 else -r) - 1
     base = cc.CTX_MAG + ctx * cc.UNARY_BINS
     for b in range(cc.UNARY_BINS):
         more = 1 if m > b else 0
-        rc.enc_bit(st, buf, model, base + b, more)
+        t = rc.record_bit(probs, bits, t, model, base + b, more)
         if not more:
-            return
-    rc.enc_uint(st, buf, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
-                m - cc.UNARY_BINS)
+            return t
+    return rc.record_uint(probs, bits, t, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX,
+                          cc.EG_PREFIX_CTX, m - cc.UNARY_BINS)
 
 
 @njit(cache=True, nogil=True)
@@ -42,7 +46,13 @@ def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
     absres = np.zeros((n, 3), dtype=np.int32)
     qs = np.empty(nb.shape[1], dtype=np.int64)
     ws = np.empty(nb.shape[1], dtype=np.int64)
+    probs = np.empty(rc.RECORD_BLOCK, dtype=np.uint16)
+    bits = np.empty(rc.RECORD_BLOCK, dtype=np.uint8)
+    t = 0
     for i in range(n):
+        if t > rc.RECORD_BLOCK - _POINT_PLACES:
+            rc.enc_run(st, buf, probs, bits, t)
+            t = 0
         m, wsum = cc.gather_neighbours(nb, nd, i, qs, ws)
         cross = 0
         for ch in range(3):
@@ -53,10 +63,11 @@ def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
                 pred = 0
             r = sig[i, ch] - pred
             act = cc.activity_class(absres, qs, m, ch)
-            enc_residual(st, buf, model, cc.residual_context(act, cross, ch), ch, r)
+            t = enc_residual(probs, bits, t, model, cc.residual_context(act, cross, ch), ch, r)
             a = r if r >= 0 else -r
             absres[i, ch] = a
             cross += a
+    rc.enc_run(st, buf, probs, bits, t)
     return rc.enc_finish(st, buf)
 
 
@@ -102,16 +113,21 @@ def raht_forward(sig, pairs):
 
 
 @njit(cache=True, inline="always")
-def enc_coef_tail(st, buf, model, mctx, ch, a):
-    """Binarise a magnitude a ≥ 2 after its one flag: unary bins, Exp-Golomb (§6.4)."""
+def enc_coef_tail(probs, bits, t, model, mctx, ch, a):
+    """Binarise a magnitude a ≥ 2 after its one flag: unary bins, Exp-Golomb (§6.4), recorded
+    from place t; returns the next place."""
     m = a - 2
     for b in range(cc.COEF_UNARY):
         more = 1 if m > b else 0
-        rc.enc_bit(st, buf, model, cc.RCTX_MAG + mctx + b, more)
+        t = rc.record_bit(probs, bits, t, model, cc.RCTX_MAG + mctx + b, more)
         if not more:
-            return
-    rc.enc_uint(st, buf, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX,
-                m - cc.COEF_UNARY)
+            return t
+    return rc.record_uint(probs, bits, t, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX,
+                          cc.EG_PREFIX_CTX, m - cc.COEF_UNARY)
+
+
+# Most places one pair's three coefficients can take in the record (zero, sign, one, tail).
+_PAIR_PLACES = 3 * (3 + cc.COEF_UNARY + rc.RECORD_UINT_MAX)
 
 
 @njit(cache=True, inline="always")
@@ -168,6 +184,9 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
     zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
     os_ = np.zeros(cc.N_MIX_ONE + 1, dtype=np.int64)
+    probs = np.empty(rc.RECORD_BLOCK, dtype=np.uint16)
+    bits = np.empty(rc.RECORD_BLOCK, dtype=np.uint8)
+    t = 0
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
         pe = level_start[b + 1]
@@ -176,6 +195,9 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
         cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
                               par, aq, hcurv, hnst, mixmode)
         for p in range(ps, pe):
+            if t > rc.RECORD_BLOCK - _PAIR_PLACES:
+                rc.enc_run(st, buf, probs, bits, t)
+                t = 0
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
             w2 = e - mid
@@ -217,27 +239,29 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                         best = cand
                 v = best
                 nz = 1 if v else 0
-                rc.enc_bit_p(st, buf, pnz, nz)
+                t = rc.record_bit_p(probs, bits, t, pnz, nz)
                 if mixmode:
                     cc.mix_learn(model, weights, zc, cc.N_MIX_ZERO, sel, zs, pz12, nz)
                 else:
                     rc.model_update(model, cc.zero_ctx(ctx), nz)
                 if nz:
-                    rc.enc_bit(st, buf, model, cc.sign_context(ch, hp), 1 if r < 0 else 0)
+                    t = rc.record_bit(probs, bits, t, model, cc.sign_context(ch, hp),
+                                      1 if r < 0 else 0)
                     big = 1 if v > 1 else 0
-                    rc.enc_bit_p(st, buf, pone, big)
+                    t = rc.record_bit_p(probs, bits, t, pone, big)
                     if mixmode:
                         cc.mix_learn(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS, os_,
                                      po12, big)
                     else:
                         rc.model_update(model, cc.one_ctx(ctx), big)
                     if big:
-                        enc_coef_tail(st, buf, model, mctx, ch, v)
+                        t = enc_coef_tail(probs, bits, t, model, mctx, ch, v)
                 aq[p, ch] = v
                 cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
             par[s] = p
             par[mid] = p
         m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
+    rc.enc_run(st, buf, probs, bits, t)
     return rc.enc_finish(st, buf), mean
 
 

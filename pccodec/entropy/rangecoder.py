@@ -136,6 +136,48 @@ def enc_run(st, buf, probs, bits, n):
     st[E_POS] = pos
 
 
+# Modelling first and coding after (enc_run) is about twice as fast as coding each bit as it
+# is modelled (measured on loot's lossless colour: 0.43 -> 0.25 s a frame). A kernel records
+# (probability, bit) pairs in a block of RECORD_BLOCK places, and runs the coder over the block
+# whenever what it may record next would not fit.
+RECORD_BLOCK = 1 << 16
+RECORD_UINT_MAX = 2 * 63 + 1       # places record_uint may take (a 63-bit value)
+
+
+@njit(cache=True, inline="always")
+def record_bit_p(probs, bits, t, p1, bit):
+    """Record `bit` with probability p1/65536 of a 1 at place t; returns t + 1."""
+    probs[t] = p1
+    bits[t] = bit
+    return t + 1
+
+
+@njit(cache=True, inline="always")
+def record_bit(probs, bits, t, model, ctx, bit):
+    """Record `bit` with context `ctx` of `model` at place t, then adapt the context;
+    returns t + 1."""
+    t = record_bit_p(probs, bits, t, model_p1(model, ctx), bit)
+    model_update(model, ctx, bit)
+    return t
+
+
+@njit(cache=True, inline="always")
+def record_uint(probs, bits, t, model, ctx0, n_prefix_ctx, value):
+    """enc_uint recorded from place t (at most RECORD_UINT_MAX places); returns the next place."""
+    v = value + 1
+    nb = 0
+    while (v >> (nb + 1)) != 0:
+        nb += 1
+    for i in range(nb):
+        t = record_bit(probs, bits, t, model,
+                       ctx0 + (i if i < n_prefix_ctx - 1 else n_prefix_ctx - 1), 1)
+    t = record_bit(probs, bits, t, model, ctx0 + (nb if nb < n_prefix_ctx - 1 else n_prefix_ctx - 1),
+                   0)
+    for i in range(nb - 1, -1, -1):
+        t = record_bit_p(probs, bits, t, PROB_HALF, (v >> i) & 1)
+    return t
+
+
 @njit(cache=True, nogil=True)
 def enc_finish(st, buf):
     """Flush; returns the number of bytes the stream needs (may exceed len(buf): retry)."""
