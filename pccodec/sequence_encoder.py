@@ -33,6 +33,10 @@ from .errors import InputError
 from .sequence_common import ReferencePredictor, point_budget
 from .voxelize import Grid
 
+# Lossy colour: frames between searches for the skipped levels; the others reuse the last
+# frame's (docs/colour-coding.md, "Skipped levels in a sequence").
+SKIP_SEARCH_INTERVAL = 8
+
 
 @dataclass
 class EncoderOptions:
@@ -201,9 +205,12 @@ class SequenceEncoder:
         return self._search(key.predictor, i, voxels, ahead=False)
 
     def _colours(self, voxels: np.ndarray, colours: np.ndarray, ref: np.ndarray | None) -> bytes:
-        """A colour payload; lossy, its skip search starts at the last frame's choice."""
+        """A colour payload. Lossy, a frame reuses the last frame's skipped levels, and every
+        SKIP_SEARCH_INTERVAL frames searches again from them (each step of that search is a
+        whole trial coding)."""
+        search = self._n % SKIP_SEARCH_INTERVAL == 0
         payload = encode_colours(voxels, colours, self.seq.grid_bits, qp=self.opt.colour_qp,
-                                 reference=ref, skip_hint=self._skips)
+                                 reference=ref, skip_hint=self._skips, skip_search=search)
         if self.opt.colour_qp:
             self._skips = read_skip_levels(payload, payload[1], self.seq.grid_bits)
         return payload

@@ -162,3 +162,38 @@ def test_screened_lossy_modes_and_the_skip_hint(monkeypatch):
         assert encode_colours(vox, col, 8, qp=qp, skip_hint=skips) == plain
         decoded = decode_colours(vox, encode_colours(vox, col, 8, qp=qp, skip_hint=(20, 24)), 8)
         assert _y_psnr(col, decoded) > 20                    # any start gives a valid payload
+        # without the search the hint is used as it is, in one trial coding
+        coded = []
+        with monkeypatch.context() as m:
+            m.setattr(ce, "_encode_raht", lambda *a, **k: coded.append(a[5]) or
+                      _encode_raht(*a, **k))
+            fixed = encode_colours(vox, col, 8, qp=qp, skip_hint=(3, 5), skip_search=False)
+        assert cc.read_skip_levels(fixed, fixed[1], 8) == (3, 5) and len(coded) == 1
+        assert _y_psnr(col, decode_colours(vox, fixed, 8)) > 20
+
+
+def test_sequence_searches_skipped_levels_every_interval(small_walk, tmp_path, monkeypatch):
+    """The sequence encoder searches the skipped levels every SKIP_SEARCH_INTERVAL frames; the
+    frames between reuse the last frame's, which their payloads then carry."""
+    import pccodec
+    from pccodec import sequence_encoder as se
+    calls = []
+    real = se.encode_colours
+
+    def spy(*a, **k):
+        payload = real(*a, **k)
+        calls.append((k["skip_search"], k["skip_hint"], cc.read_skip_levels(payload, payload[1],
+                                                                           a[2])))
+        return payload
+    monkeypatch.setattr(se, "encode_colours", spy)
+    monkeypatch.setattr(se, "SKIP_SEARCH_INTERVAL", 2)
+    path = tmp_path / "l.spc"
+    pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
+                   colour="lossy", colour_qp=40, gop_threshold=1)
+    assert [c[0] for c in calls] == [True, False, True, False]
+    assert calls[0][1] is None
+    for prev, cur in zip(calls, calls[1:]):
+        assert cur[1] == prev[2]                    # each frame starts from the last choice
+    assert calls[1][2] == calls[0][2] and calls[3][2] == calls[2][2]
+    with pccodec.open(path) as r:
+        assert all(len(f.colours) == len(f.voxels) for f in r)

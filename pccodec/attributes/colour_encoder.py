@@ -317,22 +317,30 @@ def _skip_start(qp: int) -> int:
 
 class _SkipSearch:
     """The encoder's choice of skipped levels: least J = SSE_Y/step_y² + SSE_C/step_c² +
-    λ·bits (the per-coefficient quantiser's trade-off), by local descent over the luma count
-    (chroma six levels deeper), then the chroma count. `start()` is the size at the descent's
-    first point (a screening cost), `run()` the descent: (skip_y, skip_c, body).
-    `hint` (the previous frame's choice) starts the luma descent there and the chroma descent
-    at its chroma count: consecutive frames' optima are close, and at qp 16 the descent from
-    chroma = luma + 6 took 9 trial codings where 4 reach the same choice."""
+    λ·bits (the per-coefficient quantiser's trade-off), by local descent over the luma count,
+    then the chroma count. `start()` is the size at the descent's first point (a screening
+    cost), `run()` the descent: (skip_y, skip_c, body).
+
+    Without a hint the luma descent starts at _skip_start(qp) with chroma six levels deeper,
+    and the chroma descent at luma + 6. `hint` (the previous frame's choice) is the first point
+    of both descents, with chroma held at the hint's while luma moves: consecutive frames'
+    optima are close (at qp 16 a descent from chroma = luma + 6 took 9 trial codings where 3
+    reach the same choice). `search=False` (with a hint) takes the hint as it is: one coding."""
 
     def __init__(self, sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray,
                  level_start: np.ndarray, step_y: int, step_c: int, qp: int, depth: int,
-                 hint: tuple[int, int] | None = None):
+                 hint: tuple[int, int] | None = None, search: bool = True):
         self.sig = np.ascontiguousarray(sig, dtype=np.int64)
         self.args = (codes, pairs, level_start, step_y, step_c)
         self.w = np.array([1.0 / step_y ** 2, 1.0 / step_c ** 2, 1.0 / step_c ** 2])
         self.top = 3 * depth
-        self.first = min(_skip_start(qp) if hint is None else hint[0], self.top)
-        self.hint_c = None if hint is None else min(hint[1], self.top)
+        if hint is None:
+            first = min(_skip_start(qp), self.top)
+            self.first = (first, min(first + 6, self.top))
+        else:
+            self.first = (min(hint[0], self.top), min(hint[1], self.top))
+        self.hinted = hint is not None
+        self.search = search or hint is None
         self.memo: dict[tuple[int, int], tuple[float, bytes]] = {}
 
     def cost(self, sy: int, sc: int) -> float:
@@ -344,9 +352,8 @@ class _SkipSearch:
 
     def start(self) -> int:
         """Bytes at the descent's first point (candidates are finally compared by bytes)."""
-        at = (self.first, min(self.first + 6, self.top))
-        self.cost(*at)
-        return len(self.memo[at][1])
+        self.cost(*self.first)
+        return len(self.memo[self.first][1])
 
     def run(self) -> tuple[int, int, bytes]:
         def descend(at: int, f) -> int:
@@ -355,9 +362,15 @@ class _SkipSearch:
                     at += step
             return at
 
-        sy = descend(self.first, lambda k: self.cost(k, min(k + 6, self.top)))
-        sc = descend(min(sy + 6, self.top) if self.hint_c is None else self.hint_c,
-                     lambda k: self.cost(sy, k))
+        sy, sc = self.first
+        if self.search and self.hinted:
+            sy = descend(sy, lambda k: self.cost(k, self.first[1]))
+        elif self.search:
+            sy = descend(sy, lambda k: self.cost(k, min(k + 6, self.top)))
+            sc = min(sy + 6, self.top)
+        if self.search:
+            sc = descend(sc, lambda k: self.cost(sy, k))
+        self.cost(sy, sc)
         return sy, sc, self.memo[sy, sc][1]
 
 
@@ -391,7 +404,8 @@ def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
 def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
                    reference: np.ndarray | None = None,
                    chroma_qp_offset: int | None = None,
-                   skip_hint: tuple[int, int] | None = None) -> bytes:
+                   skip_hint: tuple[int, int] | None = None,
+                   skip_search: bool = True) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
     qp 0 is lossless; 1..63 is lossy (the step doubles every 6 qp, §6). `reference`, N×3 uint8, is
@@ -399,7 +413,8 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     keeps the cheapest of intra and reference-based coding. `chroma_qp_offset` moves the chroma
     qp of the lossy method (clamped to 1..63; default: `default_chroma_qp_offset(qp)`).
     `skip_hint`, lossy only: the (luma, chroma) skipped levels of the previous frame, where the
-    search for this frame's starts.
+    search for this frame's starts; with `skip_search=False` they are used as they are (one
+    trial coding per mode instead of three or more).
     """
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
@@ -435,7 +450,7 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
         ref_yuv = None if ref is None else cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
         searches = {m: _SkipSearch(yuv if m == cc.REF_NONE else yuv - ref_yuv, codes, pairs,
                                    level_start, cc.qp_step(qp), cc.qp_step(qp_c), qp, depth,
-                                   skip_hint)
+                                   skip_hint, skip_search)
                     for m in modes}
         if len(modes) > 1 and n >= SCREEN_MIN_POINTS:
             modes = _screened({m: searches[m].start() for m in modes})
