@@ -86,7 +86,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
            skeleton: object = None, tolerance: float = 0, prune: int = 4,
            block_motion: bool | None = None, block_size: int | None = None,
-           reference: str = "key",
+           reference: str = "key", context_carry: bool = True,
            gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
            progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
@@ -105,6 +105,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     reference: "key" predicts every frame of a GOP from its key frame (frames decode in
     parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
     in time: fewer bits, but a GOP's frames decode one after another.
+    context_carry: a predicted frame's geometry coder starts from what its reference frame's
+    payload learnt instead of from scratch (bitstream 1.5): lossless, 7–10 % fewer geometry
+    bits in predicted frames (docs/geometry-coding.md). False writes 1.4 or older streams.
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
@@ -158,7 +161,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                           block_motion=block_motion is None or bool(block_motion),
                           block_log2=None if block_size is None else block_size.bit_length() - 1,
                           gop_threshold=gop_threshold,
-                          max_gop=max_gop, reference=reference, threads=threads)
+                          max_gop=max_gop, reference=reference,
+                          context_carry=bool(context_carry), threads=threads)
     path = Path(path)
     summary = EncodeSummary(path, grid, notes=notes)
     try:

@@ -9,6 +9,7 @@ import numpy as np
 
 from .bitstream import ids
 from .bitstream.syntax import SequenceHeader
+from .geometry.octree_common import GeometryState
 from .motion.predict import KeyFrameSkin, key_frame_skin, predict_frame
 
 # Which chunks follow a frame header, in this order (docs/bitstream.md, "Frame layout").
@@ -69,11 +70,15 @@ def point_budget(geometry_bytes: int, prediction_points: int = 0) -> int:
 class ReferencePredictor:
     """What a predicted frame is predicted from: a decoded frame (the GOP's key frame, or with
     TOOL_PREVIOUS_REFERENCE the frame before), its skeleton and (computed once, on first use)
-    its skinning weights. Encoder and decoder both predict through this object."""
+    its skinning weights. Encoder and decoder both predict through this object.
+    `geometry_state`: with TOOL_CONTEXT_CARRY, the state the frame's geometry payload ended
+    with, which the payloads predicted from it start from (each from its own copy)."""
 
     def __init__(self, voxels: np.ndarray, colours: np.ndarray | None,
-                 joints_q: np.ndarray | None, depth: int) -> None:
+                 joints_q: np.ndarray | None, depth: int,
+                 geometry_state: GeometryState | None = None) -> None:
         self.voxels, self.colours, self.joints_q, self.depth = voxels, colours, joints_q, depth
+        self.geometry_state = geometry_state
         self._skin: KeyFrameSkin | None = None
         self._skin_lock = threading.Lock()       # frame threads share a GOP's predictor
 
@@ -83,6 +88,10 @@ class ReferencePredictor:
             if self._skin is None:
                 self._skin = key_frame_skin(self.voxels, self.joints_q, self.depth)
             return self._skin
+
+    def start_state(self) -> GeometryState | None:
+        """A copy of geometry_state for a payload predicted from this frame (None: none)."""
+        return None if self.geometry_state is None else self.geometry_state.copy()
 
     def predict(self, motion: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         """Predicted voxels (Morton order) and colours; motion None = the key frame as is."""

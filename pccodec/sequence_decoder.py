@@ -26,6 +26,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
                                read_sequence_header)
 from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
                      PccodecError, TruncatedStreamError)
+from .geometry.octree_common import GeometryState
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
@@ -319,16 +320,19 @@ class SpcReader:
         if ids.CHUNK_KEY_SKELETON in fc.chunks:
             joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
 
+        carry = seq.tools & ids.TOOL_CONTEXT_CARRY
+
         def decode() -> tuple[np.ndarray, np.ndarray | None, ReferencePredictor | None]:
+            gstate = GeometryState() if carry else None
             voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
-                                     max_depth=None if full else self.max_depth)
+                                     max_depth=None if full else self.max_depth, state=gstate)
             colours = None
             if seq.has_colour and full:
                 colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
                                          seq.grid_bits, minor=self.version[1])
             predictor = None
             if seq.tools & ids.TOOL_PREDICTED_FRAMES:
-                predictor = ReferencePredictor(voxels, colours, joints, seq.grid_bits)
+                predictor = ReferencePredictor(voxels, colours, joints, seq.grid_bits, gstate)
             return voxels, colours, predictor
 
         key = _Once(decode)
@@ -379,8 +383,10 @@ class SpcReader:
                     pred_voxels, pred_colours = apply_block_motion(
                         pred_voxels, pred_colours, offsets, log2, seq.grid_bits, blocks[log2])
             _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
+            # TOOL_CONTEXT_CARRY: the coder goes on from where the reference's payload ended.
+            gstate = predictor.start_state() if seq.tools & ids.TOOL_CONTEXT_CARRY else None
             voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
-                                     fh.num_points, prediction=pred_voxels)
+                                     fh.num_points, prediction=pred_voxels, state=gstate)
             colours = None
             if seq.has_colour:
                 ref = carry_colours(voxels, pred_voxels, pred_colours)
@@ -388,8 +394,8 @@ class SpcReader:
                                          seq.grid_bits, reference=ref, minor=self.version[1])
             # With TOOL_PREVIOUS_REFERENCE this frame, with its own skeleton, may be the next
             # frame's reference.
-            return (voxels, colours, ReferencePredictor(voxels, colours, joints, seq.grid_bits)
-                    if chained else None)
+            return (voxels, colours, ReferencePredictor(voxels, colours, joints, seq.grid_bits,
+                                                        gstate) if chained else None)
 
         state = _Once(decode_state)
         if chained:                     # the next frame may be predicted from this one

@@ -20,7 +20,7 @@ from .bitstream.container import ChunkWriter
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
                                write_end, write_frame_header, write_frame_index,
                                write_sequence_header)
-from .geometry.octree_common import morton_order
+from .geometry.octree_common import GeometryState, morton_order
 from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
 from .motion.block_motion import apply_block_motion
@@ -52,6 +52,7 @@ class EncoderOptions:
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
     reference: str = "key"              # "key" | "previous": what predicted frames start from
+    context_carry: bool = False         # predicted geometry starts from its reference's state
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
 
 
@@ -104,7 +105,8 @@ class SequenceEncoder:
                  | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0)
                  | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0)
                  | (ids.TOOL_PREVIOUS_REFERENCE if predicted and options.reference == "previous"
-                    else 0))
+                    else 0)
+                 | (ids.TOOL_CONTEXT_CARRY if predicted and options.context_carry else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
                                   grid.voxel_size,
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
@@ -112,7 +114,8 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        minor = (ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
+        minor = (ids.MINOR_CONTEXT_CARRY if tools & ids.TOOL_CONTEXT_CARRY
+                 else ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
                  else ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
                  else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
         self._w = ChunkWriter(f, minor)
@@ -129,6 +132,7 @@ class SequenceEncoder:
                       if options.threads > 1 and self._joints is not None else None)
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
         self._chained = bool(tools & ids.TOOL_PREVIOUS_REFERENCE)
+        self._carry = bool(tools & ids.TOOL_CONTEXT_CARRY)
         self._block_log2 = (options.block_log2 if options.block_log2 is not None
                             else BLOCK_LOG2 if options.tolerance else BLOCK_LOG2_LOSSLESS)
         self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
@@ -169,17 +173,19 @@ class SequenceEncoder:
         return self._refs[j]
 
     def _reference(self, i: int, voxels: np.ndarray, colours: np.ndarray | None,
-                   joints: np.ndarray | None) -> ReferencePredictor:
+                   joints: np.ndarray | None, gstate: GeometryState | None
+                   ) -> ReferencePredictor:
         """The reference frame i leaves to the frames after it: the one the motion threads
-        built ahead when it holds the same frame (so its weights are computed once)."""
+        built ahead when it holds the same frame (so its weights are computed once), with the
+        state its geometry payload ended with."""
         ahead = self._refs.pop(i, None)
         for j in [j for j in self._refs if j < i]:
             del self._refs[j]
         if (ahead is not None and joints is not None and np.array_equal(ahead.voxels, voxels)
                 and np.array_equal(ahead.joints_q, joints)):
-            ahead.colours = colours
+            ahead.colours, ahead.geometry_state = colours, gstate
             return ahead
-        return ReferencePredictor(voxels, colours, joints, self.seq.grid_bits)
+        return ReferencePredictor(voxels, colours, joints, self.seq.grid_bits, gstate)
 
     def _search(self, ref: ReferencePredictor, i: int, voxels: np.ndarray, ahead: bool = True
                 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -239,7 +245,8 @@ class SequenceEncoder:
 
     def _code_key(self, i, voxels, colours, npts):
         seq = self.seq
-        payload, order = encode_geometry(voxels, seq.grid_bits)
+        gstate = GeometryState() if self._carry else None
+        payload, order = encode_geometry(voxels, seq.grid_bits, state=gstate)
         _check_budget(i, len(voxels), len(payload), 0)
         voxels = voxels[order]
         chunks = [(ids.CHUNK_FRAME_HEADER,
@@ -260,7 +267,7 @@ class SequenceEncoder:
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
-            self._key = _Key(i, self._reference(i, voxels, dec_colours, joints), i,
+            self._key = _Key(i, self._reference(i, voxels, dec_colours, joints, gstate), i,
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
@@ -291,7 +298,9 @@ class SequenceEncoder:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
         if blocks is not None:
             chunks.append((ids.CHUNK_BLOCK_MOTION, blocks))
-        payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels)
+        gstate = key.predictor.start_state() if self._carry else None
+        payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
+                                         state=gstate)
         _check_budget(i, len(target), len(payload), len(pred_voxels))
         target = target[order]
         chunks.append((ids.CHUNK_GEOMETRY, payload))
@@ -319,7 +328,7 @@ class SequenceEncoder:
         if skel:
             chunks.append(skel)
         if self._chained:               # the next frame starts from this one
-            key.predictor = self._reference(i, target, colours, joints)
+            key.predictor = self._reference(i, target, colours, joints, gstate)
             key.ref_index = i
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed

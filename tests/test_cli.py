@@ -126,13 +126,18 @@ def test_previous_reference_from_the_command_line(plydir, tmp_path, capsys):
 
 
 
-@pytest.mark.parametrize("args, version, blocks", [([], "1.3", True),
-                                                   (["--block-size", "8"], "1.3", True),
-                                                   (["--block-motion", "off"], "1.0", False)])
-def test_block_motion_from_the_command_line(plydir, tmp_path, capsys, args, version, blocks):
+@pytest.mark.parametrize("args, version, blocks, carry", [
+    ([], "1.5", True, True),
+    (["--context-carry", "off"], "1.3", True, False),
+    (["--block-size", "8", "--context-carry", "off"], "1.3", True, False),
+    (["--block-motion", "off", "--context-carry", "off"], "1.0", False, False),
+    (["--block-motion", "off"], "1.5", False, True)])
+def test_block_motion_from_the_command_line(plydir, tmp_path, capsys, args, version, blocks,
+                                            carry):
     spc = tmp_path / "b.spc"
     assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--motion", "none",
                             "--gop-threshold", "1", *args]) == 0
     assert spc_info.main([str(spc), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["version"] == version and ("block-motion" in info["tools"]) == blocks
+    assert ("context-carry" in info["tools"]) == carry

@@ -9,10 +9,10 @@ from hypothesis import given, settings, strategies as st
 
 from pccodec.datasets import loot_frame
 from pccodec.errors import BitstreamError, CorruptStreamError, InputError, LimitExceededError
-from pccodec.geometry.octree_common import MAX_POINTS
+from pccodec.geometry.octree_common import MAX_POINTS, GeometryState
 from pccodec.geometry.octree_decoder import decode_geometry
 from pccodec.geometry.octree_encoder import encode_geometry
-from pccodec.geometry.reference import morton_key, ref_decode, ref_encode
+from pccodec.geometry.reference import RefGeometryState, morton_key, ref_decode, ref_encode
 
 
 def _cloud(rng, depth, n):
@@ -50,6 +50,30 @@ def test_kernels_match_reference_on_surfaces():
     pred = _surface(depth=6, r=21, n=1500, seed=5)
     for p in (None, pred, v):
         assert encode_geometry(v, 6, p)[0] == ref_encode(v, 6, p)
+
+
+def test_carried_state_matches_reference():
+    """TOOL_CONTEXT_CARRY: a chain of payloads (intra, then each predicted from the one before)
+    where each starts from the state the previous one left, kernels against the reference;
+    the decoder, carrying its own state, gets the voxels back, and a fresh state would not."""
+    clouds = [_surface(depth=6, r=20 + k * 0.7, n=1500, seed=10 + k) for k in range(4)]
+    enc, dec, ref_enc, ref_dec = (GeometryState(), GeometryState(), RefGeometryState(),
+                                  RefGeometryState())
+    payloads = []
+    for k, v in enumerate(clouds):
+        p = clouds[k - 1] if k else None
+        payload, order = encode_geometry(v, 6, p, state=enc)
+        assert payload == ref_encode(v, 6, p, state=ref_enc)
+        out = decode_geometry(payload, 6, len(v), prediction=p, state=dec)
+        assert np.array_equal(out, v[order])
+        assert ref_decode(payload, 6, len(v), prediction=p, state=ref_dec) == [tuple(x)
+                                                                               for x in out]
+        payloads.append(payload)
+    assert len(payloads[3]) < len(encode_geometry(clouds[3], 6, clouds[2])[0])
+    with pytest.raises(CorruptStreamError):
+        decode_geometry(payloads[3], 6, len(clouds[3]), prediction=clouds[2])
+    for a, b in ((enc.model, dec.model), (enc.weights, dec.weights), (enc.apm, dec.apm)):
+        assert np.array_equal(a, b)
 
 
 def test_kernels_match_reference_on_loot_crop():

@@ -42,7 +42,8 @@ def test_chained_stream_is_lossless_and_refers_to_the_frame_before(small_walk, c
     path, s, frames = chained
     assert [r.frame_type for r in s.reports] == [ids.FRAME_KEY] + [ids.FRAME_PREDICTED] * 3
     with pccodec.open(path) as r:
-        assert r.version == (1, 4) and r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
+        assert r.version == (1, 5) and r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
+        assert r.header.tools & ids.TOOL_CONTEXT_CARRY
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0, 0, 1, 2]
         # each predicted frame carries the skeleton the next one's motion refers to
         assert all(ids.CHUNK_KEY_SKELETON in r.frame_chunks(i).chunks for i in range(4))
@@ -78,9 +79,9 @@ def test_chained_lossy_colour_predicts_from_decoded_colours(small_walk, tmp_path
     seen: list[tuple[np.ndarray, np.ndarray]] = []
     init = ReferencePredictor.__init__
 
-    def record(self, voxels, colours, joints_q, depth):
+    def record(self, voxels, colours, joints_q, depth, geometry_state=None):
         seen.append((voxels.copy(), colours.copy()))
-        init(self, voxels, colours, joints_q, depth)
+        init(self, voxels, colours, joints_q, depth, geometry_state)
     monkeypatch.setattr(ReferencePredictor, "__init__", record)
     path = tmp_path / "c.spc"
     pccodec.encode(small_walk.ply_paths, path, skeleton=small_walk.skeleton_path,
@@ -106,7 +107,8 @@ def test_previous_reference_needs_lossless_geometry(small_walk, tmp_path):
 def test_key_references_write_the_same_stream_as_before(small_walk, tmp_path):
     """reference='key' (the default) keeps version 1.0 streams where no 1.1+ tool is used."""
     s = pccodec.encode(small_walk.ply_paths, tmp_path / "k.spc", gop_threshold=1,
-                       skeleton=small_walk.skeleton_path, geometry_only=True, block_motion=False)
+                       skeleton=small_walk.skeleton_path, geometry_only=True, block_motion=False,
+                       context_carry=False)
     with pccodec.open(tmp_path / "k.spc") as r:
         assert r.version == (1, 0) and not r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0] * len(s.reports)

@@ -10,9 +10,9 @@ table ends with the anchors' lossless rows (../shared/anchors): TMC13 v23 intra 
 frames, TMC13's inter coding and PCL's octree I- and XOR P-frames on loot 1-30.
 
 --previous adds lossless rows whose frames are each predicted from the frame before
-(--reference previous, bitstream 1.4), with and without block motion (and with 16³ blocks,
-the tolerance's size, which leave a smaller residual than lossless 32³ ones); their residual is
-compared with that of the frame before used as it is.
+(--reference previous, bitstream 1.4), with and without context carry (bitstream 1.5) and with
+16³ blocks (the tolerance's size, which leave a smaller residual than lossless 32³ ones); their
+residual is compared with that of the frame before used as it is.
 
 Loot frames get skeletons from the encoder's own extractor; generated sequences
 (tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
@@ -39,13 +39,14 @@ def configs(tolerances: list[float], previous: bool) -> list[tuple[str, dict]]:
     plain = {"motion": "none", "block_motion": False}
     out = [("intra-only", {"intra_only": True}),
            ("predicted, motion none", {**plain, "gop_threshold": 1}),
-           ("predicted, skeleton, no blocks", {"gop_threshold": 1, "block_motion": False}),
+           ("predicted, skeleton, no context carry", {"gop_threshold": 1,
+                                                      "context_carry": False}),
            ("predicted, skeleton", {"gop_threshold": 1}),
            ("predicted, skeleton, auto GOP", {})]
     if previous:
         prev = {"gop_threshold": 1, "reference": "previous"}
         out += [(f"{PREVIOUS}, motion none", {**plain, **prev}),
-                (f"{PREVIOUS}, skeleton, no blocks", {"block_motion": False, **prev}),
+                (f"{PREVIOUS}, skeleton, no context carry", {"context_carry": False, **prev}),
                 (f"{PREVIOUS}, skeleton", prev),
                 (f"{PREVIOUS}, skeleton, 16³ blocks", {"block_size": 16, **prev})]
     out += [(f"predicted, tolerance {t:g}", {"tolerance": t, "gop_threshold": 1})

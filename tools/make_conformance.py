@@ -325,6 +325,23 @@ FEATURES = [
     Feature("predicted-previous-blocks", "The sliding-half frames coded losslessly with block "
             "motion, each predicted from the frame before.",
             lambda: _sliding_half(reference="previous"), version="1.4"),
+    Feature("predicted-context-carry", "A GOP of three frames with skeleton motion and "
+            "lossless colour whose predicted geometry payloads start from the coder state the "
+            "key frame's payload ended with (TOOL_CONTEXT_CARRY), each from its own copy.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), version="1.5"),
+    Feature("predicted-previous-context-carry", "One GOP of four frames, each predicted from "
+            "the frame before and its geometry payload starting from the state that frame's "
+            "payload ended with: the state is handed down the GOP.",
+            lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, reference="previous"),
+            version="1.5"),
+    Feature("predicted-previous-context-carry-random-access", "Six frames in GOPs of three, "
+            "each predicted from the frame before with context carry, decoded by random access "
+            "from frame 5: key frame 3 and frame 4 are decoded in full first, for their states.",
+            lambda: _seq(6, voxel_size=1.0, gop_threshold=1.0, max_gop=3, reference="previous"),
+            {"max_depth": None, "frames": [5, 6]}, version="1.5"),
+    Feature("predicted-tolerance-context-carry", "The sliding-half frames coded with geometry "
+            "tolerance 1.8, block motion and context carry (lossy predicted geometry).",
+            lambda: _sliding_half(1.8), version="1.5"),
 ]
 
 
@@ -715,6 +732,31 @@ def invalid_streams_v14(prev: bytes, nomo: bytes
     ]
 
 
+# Invalid streams of version 1.5, from its base stream.
+BASE_STREAM_V15 = "predicted-context-carry"
+VERSION_V15 = "1.5"
+
+
+def invalid_streams_v15(carry: bytes, intra: bytes
+                        ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.5 streams; `carry` is
+    a GOP of three frames with context carry, `intra` a stream of key frames only."""
+    return [
+        ("context-carry-tool-in-v1.4", "CorruptStreamError", "the stream is labelled version "
+         "1.4 but its sequence header sets TOOL_CONTEXT_CARRY, which version 1.5 added",
+         lambda: _relabel_minor(carry, 4)),
+        ("context-carry-without-predicted-frames", "CorruptStreamError", "TOOL_CONTEXT_CARRY "
+         "set in a version 1.5 stream whose sequence header has no TOOL_PREDICTED_FRAMES",
+         lambda: _relabel_minor(_patched(intra, b"SHDR", sm.SHDR, "tools",
+                                         _tools(intra) | ids.TOOL_CONTEXT_CARRY), 5)),
+        ("context-carry-cleared", "CorruptStreamError", "TOOL_CONTEXT_CARRY cleared in the "
+         "sequence header: the predicted geometry payloads then decode from a fresh coder "
+         "state, which is not the one they were coded from",
+         lambda: _patched(carry, b"SHDR", sm.SHDR, "tools",
+                          _tools(carry) & ~ids.TOOL_CONTEXT_CARRY)),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -849,6 +891,13 @@ def main(argv: list[str] | None = None) -> int:
     prev_nomo = valid_dir / f"v{VERSION_V14}-predicted-previous-no-motion.spc"
     todo += [(*t, prev_nomo if t[0] == "prev-ref-without-tool" else prev, VERSION_V14)
              for t in invalid_streams_v14(prev.read_bytes(), prev_nomo.read_bytes())]
+    carry = valid_dir / f"v{VERSION_V15}-{BASE_STREAM_V15}.spc"
+    if not carry.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {carry.name}")
+        return 1
+    intra = bases["geometry-lossless"]
+    todo += [(*t, intra if t[0] == "context-carry-without-predicted-frames" else carry,
+              VERSION_V15) for t in invalid_streams_v15(carry.read_bytes(), intra.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

@@ -106,7 +106,8 @@ def read_sequence_header(payload: bytes, offset: int = 0,
     if (bool(tools & ids.TOOL_COLOUR) != (colour_format != ids.COLOUR_NONE)
             or bool(tools & ids.TOOL_SKELETON_MOTION) != (skeleton_model != ids.SKELETON_NONE)
             or (tools & (ids.TOOL_SKELETON_MOTION | ids.TOOL_GEOMETRY_TOLERANCE
-                         | ids.TOOL_BLOCK_MOTION | ids.TOOL_PREVIOUS_REFERENCE)
+                         | ids.TOOL_BLOCK_MOTION | ids.TOOL_PREVIOUS_REFERENCE
+                         | ids.TOOL_CONTEXT_CARRY)
                 and not tools & ids.TOOL_PREDICTED_FRAMES)):
         raise CorruptStreamError(f"sequence header tools 0x{tools:x} disagree with colour_format "
                                  f"{colour_format} / skeleton_model {skeleton_model}", **where)

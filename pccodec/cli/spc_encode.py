@@ -72,6 +72,11 @@ def parser() -> argparse.ArgumentParser:
                         "frame before it (nearer in time, so fewer bits; lossless geometry "
                         "only; needs a version 1.4 decoder, which then decodes a GOP's frames "
                         "one after another) (default key)")
+    m.add_argument("--context-carry", choices=("on", "off"), default="on",
+                   help="a predicted frame's geometry coder goes on from what its reference "
+                        "frame's taught it instead of starting from scratch: 7-10 %% fewer "
+                        "geometry bits lossless; needs a version 1.5 decoder, 'off' writes "
+                        "streams older decoders read (default on)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's (the residual "
@@ -95,7 +100,8 @@ def body(a: argparse.Namespace) -> int:
                    intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
                    tolerance=a.tolerance, prune=a.prune,
                    block_motion=a.block_motion == "on", block_size=a.block_size,
-                   reference=a.reference, gop_threshold=a.gop_threshold, max_gop=a.max_gop,
+                   reference=a.reference, context_carry=a.context_carry == "on",
+                   gop_threshold=a.gop_threshold, max_gop=a.max_gop,
                    threads=a.threads, progress=prog)
     finally:
         prog.close()

@@ -19,7 +19,8 @@ TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-f
               ids.TOOL_SKELETON_MOTION: "skeleton-motion",
               ids.TOOL_GEOMETRY_TOLERANCE: "geometry-tolerance",
               ids.TOOL_BLOCK_MOTION: "block-motion",
-              ids.TOOL_PREVIOUS_REFERENCE: "previous-reference"}
+              ids.TOOL_PREVIOUS_REFERENCE: "previous-reference",
+              ids.TOOL_CONTEXT_CARRY: "context-carry"}
 
 
 def parser() -> argparse.ArgumentParser:

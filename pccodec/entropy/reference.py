@@ -147,7 +147,8 @@ class RefMixer:
 
     def update(self, sel: int, s: list[int], p12: int, bit: int) -> None:
         err = (bit << 12) - p12
-        self.w[sel] = [w + ((x * err) >> LR_SHIFT) for w, x in zip(self.w[sel], s)]
+        w = self.w[sel]                 # only the first len(s) weights are in use
+        w[:len(s)] = [wk + ((x * err) >> LR_SHIFT) for wk, x in zip(w, s)]
 
     @staticmethod
     def to_p16(p12: int) -> int:

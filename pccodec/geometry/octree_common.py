@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..entropy.mixer import apm_refine, mix, mix_update, stretch
+from ..entropy.mixer import apm_refine, mix, mix_update, new_apm, new_mixer, stretch
 from ..entropy.model_common import PROB_MAX, PROB_MIN
-from ..entropy.rangecoder import model_update
+from ..entropy.rangecoder import model_update, new_model
 from ..errors import InputError
 from ..intrinsics import HAS_FAST_PEXT, pext64
 from ..morton import spread3
@@ -152,6 +152,23 @@ N_MIX_SETS = 8 * N_SEL_BASE
 CONFIDENCE = np.array([N_SEL_BASE * min(c.bit_length(), 7) for c in range(256)], dtype=np.int64)
 N_MIX_INPUTS = 2 * N_INPUTS_PRED + 1   # fast and slow estimate of each model, and a bias
 N_APM = SIZE_C // 3                      # APM context: (mixer set mod 32) * 8 + child
+
+
+class GeometryState:
+    """What the geometry coder learns while it codes (§1.7): the model rows, the mixer weights
+    and the APM. A payload starts from a fresh state, or with TOOL_CONTEXT_CARRY from a copy
+    of the state its reference frame's payload ended with; coding updates it in place."""
+
+    __slots__ = ("model", "weights", "apm")
+
+    def __init__(self, model: np.ndarray | None = None, weights: np.ndarray | None = None,
+                 apm: np.ndarray | None = None) -> None:
+        self.model = new_model(N_CONTEXTS) if model is None else model
+        self.weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS) if weights is None else weights
+        self.apm = new_apm(N_APM) if apm is None else apm
+
+    def copy(self) -> "GeometryState":
+        return GeometryState(self.model.copy(), self.weights.copy(), self.apm.copy())
 
 
 def hash_index(key: int, bits: int = HASH_BITS) -> int:

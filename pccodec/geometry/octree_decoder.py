@@ -12,13 +12,13 @@ import numpy as np
 from numba import njit
 
 from ..entropy import rangecoder as rc
-from ..entropy.mixer import apm_update, new_apm, new_mixer
+from ..entropy.mixer import apm_update
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
 from ..intrinsics import prefetch
-from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM,
-                            N_CONTEXTS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS,
-                            OWN, ROOT_NEIGHBOURS, apm_context, child_contexts, child_voxels,
+from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS,
+                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, OWN, ROOT_NEIGHBOURS,
+                            GeometryState, apm_context, child_contexts, child_voxels,
                             expand_level, learn, node_window, node_window_split, popcount64,
                             pred_windows, predict, prediction_levels, refine, sibling_contexts)
 
@@ -139,12 +139,14 @@ def _decode_level_pred(st, data, model, weights, apm, nx, ny, nz, nbr, band, px,
 
 
 def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int | None = None,
-                    prediction: np.ndarray | None = None) -> np.ndarray:
+                    prediction: np.ndarray | None = None,
+                    state: GeometryState | None = None) -> np.ndarray:
     """Decode a geometry payload: M x 3 int64 voxels in Morton order (x most significant).
 
     With `max_depth` = D < depth, decoding stops after level D and returns that level's nodes
     on the 2^D grid (a level-of-detail preview). `prediction` must be the same voxel set the
-    encoder was given (or None for both).
+    encoder was given (or None for both). `state`: where the coder starts (fresh when None),
+    as the encoder's did; it is left as the payload ends (TOOL_CONTEXT_CARRY).
     """
     if not 0 <= depth <= MAX_DEPTH:
         raise LimitExceededError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
@@ -175,9 +177,8 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
         return np.zeros((1, 3), dtype=np.int64)
     plev = prediction_levels(prediction, depth) if use_pred else None
     st = rc.dec_init(data, 1, data.shape[0])
-    model = rc.new_model(N_CONTEXTS)
-    weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
-    apm = new_apm(N_APM)
+    gs = GeometryState() if state is None else state
+    model, weights, apm = gs.model, gs.weights, gs.apm
     for level in range(stop):
         band = min(depth - 1 - level, 2)
         if plev is None:

@@ -5,11 +5,11 @@ import numpy as np
 from numba import njit
 
 from ..entropy import rangecoder as rc
-from ..entropy.mixer import apm_update, new_apm, new_mixer
+from ..entropy.mixer import apm_update
 from ..errors import InputError
 from ..intrinsics import prefetch
-from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_APM, N_CONTEXTS,
-                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, N_MIX_SETS, OWN,
+from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_INPUTS_INTRA,
+                            N_INPUTS_PRED, N_MIX_INPUTS, OWN, GeometryState,
                             ROOT_NEIGHBOURS, apm_context, build_levels, child_contexts,
                             expand_level, learn, morton_order, node_window, pred_windows,
                             predict, prediction_levels, refine)
@@ -116,14 +116,15 @@ def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
     return v
 
 
-def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | None = None
-                    ) -> tuple[bytes, np.ndarray]:
+def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | None = None,
+                    state: GeometryState | None = None) -> tuple[bytes, np.ndarray]:
     """Code unique integer voxels (N x 3, each in [0, 2^depth)) losslessly.
 
     Returns (payload, order): `voxels[order]` is what decode_geometry returns, i.e. Morton
     order with x the most significant interleaved bit, then y, then z. With `prediction` (K x 3
     voxels on the same grid) the contexts also see the predicted occupancy; the decoder must be
-    given the same prediction.
+    given the same prediction. `state`: where the coder starts (fresh when None); it is left as
+    the payload ends, for a payload that continues from it (TOOL_CONTEXT_CARRY).
     """
     v = _check_voxels(voxels, depth)
     order = morton_order(v, depth).astype(np.int64)
@@ -138,9 +139,8 @@ def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | Non
     n_bits = 8 * sum(lv[0].shape[0] for lv in levels)
     probs = np.empty(n_bits, dtype=np.uint16)
     bits = np.empty(n_bits, dtype=np.uint8)
-    model = rc.new_model(N_CONTEXTS)
-    weights = new_mixer(N_MIX_SETS, N_MIX_INPUTS)
-    apm = new_apm(N_APM)
+    gs = GeometryState() if state is None else state
+    model, weights, apm = gs.model, gs.weights, gs.apm
     nx = ny = nz = np.zeros(1, dtype=np.int64)
     nbr = ROOT_NEIGHBOURS
     t = 0

@@ -83,10 +83,11 @@ def _contexts(node: Cell, j: int, i: int, nodes_index: dict[Cell, int], occupied
     return contexts(k27, u27, n27, sib, i, band, pstate)
 
 
-class _Predictor:
-    """The context models, the mixer and the APM, driven bit by bit (docs: "Probability")."""
+class RefGeometryState:
+    """The context models, the mixer and the APM, driven bit by bit (docs: "Probability"):
+    the plain-Python GeometryState, carried from payload to payload the same way."""
 
-    def __init__(self, predicted: bool) -> None:
+    def __init__(self) -> None:
         self.model = _sparse_model()
         self.mixer = RefMixer(N_MIX_SETS, N_MIX_INPUTS)
         self.apm = RefApm(N_APM)
@@ -111,13 +112,15 @@ class _Predictor:
         self.mixer.update(self.sel, self.s, self.p12, bit)
 
 
-def ref_encode(voxels, depth: int, prediction=None) -> bytes:
+def ref_encode(voxels, depth: int, prediction=None,
+               state: RefGeometryState | None = None) -> bytes:
+    """Reference encoding; `state` (fresh when None) is where coding starts, left as it ends."""
     pts = {tuple(int(c) for c in p) for p in np.asarray(voxels).reshape(-1, 3)}
     header = bytes([FLAG_PREDICTED if prediction is not None else 0])
     if not pts or depth == 0:
         return header
     pred = _pred_sets(prediction, depth)
-    enc, pr = RefEncoder(), _Predictor(prediction is not None)
+    enc, pr = RefEncoder(), (RefGeometryState() if state is None else state)
     for level in range(depth):
         sh = depth - level
         nodes = sorted({(x >> sh, y >> sh, z >> sh) for x, y, z in pts},
@@ -140,14 +143,14 @@ def ref_encode(voxels, depth: int, prediction=None) -> bytes:
 
 
 def ref_decode(payload: bytes, depth: int, num_points: int, max_depth: int | None = None,
-               prediction=None) -> list[Cell]:
+               prediction=None, state: RefGeometryState | None = None) -> list[Cell]:
     """Reference decoding of a well-formed payload: the voxels (level max_depth) in Morton order.
     No hostile-input checks: this is the model of the process, not a product decoder."""
     stop = depth if max_depth is None else max_depth
     if num_points == 0:
         return []
     pred = _pred_sets(prediction, depth)
-    dec, pr = RefDecoder(payload[1:]), _Predictor(prediction is not None)
+    dec, pr = RefDecoder(payload[1:]), (RefGeometryState() if state is None else state)
     nodes = [(0, 0, 0)]
     for level in range(stop):
         index = {c: j for j, c in enumerate(nodes)}
