@@ -284,14 +284,10 @@ def dec_bypass(st, data, nbits):
 # with contexts ctx0 + min(i, n_prefix_ctx - 1); the suffix bits are bypass-coded.
 @njit(cache=True, nogil=True)
 def enc_uint(st, buf, model, ctx0, n_prefix_ctx, value):
-    v = value + 1
-    nb = 0
-    while (v >> (nb + 1)) != 0:
-        nb += 1
-    for i in range(nb):
-        enc_bit(st, buf, model, ctx0 + (i if i < n_prefix_ctx - 1 else n_prefix_ctx - 1), 1)
-    enc_bit(st, buf, model, ctx0 + (nb if nb < n_prefix_ctx - 1 else n_prefix_ctx - 1), 0)
-    enc_bypass(st, buf, v, nb)
+    """Code `value` (the binarisation is record_uint's)."""
+    probs = np.empty(RECORD_UINT_MAX, dtype=np.uint16)
+    bits = np.empty(RECORD_UINT_MAX, dtype=np.uint8)
+    enc_run(st, buf, probs, bits, record_uint(probs, bits, 0, model, ctx0, n_prefix_ctx, value))
 
 
 @njit(cache=True, nogil=True)
