@@ -14,7 +14,8 @@ def _encode_kernel(ctxs, bits, uints, model, st, buf):
         if i % 7 == 0:
             rc.enc_uint(st, buf, model, 0, 4, uints[i])
         if i % 11 == 0:
-            rc.enc_bypass(st, buf, uints[i] & 0x3FF, 10)
+            for k in range(9, -1, -1):            # ten bypass bits, as dec_bypass reads them
+                rc.enc_bit_p(st, buf, 32768, (uints[i] >> k) & 1)
     return rc.enc_finish(st, buf)
 
 

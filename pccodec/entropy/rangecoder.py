@@ -103,13 +103,6 @@ def enc_bit(st, buf, model, ctx, bit):
 
 
 @njit(cache=True, nogil=True)
-def enc_bypass(st, buf, value, nbits):
-    """Code the low `nbits` of `value`, most significant first, at probability 1/2."""
-    for i in range(nbits - 1, -1, -1):
-        enc_bit_p(st, buf, PROB_HALF, (value >> i) & 1)
-
-
-@njit(cache=True, nogil=True)
 def enc_run(st, buf, probs, bits, n):
     """Code bits[0:n], bit t with probability probs[t]/65536 of being 1: the same bytes as n
     enc_bit_p calls, with the coder state held in registers (a caller that knows its bits and
