@@ -73,8 +73,8 @@ def parser() -> argparse.ArgumentParser:
                         "only; needs a version 1.4 decoder, which then decodes a GOP's frames "
                         "one after another) (default key)")
     m.add_argument("--context-carry", choices=("on", "off"), default="on",
-                   help="a predicted frame's geometry coder goes on from what its reference "
-                        "frame's taught it instead of starting from scratch: 7-10 %% fewer "
+                   help="a predicted frame's geometry coder starts from what coding its "
+                        "reference frame taught it, instead of from scratch: 7-10 %% fewer "
                         "geometry bits lossless; needs a version 1.5 decoder, 'off' writes "
                         "streams older decoders read (default on)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
