@@ -36,6 +36,10 @@ from .voxelize import Grid
 # Lossy colour: frames between searches for the skipped levels; the others reuse the last
 # frame's (docs/colour-coding.md, "Skipped levels in a sequence").
 SKIP_SEARCH_INTERVAL = 8
+# Context carry: predicted frames of fewer voxels than this are also coded from a fresh coder
+# state (FLAG_FRESH), and the smaller payload kept. On the walk at voxel size 8 (12k voxels)
+# the carried state cost 7-10 % more; on every frame of loot (780k) it saves 7-10 %.
+FRESH_TRIAL_POINTS = 1 << 17
 
 
 @dataclass
@@ -301,6 +305,14 @@ class SequenceEncoder:
         gstate = key.predictor.start_state() if self._carry else None
         payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
                                          state=gstate)
+        if gstate is not None and len(target) < FRESH_TRIAL_POINTS:
+            # A small frame (a coarse grid, few coded bits) may do better from a fresh state
+            # than from one its reference's much larger payload tuned: keep the smaller.
+            fresh = GeometryState()
+            alt, alt_order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
+                                             state=fresh, fresh=True)
+            if len(alt) < len(payload):
+                payload, order, gstate = alt, alt_order, fresh
         _check_budget(i, len(target), len(payload), len(pred_voxels))
         target = target[order]
         chunks.append((ids.CHUNK_GEOMETRY, payload))

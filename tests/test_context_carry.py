@@ -21,7 +21,8 @@ def test_carried_state_saves_bits_and_decodes_losslessly(small_walk, tmp_path, r
     pccodec.encode(small_walk.ply_paths, tmp_path / "off.spc", context_carry=False, **kw)
     on, off = _geometry_bytes(tmp_path / "on.spc"), _geometry_bytes(tmp_path / "off.spc")
     assert on[0] == off[0]                                  # the key frame is coded as before
-    assert all(a < b for a, b in zip(on[1:], off[1:]))      # every predicted frame gains
+    # no predicted frame loses (a small one may start fresh instead), and together they gain
+    assert all(a <= b for a, b in zip(on[1:], off[1:])) and sum(on[1:]) < sum(off[1:])
     with pccodec.open(tmp_path / "on.spc", threads=2) as r:
         assert r.version == (1, 5) and r.header.tools & ids.TOOL_CONTEXT_CARRY
         decoded = [f for f in r]

@@ -62,8 +62,10 @@ def test_carried_state_matches_reference():
     payloads = []
     for k, v in enumerate(clouds):
         p = clouds[k - 1] if k else None
-        payload, order = encode_geometry(v, 6, p, state=enc)
-        assert payload == ref_encode(v, 6, p, state=ref_enc)
+        fresh = k == 2                      # FLAG_FRESH: this one starts from a fresh state
+        payload, order = encode_geometry(v, 6, p, state=enc, fresh=fresh)
+        assert payload == ref_encode(v, 6, p, state=ref_enc, fresh=fresh)
+        assert payload[0] == (1 if p is not None else 0) | (2 if fresh else 0)
         out = decode_geometry(payload, 6, len(v), prediction=p, state=dec)
         assert np.array_equal(out, v[order])
         assert ref_decode(payload, 6, len(v), prediction=p, state=ref_dec) == [tuple(x)
@@ -74,6 +76,12 @@ def test_carried_state_matches_reference():
         decode_geometry(payloads[3], 6, len(clouds[3]), prediction=clouds[2])
     for a, b in ((enc.model, dec.model), (enc.weights, dec.weights), (enc.apm, dec.apm)):
         assert np.array_equal(a, b)
+    # a fresh payload is the payload of a fresh state, flag apart
+    assert payloads[2][1:] == encode_geometry(clouds[2], 6, clouds[1])[0][1:]
+    with pytest.raises(CorruptStreamError, match="fresh"):
+        decode_geometry(payloads[2], 6, len(clouds[2]), prediction=clouds[1])
+    with pytest.raises(InputError):
+        encode_geometry(clouds[2], 6, clouds[1], fresh=True)
 
 
 def test_kernels_match_reference_on_loot_crop():

@@ -342,6 +342,10 @@ FEATURES = [
     Feature("predicted-tolerance-context-carry", "The sliding-half frames coded with geometry "
             "tolerance 1.8, block motion and context carry (lossy predicted geometry).",
             lambda: _sliding_half(1.8), version="1.5"),
+    Feature("predicted-context-carry-fresh", "The sliding-half frames at tolerance 1.8 with "
+            "context carry, where frame 2's geometry payload sets FLAG_FRESH: it starts from a "
+            "fresh coder state although the stream carries one, while frame 1 carries the key "
+            "frame's.", lambda: _sliding_half(1.8), version="1.5"),
 ]
 
 
@@ -737,10 +741,11 @@ BASE_STREAM_V15 = "predicted-context-carry"
 VERSION_V15 = "1.5"
 
 
-def invalid_streams_v15(carry: bytes, intra: bytes
+def invalid_streams_v15(carry: bytes, intra: bytes, intra_pred: bytes
                         ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
     """(name, error class, description, () -> stream) of the invalid 1.5 streams; `carry` is
-    a GOP of three frames with context carry, `intra` a stream of key frames only."""
+    a GOP of three frames with context carry, `intra` a stream of key frames only,
+    `intra_pred` a GOP of predicted frames without context carry."""
     return [
         ("context-carry-tool-in-v1.4", "CorruptStreamError", "the stream is labelled version "
          "1.4 but its sequence header sets TOOL_CONTEXT_CARRY, which version 1.5 added",
@@ -749,6 +754,11 @@ def invalid_streams_v15(carry: bytes, intra: bytes
          "set in a version 1.5 stream whose sequence header has no TOOL_PREDICTED_FRAMES",
          lambda: _relabel_minor(_patched(intra, b"SHDR", sm.SHDR, "tools",
                                          _tools(intra) | ids.TOOL_CONTEXT_CARRY), 5)),
+        ("geom-fresh-without-carry", "CorruptStreamError", "frame 1's geometry payload sets "
+         "FLAG_FRESH (bit 1) in a version 1.5 stream without TOOL_CONTEXT_CARRY, where no "
+         "coder state is carried to start afresh from",
+         lambda: _payload_edit(_relabel_minor(intra_pred, 5), b"GEOM",
+                               lambda p: bytes([p[0] | 0x02]) + p[1:], nth=1)),
         ("context-carry-cleared", "CorruptStreamError", "TOOL_CONTEXT_CARRY cleared in the "
          "sequence header: the predicted geometry payloads then decode from a fresh coder "
          "state, which is not the one they were coded from",
@@ -895,9 +905,10 @@ def main(argv: list[str] | None = None) -> int:
     if not carry.exists():
         print(f"invalid/: NOT GENERATED: base stream missing: {carry.name}")
         return 1
-    intra = bases["geometry-lossless"]
-    todo += [(*t, intra if t[0] == "context-carry-without-predicted-frames" else carry,
-              VERSION_V15) for t in invalid_streams_v15(carry.read_bytes(), intra.read_bytes())]
+    intra, short = bases["geometry-lossless"], bases[BASE_STREAM]
+    src15 = {"context-carry-without-predicted-frames": intra, "geom-fresh-without-carry": short}
+    todo += [(*t, src15.get(t[0], carry), VERSION_V15) for t in invalid_streams_v15(
+        carry.read_bytes(), intra.read_bytes(), short.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

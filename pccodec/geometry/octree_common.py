@@ -24,7 +24,8 @@ MAX_POINTS = 1 << 26      # decoder limit on num_points (~67 M)
 
 # Header byte of the payload.
 FLAG_PREDICTED = 1        # contexts also see a prediction (must match the caller's argument)
-FLAGS_KNOWN = FLAG_PREDICTED
+FLAG_FRESH = 2            # start from a fresh state although the container carries one (1.5)
+FLAGS_KNOWN = FLAG_PREDICTED | FLAG_FRESH
 
 # --- child-level neighbour window -----------------------------------------------------------
 # Around the node being coded, a 4x4x4 window of child-level cells: window coordinate
@@ -169,6 +170,11 @@ class GeometryState:
 
     def copy(self) -> "GeometryState":
         return GeometryState(self.model.copy(), self.weights.copy(), self.apm.copy())
+
+    def reset(self) -> None:
+        """Back to a fresh state, in place (a payload with FLAG_FRESH)."""
+        fresh = GeometryState()
+        self.model[:], self.weights[:], self.apm[:] = fresh.model, fresh.weights, fresh.apm
 
 
 def hash_index(key: int, bits: int = HASH_BITS) -> int:

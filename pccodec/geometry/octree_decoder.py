@@ -16,11 +16,12 @@ from ..entropy.mixer import apm_update
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
 from ..intrinsics import prefetch
-from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS,
-                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, OWN, ROOT_NEIGHBOURS,
-                            GeometryState, apm_context, child_contexts, child_voxels,
-                            expand_level, learn, node_window, node_window_split, popcount64,
-                            pred_windows, predict, prediction_levels, refine, sibling_contexts)
+from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_FRESH, FLAG_PREDICTED, MAX_DEPTH,
+                            MAX_POINTS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, OWN,
+                            ROOT_NEIGHBOURS, GeometryState, apm_context, child_contexts,
+                            child_voxels, expand_level, learn, node_window, node_window_split,
+                            popcount64, pred_windows, predict, prediction_levels, refine,
+                            sibling_contexts)
 
 _E_TOO_MANY = -1
 _E_OVERRUN = -2
@@ -164,6 +165,11 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
     if flags & ~FLAGS_KNOWN:
         raise CorruptStreamError(f"geometry header has reserved bits set (0x{flags:02x})",
                                  offset=0)
+    if flags & FLAG_FRESH:
+        if state is None:
+            raise CorruptStreamError("geometry header asks for a fresh coder state, but the "
+                                     "stream carries none (TOOL_CONTEXT_CARRY)", offset=0)
+        state.reset()
     use_pred = bool(flags & FLAG_PREDICTED)
     if use_pred != (prediction is not None):
         raise CorruptStreamError("geometry payload was coded %s a prediction but the decoder "

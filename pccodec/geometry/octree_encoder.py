@@ -8,8 +8,8 @@ from ..entropy import rangecoder as rc
 from ..entropy.mixer import apm_update
 from ..errors import InputError
 from ..intrinsics import prefetch
-from .octree_common import (FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS, N_INPUTS_INTRA,
-                            N_INPUTS_PRED, N_MIX_INPUTS, OWN, GeometryState,
+from .octree_common import (FLAG_FRESH, FLAG_PREDICTED, MAX_DEPTH, MAX_POINTS,
+                            N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, OWN, GeometryState,
                             ROOT_NEIGHBOURS, apm_context, build_levels, child_contexts,
                             expand_level, learn, morton_order, node_window, pred_windows,
                             predict, prediction_levels, refine)
@@ -117,21 +117,28 @@ def _check_voxels(voxels: np.ndarray, depth: int) -> np.ndarray:
 
 
 def encode_geometry(voxels: np.ndarray, depth: int, prediction: np.ndarray | None = None,
-                    state: GeometryState | None = None) -> tuple[bytes, np.ndarray]:
+                    state: GeometryState | None = None, fresh: bool = False
+                    ) -> tuple[bytes, np.ndarray]:
     """Code unique integer voxels (N x 3, each in [0, 2^depth)) losslessly.
 
     Returns (payload, order): `voxels[order]` is what decode_geometry returns, i.e. Morton
     order with x the most significant interleaved bit, then y, then z. With `prediction` (K x 3
     voxels on the same grid) the contexts also see the predicted occupancy; the decoder must be
     given the same prediction. `state`: where the coder starts (fresh when None); it is left as
-    the payload ends, for a payload that continues from it (TOOL_CONTEXT_CARRY).
+    the payload ends, for a payload that continues from it (TOOL_CONTEXT_CARRY). `fresh`: reset
+    `state` first and flag the payload so (FLAG_FRESH), for a frame that codes better so.
     """
+    if fresh and state is None:
+        raise InputError("a fresh start (FLAG_FRESH) is for a payload given a carried state")
     v = _check_voxels(voxels, depth)
     order = morton_order(v, depth).astype(np.int64)
     vs = v[order]
     if vs.shape[0] > 1 and np.any(np.all(vs[1:] == vs[:-1], axis=1)):
         raise InputError("voxels must be unique (merge duplicate points first)")
-    header = bytes([FLAG_PREDICTED if prediction is not None else 0])
+    header = bytes([(FLAG_PREDICTED if prediction is not None else 0)
+                    | (FLAG_FRESH if fresh else 0)])
+    if fresh:
+        state.reset()
     plev = prediction_levels(prediction, depth)
     if vs.shape[0] == 0 or depth == 0:
         return header, order

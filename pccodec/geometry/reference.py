@@ -12,8 +12,8 @@ import numpy as np
 
 from ..entropy.model_common import PROB_HALF, PROB_MAX, PROB_MIN
 from ..entropy.reference import RefApm, RefDecoder, RefEncoder, RefMixer, RefModel
-from .octree_common import (BASE_C, FLAG_PREDICTED, N_APM, N_BANDS, N_MIX_INPUTS, N_MIX_SETS,
-                            N_SEL_BASE, contexts, pred_state)
+from .octree_common import (BASE_C, FLAG_FRESH, FLAG_PREDICTED, N_APM, N_BANDS, N_MIX_INPUTS,
+                            N_MIX_SETS, N_SEL_BASE, contexts, pred_state)
 
 Cell = tuple[int, int, int]
 CUBE = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
@@ -113,10 +113,14 @@ class RefGeometryState:
 
 
 def ref_encode(voxels, depth: int, prediction=None,
-               state: RefGeometryState | None = None) -> bytes:
-    """Reference encoding; `state` (fresh when None) is where coding starts, left as it ends."""
+               state: RefGeometryState | None = None, fresh: bool = False) -> bytes:
+    """Reference encoding; `state` (fresh when None) is where coding starts, left as it ends;
+    `fresh` resets it first and sets FLAG_FRESH."""
     pts = {tuple(int(c) for c in p) for p in np.asarray(voxels).reshape(-1, 3)}
-    header = bytes([FLAG_PREDICTED if prediction is not None else 0])
+    header = bytes([(FLAG_PREDICTED if prediction is not None else 0)
+                    | (FLAG_FRESH if fresh else 0)])
+    if fresh and state is not None:
+        state.__init__()
     if not pts or depth == 0:
         return header
     pred = _pred_sets(prediction, depth)
@@ -147,6 +151,8 @@ def ref_decode(payload: bytes, depth: int, num_points: int, max_depth: int | Non
     """Reference decoding of a well-formed payload: the voxels (level max_depth) in Morton order.
     No hostile-input checks: this is the model of the process, not a product decoder."""
     stop = depth if max_depth is None else max_depth
+    if payload[0] & FLAG_FRESH and state is not None:
+        state.__init__()
     if num_points == 0:
         return []
     pred = _pred_sets(prediction, depth)
