@@ -86,7 +86,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
            skeleton: object = None, tolerance: float = 0, prune: int = 4,
            block_motion: bool | None = None, block_size: int | None = None,
-           reference: str = "key", context_carry: bool = True,
+           reference: str = "key", context_carry: bool = True, motion_steps: bool = True,
            gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
            progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
@@ -107,7 +107,12 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     in time: fewer bits, but a GOP's frames decode one after another.
     context_carry: a predicted frame's geometry coder starts from what its reference frame's
     payload learnt instead of from scratch (bitstream 1.5): lossless, 7–10 % fewer geometry
-    bits in predicted frames (docs/geometry-coding.md). False writes 1.4 or older streams.
+    bits in predicted frames (docs/geometry-coding.md). False (and motion_steps False) writes
+    1.4 or older streams.
+    motion_steps: bone motion is sent on steps fitted to the grid (finer than a quarter voxel
+    of movement) with each quaternion's w derived (bitstream 1.6): about half the side
+    information, which matters on coarse grids (docs/motion-prediction.md). False writes 1.5
+    or older streams.
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
@@ -162,7 +167,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                           block_log2=None if block_size is None else block_size.bit_length() - 1,
                           gop_threshold=gop_threshold,
                           max_gop=max_gop, reference=reference,
-                          context_carry=bool(context_carry), threads=threads)
+                          context_carry=bool(context_carry), motion_steps=bool(motion_steps),
+                          threads=threads)
     path = Path(path)
     summary = EncodeSummary(path, grid, notes=notes)
     try:

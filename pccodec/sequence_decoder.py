@@ -360,7 +360,8 @@ class SpcReader:
         if ids.CHUNK_BONE_MOTION in fc.chunks:
             if key.motion_frame != fh.frame_index - 1:
                 raise CorruptStreamError("predicted frames of a GOP must be decoded in order")
-            motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion)
+            motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion,
+                                      bool(seq.tools & ids.TOOL_MOTION_STEPS))
             key.prev_motion = motion
         key.motion_frame = fh.frame_index
         joints = None
@@ -564,13 +565,14 @@ class SpcReader:
         motion (only) of frames ref+1 .. i-1."""
         key = self._key
         key.prev_motion, key.motion_frame = None, ref
+        steps = bool(self.header.tools & ids.TOOL_MOTION_STEPS)
         for j in range(ref + 1, i):
             fc = self.frame_chunks(j)
             if fc.header.frame_type != ids.FRAME_PREDICTED or fc.header.ref_index != ref:
                 raise CorruptStreamError("GOP structure is inconsistent", frame=j)
             if ids.CHUNK_BONE_MOTION in fc.chunks:
                 key.prev_motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload,
-                                                   key.prev_motion)
+                                                   key.prev_motion, steps)
             key.motion_frame = j
 
     def frame_info(self, i: int) -> dict:

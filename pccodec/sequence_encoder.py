@@ -25,8 +25,8 @@ from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
 from .motion.block_motion import apply_block_motion
 from .motion.block_search import BLOCK_LOG2, BLOCK_LOG2_LOSSLESS, RADIUS, search_block_offsets
-from .motion.motion_estimation import (estimate_motion, quantise_key_skeleton, residual_count,
-                                       target_codes)
+from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_key_skeleton,
+                                       residual_count, target_codes)
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
@@ -57,6 +57,7 @@ class EncoderOptions:
     max_gop: int = 32
     reference: str = "key"              # "key" | "previous": what predicted frames start from
     context_carry: bool = False         # predicted geometry starts from its reference's state
+    motion_steps: bool = False          # bone motion on steps fitted to the grid, w derived
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
 
 
@@ -110,7 +111,8 @@ class SequenceEncoder:
                  | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0)
                  | (ids.TOOL_PREVIOUS_REFERENCE if predicted and options.reference == "previous"
                     else 0)
-                 | (ids.TOOL_CONTEXT_CARRY if predicted and options.context_carry else 0))
+                 | (ids.TOOL_CONTEXT_CARRY if predicted and options.context_carry else 0)
+                 | (ids.TOOL_MOTION_STEPS if use_skeleton and options.motion_steps else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
                                   grid.voxel_size,
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
@@ -118,7 +120,8 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        minor = (ids.MINOR_CONTEXT_CARRY if tools & ids.TOOL_CONTEXT_CARRY
+        minor = (ids.MINOR_MOTION_STEPS if tools & ids.TOOL_MOTION_STEPS
+                 else ids.MINOR_CONTEXT_CARRY if tools & ids.TOOL_CONTEXT_CARRY
                  else ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
                  else ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
                  else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
@@ -137,6 +140,7 @@ class SequenceEncoder:
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
         self._chained = bool(tools & ids.TOOL_PREVIOUS_REFERENCE)
         self._carry = bool(tools & ids.TOOL_CONTEXT_CARRY)
+        self._steps = motion_steps(grid.bits) if tools & ids.TOOL_MOTION_STEPS else None
         self._block_log2 = (options.block_log2 if options.block_log2 is not None
                             else BLOCK_LOG2 if options.tolerance else BLOCK_LOG2_LOSSLESS)
         self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
@@ -197,7 +201,7 @@ class SequenceEncoder:
         block offsets of the prediction it gives (so a motion thread does that search too; on
         the coding thread they are searched once the prediction is made anyway)."""
         motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
-                                 self.seq.grid_bits, skin=ref.skin)
+                                 self.seq.grid_bits, skin=ref.skin, steps=self._steps)
         if not ahead or not self.seq.tools & ids.TOOL_BLOCK_MOTION:
             return motion, None
         return motion, self._block_offsets(ref.predict(motion)[0], voxels)
@@ -299,7 +303,8 @@ class SequenceEncoder:
         chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
             FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.ref_index)))]
         if motion is not None:
-            chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion)))
+            chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion,
+                                                                      self._steps)))
         if blocks is not None:
             chunks.append((ids.CHUNK_BLOCK_MOTION, blocks))
         gstate = key.predictor.start_state() if self._carry else None

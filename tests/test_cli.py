@@ -141,3 +141,15 @@ def test_block_motion_from_the_command_line(plydir, tmp_path, capsys, args, vers
     info = json.loads(capsys.readouterr().out)
     assert info["version"] == version and ("block-motion" in info["tools"]) == blocks
     assert ("context-carry" in info["tools"]) == carry
+
+
+@pytest.mark.parametrize("args, version, steps", [([], "1.6", True),
+                                                  (["--motion-steps", "off"], "1.5", False)])
+def test_motion_steps_from_the_command_line(small_walk, tmp_path, capsys, args, version, steps):
+    spc = tmp_path / "m.spc"
+    assert spc_encode.main([str(small_walk.ply_paths[0].parent), "-o", str(spc), "-q",
+                            "--skeleton", str(small_walk.skeleton_path), "--geometry-only",
+                            "--gop-threshold", "1", *args]) == 0
+    assert spc_info.main([str(spc), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["version"] == version and ("motion-steps" in info["tools"]) == steps

@@ -134,7 +134,8 @@ def test_canonical_form_is_morton_ordered_little_endian():
 # --- round trip with the current encoder --------------------------------------------------
 LOSSY = {"colour-lossy", "predicted-tolerance", "colour-lossy-lod", "predicted-lossy-colour",
          "colour-lossy-mix", "predicted-tolerance-blocks", "predicted-previous-lossy-colour",
-         "predicted-tolerance-context-carry", "predicted-context-carry-fresh"}
+         "predicted-tolerance-context-carry", "predicted-context-carry-fresh",
+         "predicted-tolerance-motion-steps"}
 
 
 def _input_md5s(frames, summary, max_depth):

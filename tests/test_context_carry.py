@@ -16,7 +16,7 @@ def _geometry_bytes(path):
 @pytest.mark.parametrize("reference", ["key", "previous"])
 def test_carried_state_saves_bits_and_decodes_losslessly(small_walk, tmp_path, reference):
     kw = dict(skeleton=small_walk.skeleton_path, gop_threshold=1, geometry_only=True,
-              reference=reference)
+              reference=reference, motion_steps=False)     # the same motion in both streams
     pccodec.encode(small_walk.ply_paths, tmp_path / "on.spc", **kw)
     pccodec.encode(small_walk.ply_paths, tmp_path / "off.spc", context_carry=False, **kw)
     on, off = _geometry_bytes(tmp_path / "on.spc"), _geometry_bytes(tmp_path / "off.spc")

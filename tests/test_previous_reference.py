@@ -42,7 +42,7 @@ def test_chained_stream_is_lossless_and_refers_to_the_frame_before(small_walk, c
     path, s, frames = chained
     assert [r.frame_type for r in s.reports] == [ids.FRAME_KEY] + [ids.FRAME_PREDICTED] * 3
     with pccodec.open(path) as r:
-        assert r.version == (1, 5) and r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
+        assert r.version == (1, 6) and r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
         assert r.header.tools & ids.TOOL_CONTEXT_CARRY
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0, 0, 1, 2]
         # each predicted frame carries the skeleton the next one's motion refers to
@@ -108,7 +108,7 @@ def test_key_references_write_the_same_stream_as_before(small_walk, tmp_path):
     """reference='key' (the default) keeps version 1.0 streams where no 1.1+ tool is used."""
     s = pccodec.encode(small_walk.ply_paths, tmp_path / "k.spc", gop_threshold=1,
                        skeleton=small_walk.skeleton_path, geometry_only=True, block_motion=False,
-                       context_carry=False)
+                       context_carry=False, motion_steps=False)
     with pccodec.open(tmp_path / "k.spc") as r:
         assert r.version == (1, 0) and not r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0] * len(s.reports)

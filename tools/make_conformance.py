@@ -346,7 +346,33 @@ FEATURES = [
             "context carry, where frame 2's geometry payload sets FLAG_FRESH: it starts from a "
             "fresh coder state although the stream carries one, while frame 1 carries the key "
             "frame's.", lambda: _sliding_half(1.8), version="1.5"),
+    Feature("predicted-motion-steps", "A GOP of three frames with skeleton motion on steps "
+            "(TOOL_MOTION_STEPS: x, y, z and t on the encoder's lattice, w derived) and "
+            "lossless colour, each frame predicted from the key frame.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), version="1.6"),
+    Feature("predicted-motion-steps-mixed", "The same frames with frame 1's bone motion "
+            "re-coded on steps (0, 0) and frame 2's left on the encoder's: each payload's "
+            "steps are its own, and both decode to the same transforms as before.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0), post=lambda d: _recode_motion(
+                d, (0, 0)), version="1.6"),
+    Feature("predicted-previous-motion-steps-random-access", "Six frames in GOPs of three, "
+            "each predicted from the frame before with motion on steps, decoded by random "
+            "access from frame 5: frame 4's motion is read on its steps first.",
+            lambda: _seq(6, voxel_size=1.0, gop_threshold=1.0, max_gop=3, reference="previous"),
+            {"max_depth": None, "frames": [5, 6]}, version="1.6"),
+    Feature("predicted-tolerance-motion-steps", "The sliding-half frames (8-bit grid, so "
+            "coarser steps) with geometry tolerance 1.8, block motion, context carry and "
+            "motion on steps.", lambda: _sliding_half(1.8), version="1.6"),
 ]
+
+
+def _recode_motion(stream: bytes, steps: tuple[int, int]) -> bytes:
+    """Re-code the first predicted frame's MOTN (against the identity) on `steps`."""
+    from pccodec.motion import motion_syntax as ms
+
+    def edit(p: bytes) -> bytes:
+        return ms.write_bone_motion(ms.read_bone_motion(p, None, steps=True), None, steps)
+    return _payload_edit(stream, b"MOTN", edit, fix_index=True)
 
 
 def encode_feature(feature: Feature) -> bytes:
@@ -767,6 +793,55 @@ def invalid_streams_v15(carry: bytes, intra: bytes, intra_pred: bytes
     ]
 
 
+# Invalid streams of version 1.6, from its base stream.
+BASE_STREAM_V16 = "predicted-motion-steps"
+VERSION_V16 = "1.6"
+
+
+def _forged_motn(steps: tuple[int, int], bone0: dict[int, int]) -> bytes:
+    """A bone_motion() payload on steps: the two shifts, then bone 0's fields from `bone0`
+    (field -> coded value; w is field 0, its residual) and 0 for every other field, in the
+    syntax's order x, y, z, w, tx, ty, tz."""
+    from pccodec.motion import motion_syntax as ms
+    w = ms._Writer(ms.MOTION_STEPS_GROUPS)
+    for s in steps:
+        w.uint(ms.MOTION_GROUP_STEPS, s)
+    for b in range(20):
+        for f in (1, 2, 3, 0, 4, 5, 6):
+            w.sint(f, bone0.get(f, 0) if b == 0 else 0)
+    return w.finish()
+
+
+def invalid_streams_v16(steps: bytes, nomo: bytes
+                        ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.6 streams; `steps` is a
+    GOP of three frames with motion on steps, `nomo` predicted frames without motion."""
+    from pccodec.motion.skinning_common import QUAT_ONE
+    return [
+        ("motion-steps-tool-in-v1.5", "CorruptStreamError", "the stream is labelled version "
+         "1.5 but its sequence header sets TOOL_MOTION_STEPS, which version 1.6 added",
+         lambda: _relabel_minor(steps, 5)),
+        ("motion-steps-without-skeleton-motion", "CorruptStreamError", "TOOL_MOTION_STEPS set "
+         "in a version 1.6 stream whose predicted frames carry no skeleton motion",
+         lambda: _relabel_minor(_patched(nomo, b"SHDR", sm.SHDR, "tools",
+                                         _tools(nomo) | ids.TOOL_MOTION_STEPS), 6)),
+        ("motion-steps-shift-11", "CorruptStreamError", "the first MOTN payload says a "
+         "rotation step of 2^11 (the limit is 2^10)", lambda: _payload_edit(
+             steps, b"MOTN", lambda p: _forged_motn((11, 0), {}), fix_index=True)),
+        ("motion-steps-quaternion-beyond-one", "CorruptStreamError", "the first MOTN payload "
+         "codes x = (QUAT_ONE / 16 + 1) steps of 16 for bone 0, beyond QUAT_ONE",
+         lambda: _payload_edit(steps, b"MOTN", lambda p: _forged_motn(
+             (4, 0), {1: QUAT_ONE // 16 + 1}), fix_index=True)),
+        ("motion-steps-negative-w", "CorruptStreamError", "the first MOTN payload codes bone "
+         "0 with x = y = z = 0 and a w residual of -QUAT_ONE - 1, so w < 0",
+         lambda: _payload_edit(steps, b"MOTN", lambda p: _forged_motn(
+             (0, 0), {0: -QUAT_ONE - 1}), fix_index=True)),
+        ("motion-steps-cut", "CorruptStreamError", "the first MOTN payload cut to half its "
+         "length (CRC and index updated)",
+         lambda: _payload_edit(steps, b"MOTN", lambda p: p[:len(p) // 2], fix_index=True)),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -909,6 +984,13 @@ def main(argv: list[str] | None = None) -> int:
     src15 = {"context-carry-without-predicted-frames": intra, "geom-fresh-without-carry": short}
     todo += [(*t, src15.get(t[0], carry), VERSION_V15) for t in invalid_streams_v15(
         carry.read_bytes(), intra.read_bytes(), short.read_bytes())]
+    steps = valid_dir / f"v{VERSION_V16}-{BASE_STREAM_V16}.spc"
+    if not steps.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {steps.name}")
+        return 1
+    nomo = bases["predicted-no-motion"]
+    todo += [(*t, nomo if t[0] == "motion-steps-without-skeleton-motion" else steps,
+              VERSION_V16) for t in invalid_streams_v16(steps.read_bytes(), nomo.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

@@ -5,13 +5,14 @@ reuse one; add new identifiers instead and bump the minor (compatible) or major 
 """
 MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
 VERSION_MAJOR = 1
-VERSION_MINOR = 5                  # the newest minor this code writes
+VERSION_MINOR = 6                  # the newest minor this code writes
 MINOR_BASE = 0                     # streams that use none of the later additions stay 1.0
 MINOR_COLOUR_RAHT_LOD = 1          # first minor with colour method 2 (lossy RAHT, skipped levels)
 MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2, mixed zero flags)
 MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk BLKM)
 MINOR_PREVIOUS_REFERENCE = 4       # first minor with TOOL_PREVIOUS_REFERENCE
 MINOR_CONTEXT_CARRY = 5            # first minor with TOOL_CONTEXT_CARRY
+MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
@@ -57,11 +58,14 @@ TOOL_BLOCK_MOTION = 1 << 4        # predicted frames carry block offsets (from m
 TOOL_PREVIOUS_REFERENCE = 1 << 5  # a predicted frame may be predicted from the frame before it
 TOOL_CONTEXT_CARRY = 1 << 6       # a predicted frame's geometry coder starts from the state its
                                   # reference frame's geometry payload ended with (from minor 5)
+TOOL_MOTION_STEPS = 1 << 7        # bone motion on encoder-chosen steps, w derived (from minor 6)
 TOOLS_KNOWN = (TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
-               | TOOL_BLOCK_MOTION | TOOL_PREVIOUS_REFERENCE | TOOL_CONTEXT_CARRY)
+               | TOOL_BLOCK_MOTION | TOOL_PREVIOUS_REFERENCE | TOOL_CONTEXT_CARRY
+               | TOOL_MOTION_STEPS)
 TOOL_MIN_MINOR = {TOOL_BLOCK_MOTION: MINOR_BLOCK_MOTION,      # tools legal only from a minor
                   TOOL_PREVIOUS_REFERENCE: MINOR_PREVIOUS_REFERENCE,
-                  TOOL_CONTEXT_CARRY: MINOR_CONTEXT_CARRY}
+                  TOOL_CONTEXT_CARRY: MINOR_CONTEXT_CARRY,
+                  TOOL_MOTION_STEPS: MINOR_MOTION_STEPS}
 
 # sequence_header.skeleton_model.
 SKELETON_NONE = 0

@@ -77,6 +77,11 @@ def parser() -> argparse.ArgumentParser:
                         "reference frame taught it, instead of from scratch: 7-10 %% fewer "
                         "geometry bits lossless; needs a version 1.5 decoder, 'off' writes "
                         "streams older decoders read (default on)")
+    m.add_argument("--motion-steps", choices=("on", "off"), default="on",
+                   help="send the bone motion on steps fitted to the grid (each moves a voxel "
+                        "by at most about 1/8 voxel) instead of at full precision: about half "
+                        "the side information; needs a version 1.6 decoder, 'off' writes "
+                        "streams older decoders read (default on)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's (the residual "
@@ -101,6 +106,7 @@ def body(a: argparse.Namespace) -> int:
                    tolerance=a.tolerance, prune=a.prune,
                    block_motion=a.block_motion == "on", block_size=a.block_size,
                    reference=a.reference, context_carry=a.context_carry == "on",
+                   motion_steps=a.motion_steps == "on",
                    gop_threshold=a.gop_threshold, max_gop=a.max_gop,
                    threads=a.threads, progress=prog)
     finally:

@@ -24,9 +24,9 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from .predict import KeyFrameSkin, key_frame_skin, predict_frame
 from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
-from .skinning_common import (QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_MAX, WEIGHT_BITS, WEIGHT_ONE,
-                              _bone_affines_kernel, check_voxels,
-                              bone_affines, transform_problem)
+from .skinning_common import (QUAT_BITS, QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_MAX, WEIGHT_BITS,
+                              WEIGHT_ONE, _bone_affines_kernel, bone_affines, check_voxels,
+                              derived_w, transform_problem)
 from .motion_search import bone_score, cell_table, split_blend
 from ..morton import morton_codes
 
@@ -133,21 +133,45 @@ def _pivots(joints_q: np.ndarray) -> np.ndarray:
     return joints_q[[0] + list(PARENTS[1:])].astype(np.float64)
 
 
-def _quantise_bone(rot: np.ndarray, shift: np.ndarray, pivot: np.ndarray) -> np.ndarray:
-    """The rigid map x -> R x + s as the 7 integers (q, t) of a bone pivoting at `pivot`."""
+def motion_steps(depth: int) -> tuple[int, int]:
+    """The (rot_shift, trans_shift) lattice a TOOL_MOTION_STEPS encoder puts bone motion on at
+    grid depth `depth`. Rounding x, y, z to 2^(12 - depth) / QUAT_ONE turns a bone by at most
+    about 0.43 / 2^depth radians, so a voxel half the grid from its pivot moves at most 0.22
+    voxel (limbs are far shorter); translations go in quarter voxels, the motion search's finest
+    step. On the walk this halves the bone motion's bytes; the residual does not grow beyond
+    the search's own noise (docs/motion-prediction.md §7)."""
+    return max(0, QUAT_BITS - 2 - depth), 2
+
+
+def _quantise_bone(rot: np.ndarray, shift: np.ndarray, pivot: np.ndarray,
+                   steps: tuple[int, int] | None = None) -> np.ndarray:
+    """The rigid map x -> R x + s as the 7 integers (q, t) of a bone pivoting at `pivot`.
+    With `steps` = (rot_shift, trans_shift), x, y, z and t are multiples of 2^rot_shift and
+    2^trans_shift, and w is the one bone_motion derives from them (TOOL_MOTION_STEPS)."""
     out = np.empty(7, dtype=np.int64)
-    qi = np.round(_matrix_to_quat(rot) * QUAT_ONE).astype(np.int64)
-    qi[0] = max(qi[0], 0)
-    out[:4] = qi
-    t = shift + rot @ pivot - pivot                     # R(x - c) + c + t = R x + s
-    out[4:] = np.clip(np.round(t * (1 << TRANS_BITS)), -TRANS_MAX, TRANS_MAX)
+    q = _matrix_to_quat(rot)
+    t = (shift + rot @ pivot - pivot) * (1 << TRANS_BITS)      # R(x - c) + c + t = R x + s
+    if steps is None:
+        qi = np.round(q * QUAT_ONE).astype(np.int64)
+        qi[0] = max(qi[0], 0)
+        out[:4] = qi
+        out[4:] = np.clip(np.round(t), -TRANS_MAX, TRANS_MAX)
+        return out
+    rs, ts = steps
+    v = np.round(q[1:] * (QUAT_ONE >> rs)).astype(np.int64) << rs
+    out[1:4] = v
+    out[0] = derived_w(*v.tolist())
+    out[4:] = np.clip(np.round(t / (1 << ts)).astype(np.int64) << ts, -TRANS_MAX, TRANS_MAX)
     return out
 
 
-def quantise_transforms(rots: np.ndarray, shifts: np.ndarray, joints_q: np.ndarray) -> np.ndarray:
-    """Absolute rigid maps x -> R x + s per bone, as the (q, t) syntax about each pivot."""
+def quantise_transforms(rots: np.ndarray, shifts: np.ndarray, joints_q: np.ndarray,
+                        steps: tuple[int, int] | None = None) -> np.ndarray:
+    """Absolute rigid maps x -> R x + s per bone, as the (q, t) syntax about each pivot (on the
+    `steps` lattice when given, see _quantise_bone)."""
     piv = _pivots(joints_q)
-    out = np.stack([_quantise_bone(rots[b], shifts[b], piv[b]) for b in range(NUM_BONES)])
+    out = np.stack([_quantise_bone(rots[b], shifts[b], piv[b], steps)
+                    for b in range(NUM_BONES)])
     assert transform_problem(out) is None
     return out
 
@@ -292,12 +316,14 @@ def _small_rotation(axis: int, angle: float) -> np.ndarray:
 
 def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.ndarray,
                   shifts: np.ndarray, icp_r: np.ndarray, icp_s: np.ndarray, tv: np.ndarray,
-                  depth: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                  depth: int, rng: np.random.Generator, steps: tuple[int, int] | None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per bone in turn (the others at their latest values): start from the skeleton guess or
-    the ICP fit, whichever scores better, then a pattern search over the 6 rigid parameters."""
+    the ICP fit, whichever scores better, then a pattern search over the 6 rigid parameters.
+    Every candidate is scored as it would be coded (quantised on `steps`)."""
     rots, shifts = rots.copy(), shifts.copy()
     piv = _pivots(kj)
-    rot_q, off_q = bone_affines(quantise_transforms(rots, shifts, kj), kj)
+    rot_q, off_q = bone_affines(quantise_transforms(rots, shifts, kj, steps), kj)
     scale = float(1 << (ROT_BITS + WEIGHT_BITS))
     one_rot = np.empty((1, 3, 3), dtype=np.int64)
     one_off = np.empty((1, 3), dtype=np.int64)
@@ -335,7 +361,7 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
         def score(r: np.ndarray, s_: np.ndarray) -> int:
             nonlocal tag
             tag += 1
-            t7 = _quantise_bone(r, s_, piv[b])
+            t7 = _quantise_bone(r, s_, piv[b], steps)
             _bone_affines_kernel(t7[None], piv[b][None].astype(np.int64), one_rot, one_off)
             return int(bone_score(vb, acc, wb, one_rot[0], one_off[0], depth, table,
                                   seen_keys, seen_tags, tag))
@@ -364,7 +390,7 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
                 if not moved:
                     break
         rots[b], shifts[b] = r_b, s_b
-        t7 = _quantise_bone(r_b, s_b, piv[b])
+        t7 = _quantise_bone(r_b, s_b, piv[b], steps)
         _bone_affines_kernel(t7[None], piv[b][None].astype(np.int64), one_rot, one_off)
         rot_q[b], off_q[b] = one_rot[0], one_off[0]
     return rots, shifts
@@ -373,19 +399,22 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
 def estimate_motion(key_voxels: np.ndarray, key_joints: np.ndarray, target_voxels: np.ndarray,
                     target_joints: np.ndarray, depth: int, refine: bool = True,
                     skin: KeyFrameSkin | None = None, seed: int = 0,
-                    stats: dict | None = None) -> np.ndarray:
+                    stats: dict | None = None, steps: tuple[int, int] | None = None
+                    ) -> np.ndarray:
     """Quantised bone transforms (NUM_BONES×7) predicting `target_voxels` from the key frame.
 
     `key_joints` may be float (it is quantised with quantise_key_skeleton, as the stream
     carries it); `skin` is the key frame's KeyFrameSkin when the caller already has it.
-    `stats`, when given, receives the residual voxel counts of the initial and refined motion."""
+    `stats`, when given, receives the residual voxel counts of the initial and refined motion.
+    `steps`: the (rot_shift, trans_shift) lattice of a TOOL_MOTION_STEPS stream (motion_steps),
+    None for the full precision of earlier streams."""
     kv = check_voxels(key_voxels, depth)
     kj = quantise_key_skeleton(key_joints, depth)
     tj = np.asarray(target_joints, dtype=np.float64)
     if tj.shape != (NUM_JOINTS, 3) or not np.all(np.isfinite(tj)):
         raise InputError(f"target skeleton must be {NUM_JOINTS}×3 finite numbers")
     rots, shifts = initial_motion(kj, tj)
-    first_q = quantise_transforms(rots, shifts, kj)
+    first_q = quantise_transforms(rots, shifts, kj, steps)
     if not refine:
         return first_q
     if skin is None:
@@ -396,8 +425,9 @@ def estimate_motion(key_voxels: np.ndarray, key_joints: np.ndarray, target_voxel
     rng = np.random.default_rng(seed)
     rots, shifts = _dequantise(first_q, kj)
     icp_r, icp_s = _icp_all(kv, skin, rots, shifts, tv, rng)
-    s_rots, s_shifts = _search_bones(kv, skin, kj, rots, shifts, icp_r, icp_s, tv, depth, rng)
-    refined_q = quantise_transforms(s_rots, s_shifts, kj)
+    s_rots, s_shifts = _search_bones(kv, skin, kj, rots, shifts, icp_r, icp_s, tv, depth, rng,
+                                     steps)
+    refined_q = quantise_transforms(s_rots, s_shifts, kj, steps)
     refined = residual_count(predict_frame(kv, None, kj, refined_q, depth, skin)[0], codes_t)
     if stats is not None:
         stats["initial"] = first

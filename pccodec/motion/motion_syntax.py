@@ -14,8 +14,8 @@ from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
 from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
-from .skinning_common import (MOTION_MAX_DEPTH, TRANSFORM_FIELDS, identity_transforms,
-                              transform_problem)
+from .skinning_common import (MOTION_MAX_DEPTH, QUAT_ONE, TRANSFORM_FIELDS, derived_w,
+                              identity_transforms, transform_problem)
 
 PREFIX_CONTEXTS = 24               # Exp-Golomb prefix contexts per context group
 
@@ -29,6 +29,11 @@ SKEL_MAX_BITS = MOTION_MAX_DEPTH + 1
 # Context groups of the bone motion: one per transform field (w, x, y, z, tx, ty, tz).
 MOTION_GROUPS = TRANSFORM_FIELDS
 MOTION_MAX_BITS = 29               # zigzag of a translation residual is below 2^28
+# TOOL_MOTION_STEPS: one more group, for the two step shifts that open the payload.
+MOTION_GROUP_STEPS = TRANSFORM_FIELDS
+MOTION_STEPS_GROUPS = TRANSFORM_FIELDS + 1
+MOTION_SHIFT_MAX = 10              # steps up to 2^10 (a quaternion step of 1/16)
+MOTION_SHIFT_MAX_BITS = 4          # Exp-Golomb prefix limit of a shift
 
 
 class _Writer:
@@ -129,29 +134,69 @@ def _check_previous(previous_q: np.ndarray | None) -> np.ndarray:
     return np.asarray(previous_q, dtype=np.int64)
 
 
-def write_bone_motion(transforms_q: np.ndarray, previous_q: np.ndarray | None) -> bytes:
+def write_bone_motion(transforms_q: np.ndarray, previous_q: np.ndarray | None,
+                      steps: tuple[int, int] | None = None) -> bytes:
     """bone_motion(): per bone, per field (w, x, y, z, tx, ty, tz), the signed difference from
-    the previous predicted frame of the GOP (from the identity in the first one)."""
+    the previous predicted frame of the GOP (from the identity in the first one).
+
+    With `steps` = (rot_shift, trans_shift) (TOOL_MOTION_STEPS), the shifts come first; x, y,
+    z and t are coded in steps of 2^rot_shift and 2^trans_shift, and w as its difference from
+    the w the reader derives from x, y, z (derived_w)."""
     problem = transform_problem(transforms_q)
     if problem:
         raise ValueError(f"bone motion: {problem}")
     t = np.asarray(transforms_q, dtype=np.int64)
     prev = _check_previous(previous_q)
-    w = _Writer(MOTION_GROUPS)
+    if steps is None:
+        w = _Writer(MOTION_GROUPS)
+        for b in range(NUM_BONES):
+            for f in range(TRANSFORM_FIELDS):
+                w.sint(f, int(t[b, f] - prev[b, f]))
+        return w.finish()
+    rs, ts = steps
+    d = t - prev
+    if not (0 <= rs <= MOTION_SHIFT_MAX and 0 <= ts <= MOTION_SHIFT_MAX):
+        raise ValueError(f"motion steps must lie in 0..{MOTION_SHIFT_MAX}")
+    if np.any(d[:, 1:4] % (1 << rs)) or np.any(d[:, 4:] % (1 << ts)):
+        raise ValueError("bone motion is off its steps' lattice")
+    w = _Writer(MOTION_STEPS_GROUPS)
+    w.uint(MOTION_GROUP_STEPS, rs)
+    w.uint(MOTION_GROUP_STEPS, ts)
     for b in range(NUM_BONES):
-        for f in range(TRANSFORM_FIELDS):
-            w.sint(f, int(t[b, f] - prev[b, f]))
+        for f in (1, 2, 3):
+            w.sint(f, int(d[b, f]) >> rs)
+        w.sint(0, int(t[b, 0]) - derived_w(*t[b, 1:4].tolist()))
+        for f in (4, 5, 6):
+            w.sint(f, int(d[b, f]) >> ts)
     return w.finish()
 
 
-def read_bone_motion(data: bytes, previous_q: np.ndarray | None) -> np.ndarray:
-    """Inverse of write_bone_motion: transforms (int64 NUM_BONES×7), range-checked."""
+def read_bone_motion(data: bytes, previous_q: np.ndarray | None, steps: bool = False
+                     ) -> np.ndarray:
+    """Inverse of write_bone_motion: transforms (int64 NUM_BONES×7), range-checked. `steps`:
+    the stream sets TOOL_MOTION_STEPS."""
     prev = _check_previous(previous_q)
-    r = _Reader(data, MOTION_GROUPS, "bone_motion")
     t = np.zeros((NUM_BONES, TRANSFORM_FIELDS), dtype=np.int64)
-    for b in range(NUM_BONES):
-        for f in range(TRANSFORM_FIELDS):
-            t[b, f] = prev[b, f] + r.sint(f, MOTION_MAX_BITS)
+    if not steps:
+        r = _Reader(data, MOTION_GROUPS, "bone_motion")
+        for b in range(NUM_BONES):
+            for f in range(TRANSFORM_FIELDS):
+                t[b, f] = prev[b, f] + r.sint(f, MOTION_MAX_BITS)
+    else:
+        r = _Reader(data, MOTION_STEPS_GROUPS, "bone_motion")
+        rs = r.uint(MOTION_GROUP_STEPS, MOTION_SHIFT_MAX_BITS)
+        ts = r.uint(MOTION_GROUP_STEPS, MOTION_SHIFT_MAX_BITS)
+        if rs > MOTION_SHIFT_MAX or ts > MOTION_SHIFT_MAX:
+            raise CorruptStreamError(f"bone_motion: steps ({rs}, {ts}) beyond "
+                                     f"{MOTION_SHIFT_MAX}")
+        for b in range(NUM_BONES):
+            for f in (1, 2, 3):
+                t[b, f] = prev[b, f] + (r.sint(f, MOTION_MAX_BITS) << rs)
+            if np.any(np.abs(t[b, 1:4]) > QUAT_ONE):      # before squaring them
+                raise CorruptStreamError("bone_motion: quaternion component beyond QUAT_ONE")
+            t[b, 0] = derived_w(*t[b, 1:4].tolist()) + r.sint(0, MOTION_MAX_BITS)
+            for f in (4, 5, 6):
+                t[b, f] = prev[b, f] + (r.sint(f, MOTION_MAX_BITS) << ts)
     r.done()
     problem = transform_problem(t)
     if problem:

@@ -10,6 +10,8 @@ joint PARENTS[b]; joint 0 for the root bone) and then moves by t:  x' = R (x - c
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -41,6 +43,13 @@ def identity_transforms() -> np.ndarray:
     t = np.zeros((NUM_BONES, TRANSFORM_FIELDS), dtype=np.int64)
     t[:, 0] = QUAT_ONE
     return t
+
+
+def derived_w(x: int, y: int, z: int) -> int:
+    """The w that makes (w, x, y, z) a unit quaternion on the QUAT_ONE scale, rounded down:
+    floor(sqrt(QUAT_ONE^2 - x^2 - y^2 - z^2)), 0 when that is negative (TOOL_MOTION_STEPS).
+    Exact integer square root: the same on every machine."""
+    return math.isqrt(max(0, QUAT_ONE * QUAT_ONE - x * x - y * y - z * z))
 
 
 def transform_problem(transforms_q: np.ndarray) -> str | None:
