@@ -104,7 +104,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     a tolerance.
     reference: "key" predicts every frame of a GOP from its key frame (frames decode in
     parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
-    in time: fewer bits, but a GOP's frames decode one after another.
+    in time: fewer bits, but a GOP's frames decode one after another; "interleaved" predicts
+    each from the frame two before it (bitstream 1.6): two chains, even and odd frames, which
+    decode two frames at once, for 3-4 % more bits than "previous".
     context_carry: a predicted frame's geometry coder starts from what its reference frame's
     payload learnt instead of from scratch (bitstream 1.5): lossless, 7–10 % fewer geometry
     bits in predicted frames (docs/geometry-coding.md). False (and motion_steps False) writes
@@ -126,13 +128,13 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("colour must be 'lossless' or 'lossy'")
     if motion not in ("skeleton", "none"):
         raise InputError("motion must be 'skeleton' or 'none'")
-    if reference not in ("key", "previous"):
-        raise InputError("reference must be 'key' or 'previous'")
-    if reference == "previous" and tolerance:
+    if reference not in ("key", "previous", "interleaved"):
+        raise InputError("reference must be 'key', 'previous' or 'interleaved'")
+    if reference != "key" and tolerance:
         # Each decoded frame keeps only what lies within T of its target, so a frame predicted
         # from it starts thinner, and the loss compounds along the GOP (docs/motion-prediction.md).
-        raise InputError("--reference previous is for lossless geometry: with --tolerance each "
-                         "frame would be predicted from one that already lost voxels")
+        raise InputError(f"--reference {reference} is for lossless geometry: with --tolerance "
+                         "each frame would be predicted from one that already lost voxels")
     qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 16)
     if not 0 <= qp <= 63:
         raise InputError("--colour-qp must be 0..63")
@@ -183,6 +185,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
             return merge_duplicates(grid.quantise(clouds[k].positions),
                                     clouds[k].colours if has_colour else None)
 
+        # voxelised frames: this one, the next ones, and the one before (a reference)
         ready: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         try:
             for k, c in enumerate(clouds):
@@ -192,8 +195,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                     if a not in ready:
                         ready[a] = voxels(a)
                     if a > k:
-                        enc.prefetch(a, ready[a][0], ready[a - 1][0])
-                vox, col = ready.pop(k)
+                        enc.prefetch(a, ready[a][0],
+                                     {j: ready[j][0] for j in (a - 2, a - 1) if j in ready})
+                ready.pop(k - 1, None)
+                vox, col = ready[k]
                 summary.reports.append(enc.add_frame(vox, col, len(c)))
                 summary.input_points += len(c)
                 if progress:

@@ -61,6 +61,14 @@ class DecodedFrame:
         return int(self.voxels.shape[0])
 
 
+def reference_reach(tools: int) -> int:
+    """How many frames back a predicted frame's ref_index may name a frame of its GOP besides
+    its key frame: 0, 1 with TOOL_PREVIOUS_REFERENCE, 2 with TOOL_INTERLEAVED_REFERENCE too."""
+    if not tools & ids.TOOL_PREVIOUS_REFERENCE:
+        return 0
+    return 2 if tools & ids.TOOL_INTERLEAVED_REFERENCE else 1
+
+
 def point_budget(geometry_bytes: int, prediction_points: int = 0) -> int:
     """The most points a frame may announce for a GEOM payload of this size (bitstream.md §9)."""
     return (ids.POINT_BUDGET_BASE + ids.POINTS_PER_GEOMETRY_BYTE * geometry_bytes

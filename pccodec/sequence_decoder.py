@@ -10,7 +10,7 @@ import threading
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterator
 
@@ -31,7 +31,7 @@ from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
 from .sequence_common import (COMPONENT_NAMES, DecodedFrame, ReferencePredictor, frame_layout,
-                              point_budget)
+                              point_budget, reference_reach)
 from .morton import morton_codes
 
 
@@ -123,11 +123,13 @@ def _frame_errors(frame: int) -> Iterator[None]:
 @dataclass
 class _KeyState:
     index: int
-    decoded: _Once                             # -> (voxels, colours, ReferencePredictor)
+    decoded: _Once | None                      # -> (voxels, colours, ReferencePredictor);
+                                               # None once no later frame may name it
     prev_motion: np.ndarray | None = None     # last decoded bone motion of this GOP
     motion_frame: int = -1                     # the frame prev_motion belongs to
-    last: _Once | None = None                  # TOOL_PREVIOUS_REFERENCE: the same for the
-    last_index: int = -1                       # latest predicted frame of the GOP
+    # TOOL_PREVIOUS_REFERENCE: the same for the latest predicted frames of the GOP that a later
+    # frame may still name (the last one; the last two with TOOL_INTERLEAVED_REFERENCE).
+    recent: dict[int, _Once] = field(default_factory=dict)
 
 
 @dataclass
@@ -157,7 +159,8 @@ class SpcReader:
     predicted frames of a GOP once its key frame is decoded), with the same output. Memory
     grows by about one frame decoder (~300 MB for a 780k-point frame) per extra thread. A
     stream whose frames are predicted from the frame before (TOOL_PREVIOUS_REFERENCE) decodes
-    one frame at a time whatever `threads` says."""
+    one frame at a time whatever `threads` says; interleaved (TOOL_INTERLEAVED_REFERENCE),
+    its two chains decode at once."""
 
     def __init__(self, source: str | Path | BinaryIO | bytes, max_depth: int | None = None,
                  threads: int = 1):
@@ -348,14 +351,22 @@ class SpcReader:
         fh, seq = fc.header, self.header
         key = self._key
         chained = bool(seq.tools & ids.TOOL_PREVIOUS_REFERENCE)
-        if key is not None and fh.ref_index == key.index:
+        reach = reference_reach(seq.tools)
+        if key is not None and fh.ref_index == key.index and key.decoded is not None:
             reference = key.decoded
-        elif key is not None and chained and fh.ref_index == fh.frame_index - 1 == key.last_index:
-            reference = key.last
+        elif (key is not None and fh.frame_index - fh.ref_index <= reach
+              and fh.ref_index in key.recent):
+            reference = key.recent[fh.ref_index]
         else:
-            raise CorruptStreamError(f"predicted frame refers to frame {fh.ref_index}, which is "
-                                     "not the current key frame" + (" nor the frame before it"
-                                                                     if chained else ""))
+            raise CorruptStreamError(
+                f"predicted frame refers to frame {fh.ref_index}, which is " + (
+                    "not the current key frame" if not chained
+                    else "neither the current key frame nor the frame before it" if reach == 1
+                    else "not one of the two frames before it in its GOP"))
+        if reach == 2 and fh.frame_index - key.index >= 2:
+            # Interleaved, a frame names one of the two before it: no later frame can name the
+            # key frame, so its state (61 MiB with context carry) goes once its users are done.
+            key.decoded = None
         motion = None
         if ids.CHUNK_BONE_MOTION in fc.chunks:
             if key.motion_frame != fh.frame_index - 1:
@@ -399,8 +410,10 @@ class SpcReader:
                                                         gstate) if chained else None)
 
         state = _Once(decode_state)
-        if chained:                     # the next frame may be predicted from this one
-            key.last, key.last_index = state, fh.frame_index
+        if chained:                     # the next frames may be predicted from this one
+            key.recent[fh.frame_index] = state
+            for j in [j for j in key.recent if j <= fh.frame_index - reach]:
+                del key.recent[j]
 
         def decode() -> DecodedFrame:
             voxels, colours, _ = state.get()
@@ -439,10 +452,9 @@ class SpcReader:
         seen: list[tuple[int, int, int, int]] = []
         # A GOP whose frames are predicted from the frame before decodes one frame at a time
         # anyway; frame threads would only move each frame to the other core, away from its
-        # reference's data (10-15 % slower on loot).
+        # reference's data (10-15 % slower on loot). Interleaved, two frames decode at once.
         pool = (ThreadPoolExecutor(self.threads, thread_name_prefix="spc-frame")
-                if self.threads > 1 and not self.header.tools & ids.TOOL_PREVIOUS_REFERENCE
-                else None)
+                if self.threads > 1 and reference_reach(self.header.tools) != 1 else None)
         pending: deque[Future] = deque()
         try:
             for i in range(first, stop):
@@ -452,10 +464,10 @@ class SpcReader:
                     if not whole:
                         self._check_entry(i, seen[-1])
                     job = self._prepare(fc)
+                    # A frame before `start` is decoded only if a later one is predicted from
+                    # it (its state is computed on first use): interleaved, one chain of two.
                     if i >= start:
                         pending.append(pool.submit(job) if pool else _run_now(job))
-                    elif self.header.tools & ids.TOOL_PREVIOUS_REFERENCE:
-                        job()           # a later frame may be predicted from this one
                 except PccodecError as e:
                     pending.append(_failed(e))
                     break
@@ -540,7 +552,8 @@ class SpcReader:
             # decoded frame i - 1, decode from the key frame on.
             key = self._key
             if (key is not None and key.motion_frame == i - 1
-                    and fc.header.ref_index in (key.index, key.last_index)):
+                    and ((fc.header.ref_index == key.index and key.decoded is not None)
+                         or fc.header.ref_index in key.recent)):
                 return self._decode(fc)
             frames = self.frames(i, i + 1)
             try:

@@ -30,7 +30,7 @@ from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_k
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
-from .sequence_common import ReferencePredictor, point_budget
+from .sequence_common import ReferencePredictor, point_budget, reference_reach
 from .voxelize import Grid
 
 # Lossy colour: frames between searches for the skipped levels; the others reuse the last
@@ -55,7 +55,8 @@ class EncoderOptions:
     gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
                                         # fraction of a key frame; >= 1: never (only max_gop)
     max_gop: int = 32
-    reference: str = "key"              # "key" | "previous": what predicted frames start from
+    reference: str = "key"              # "key" | "previous" | "interleaved": what predicted
+                                        # frames are predicted from
     context_carry: bool = False         # predicted geometry starts from its reference's state
     motion_steps: bool = False          # bone motion on steps fitted to the grid, w derived
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
@@ -85,8 +86,7 @@ class FrameReport:
 @dataclass
 class _Key:
     index: int
-    predictor: ReferencePredictor        # what the next predicted frame is predicted from
-    ref_index: int                       # the frame `predictor` holds (the key frame at first)
+    refs: dict[int, ReferencePredictor]  # frames of the GOP later frames may be predicted from
     shape_bytes_per_point: float
     prev_motion: np.ndarray | None = None
     gop_len: int = 1
@@ -109,8 +109,10 @@ class SequenceEncoder:
                  | (ids.TOOL_SKELETON_MOTION if use_skeleton else 0)
                  | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0)
                  | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0)
-                 | (ids.TOOL_PREVIOUS_REFERENCE if predicted and options.reference == "previous"
-                    else 0)
+                 | (ids.TOOL_PREVIOUS_REFERENCE
+                    if predicted and options.reference in ("previous", "interleaved") else 0)
+                 | (ids.TOOL_INTERLEAVED_REFERENCE
+                    if predicted and options.reference == "interleaved" else 0)
                  | (ids.TOOL_CONTEXT_CARRY if predicted and options.context_carry else 0)
                  | (ids.TOOL_MOTION_STEPS if use_skeleton and options.motion_steps else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
@@ -120,7 +122,8 @@ class SequenceEncoder:
         self._joints = skeleton_joints if use_skeleton else None
         # lossy colour is coded with colour method 2, which needs version 1.1
         lossy_colour = has_colour and options.colour_qp > 0
-        minor = (ids.MINOR_MOTION_STEPS if tools & ids.TOOL_MOTION_STEPS
+        minor = (ids.MINOR_MOTION_STEPS
+                 if tools & (ids.TOOL_MOTION_STEPS | ids.TOOL_INTERLEAVED_REFERENCE)
                  else ids.MINOR_CONTEXT_CARRY if tools & ids.TOOL_CONTEXT_CARRY
                  else ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
                  else ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
@@ -139,17 +142,20 @@ class SequenceEncoder:
                       if options.threads > 1 and self._joints is not None else None)
         self._ahead: dict[int, tuple[int, np.ndarray, Future]] = {}
         self._chained = bool(tools & ids.TOOL_PREVIOUS_REFERENCE)
+        self._reach = reference_reach(tools)
         self._carry = bool(tools & ids.TOOL_CONTEXT_CARRY)
         self._steps = motion_steps(grid.bits) if tools & ids.TOOL_MOTION_STEPS else None
         self._block_log2 = (options.block_log2 if options.block_log2 is not None
                             else BLOCK_LOG2 if options.tolerance else BLOCK_LOG2_LOSSLESS)
         self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
 
-    def prefetch(self, i: int, voxels: np.ndarray, previous: np.ndarray | None = None) -> None:
+    def prefetch(self, i: int, voxels: np.ndarray,
+                 previous: dict[int, np.ndarray] | None = None) -> None:
         """Start the motion search of frame i in the background (with threads > 1), against
-        the current key frame, or with --reference previous against frame i - 1, whose voxels
-        are `previous` (geometry is lossless there, so they are its decoded voxels whether it
-        becomes a key or a predicted frame, and it carries its own skeleton). add_frame(i,
+        the current key frame, or with --reference previous / interleaved against frame i - 1
+        / i - 2, whose voxels `previous` maps from their index (geometry is lossless there, so
+        they are its decoded voxels whether it becomes a key or a predicted frame, and it
+        carries its own skeleton). add_frame(i,
         voxels) — the same array object — then uses the result if frame i is still predicted
         from that reference; otherwise it searches again. The stream is the same either way:
         the search depends only on the reference and frame i."""
@@ -157,19 +163,27 @@ class SequenceEncoder:
         if self._pool is None:
             return
         if self._chained:
-            if previous is None or i < 1:
+            # frame i - 1 may become a key frame: then the guess is wrong and add_frame searches
+            ref_index = self._ref_of(i, key.index if key is not None else self._n)
+            if previous is None or ref_index not in previous:
                 return
-            ref_index, ref = i - 1, self._built_ahead(i - 1, previous)
+            ref = (key.refs[ref_index] if key is not None and ref_index in key.refs
+                   else self._built_ahead(ref_index, previous[ref_index]))
         elif key is None:
             return
         else:
-            ref_index, ref = key.ref_index, key.predictor
+            ref_index, ref = key.index, key.refs[key.index]
         old = self._ahead.get(i)
         if old is not None:
             if old[0] == ref_index and old[1] is voxels:
                 return
             old[2].cancel()             # started against an earlier key frame
         self._ahead[i] = (ref_index, voxels, self._pool.submit(self._search, ref, i, voxels))
+
+    def _ref_of(self, i: int, key_index: int) -> int:
+        """The index of the frame that frame i is predicted from, in the GOP of key frame
+        `key_index`."""
+        return key_index if not self._reach else max(key_index, i - self._reach)
 
     def _built_ahead(self, j: int, voxels: np.ndarray) -> ReferencePredictor:
         """Frame j as the next frame's reference, built before frame j is coded (chained)."""
@@ -209,14 +223,14 @@ class SequenceEncoder:
     def _block_offsets(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
         return search_block_offsets(pred, target, self._block_log2, RADIUS)
 
-    def _motion(self, key: "_Key", i: int, voxels: np.ndarray
+    def _motion(self, key: "_Key", ref_index: int, i: int, voxels: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray | None]:
         ahead = self._ahead.pop(i, None)
-        if ahead is not None and ahead[0] == key.ref_index and ahead[1] is voxels:
+        if ahead is not None and ahead[0] == ref_index and ahead[1] is voxels:
             return ahead[2].result()
         if ahead is not None:
             ahead[2].cancel()
-        return self._search(key.predictor, i, voxels, ahead=False)
+        return self._search(key.refs[ref_index], i, voxels, ahead=False)
 
     def _colours(self, voxels: np.ndarray, colours: np.ndarray, ref: np.ndarray | None) -> bytes:
         """A colour payload. Lossy, a frame reuses the last frame's skipped levels, and every
@@ -275,18 +289,20 @@ class SequenceEncoder:
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
-            self._key = _Key(i, self._reference(i, voxels, dec_colours, joints, gstate), i,
+            self._key = _Key(i, {i: self._reference(i, voxels, dec_colours, joints, gstate)},
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
     def _try_predicted(self, i, target, colours, npts):
-        """Code frame i against its reference (the key frame, or the frame before); None when a
-        key frame is the better choice."""
+        """Code frame i against its reference (the key frame, the frame before, or interleaved
+        the one before that); None when a key frame is the better choice."""
         seq, key = self.seq, self._key
+        ref_index = self._ref_of(i, key.index)
+        predictor = key.refs[ref_index]
         motion = offsets = None
         if self._joints is not None:
-            motion, offsets = self._motion(key, i, target)
-        pred_voxels, pred_colours = key.predictor.predict(motion)
+            motion, offsets = self._motion(key, ref_index, i, target)
+        pred_voxels, pred_colours = predictor.predict(motion)
         blocks = None
         if seq.tools & ids.TOOL_BLOCK_MOTION:
             if offsets is None:
@@ -301,13 +317,13 @@ class SequenceEncoder:
             target, colours = apply_tolerance(target, pred_voxels, self.opt.tolerance,
                                                colours, self.opt.prune)
         chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
-            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), key.ref_index)))]
+            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), ref_index)))]
         if motion is not None:
             chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion,
                                                                       self._steps)))
         if blocks is not None:
             chunks.append((ids.CHUNK_BLOCK_MOTION, blocks))
-        gstate = key.predictor.start_state() if self._carry else None
+        gstate = predictor.start_state() if self._carry else None
         payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
                                          state=gstate)
         if gstate is not None and len(target) < FRESH_TRIAL_POINTS:
@@ -344,9 +360,10 @@ class SequenceEncoder:
                 colours = decode_colours(target, chunks[-1][1], seq.grid_bits, reference=ref)
         if skel:
             chunks.append(skel)
-        if self._chained:               # the next frame starts from this one
-            key.predictor = self._reference(i, target, colours, joints, gstate)
-            key.ref_index = i
+        if self._chained:               # the next frames may start from this one
+            key.refs[i] = self._reference(i, target, colours, joints, gstate)
+            for j in [j for j in key.refs if j <= i - self._reach]:
+                del key.refs[j]
         report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
         report.missed_fraction = missed
         report.residual_voxels = residual

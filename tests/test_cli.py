@@ -153,3 +153,17 @@ def test_motion_steps_from_the_command_line(small_walk, tmp_path, capsys, args, 
     assert spc_info.main([str(spc), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["version"] == version and ("motion-steps" in info["tools"]) == steps
+
+
+def test_interleaved_reference_from_the_command_line(small_walk, tmp_path, capsys):
+    spc = tmp_path / "i.spc"
+    assert spc_encode.main([str(small_walk.ply_paths[0].parent), "-o", str(spc), "-q",
+                            "--skeleton", str(small_walk.skeleton_path), "--geometry-only",
+                            "--gop-threshold", "1", "--reference", "interleaved"]) == 0
+    assert spc_info.main([str(spc), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert "interleaved-reference" in info["tools"] and "previous-reference" in info["tools"]
+    assert [f["ref"] for f in info["frames_detail"]] == [0, 0, 0, 1]
+    assert spc_encode.main([str(small_walk.ply_paths[0].parent), "-o", str(spc), "-q",
+                            "--reference", "interleaved", "--tolerance", "1"]) == 1
+    assert "lossless" in capsys.readouterr().err

@@ -10,9 +10,11 @@ table ends with the anchors' lossless rows (../shared/anchors): TMC13 v23 intra 
 frames, TMC13's inter coding and PCL's octree I- and XOR P-frames on loot 1-30.
 
 --previous adds lossless rows whose frames are each predicted from the frame before
-(--reference previous, bitstream 1.4), with and without context carry (bitstream 1.5) and with
-16³ blocks (the tolerance's size, which leave a smaller residual than lossless 32³ ones); their
-residual is compared with that of the frame before used as it is.
+(--reference previous, bitstream 1.4), with and without context carry (bitstream 1.5), with
+full-precision bone motion (no motion steps, bitstream 1.6) and with 16³ blocks (the
+tolerance's size, which leave a smaller residual than lossless 32³ ones), and rows predicted
+from the frame two before (--reference interleaved, bitstream 1.6: two chains that decode at
+once); their residual is compared with that of their reference used as it is.
 
 Loot frames get skeletons from the encoder's own extractor; generated sequences
 (tools/make_sequence.py) use their ground-truth skeleton.json unless --extract is given."""
@@ -47,14 +49,20 @@ def configs(tolerances: list[float], previous: bool) -> list[tuple[str, dict]]:
         prev = {"gop_threshold": 1, "reference": "previous"}
         out += [(f"{PREVIOUS}, motion none", {**plain, **prev}),
                 (f"{PREVIOUS}, skeleton, no context carry", {"context_carry": False, **prev}),
+                (f"{PREVIOUS}, skeleton, full-precision motion", {"motion_steps": False,
+                                                                   **prev}),
                 (f"{PREVIOUS}, skeleton", prev),
                 (f"{PREVIOUS}, skeleton, 16³ blocks", {"block_size": 16, **prev})]
+        inter = {"gop_threshold": 1, "reference": "interleaved"}
+        out += [(f"{INTERLEAVED}, motion none", {**plain, **inter}),
+                (f"{INTERLEAVED}, skeleton", inter)]
     out += [(f"predicted, tolerance {t:g}", {"tolerance": t, "gop_threshold": 1})
             for t in tolerances]
     return out
 
 
 PREVIOUS = "from the frame before"     # the rows of --reference previous
+INTERLEAVED = "interleaved"            # the rows of --reference interleaved (two back)
 
 
 def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool, peak: float,
@@ -136,9 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--colour", action="store_true", help="code colour too (default geometry)")
     ap.add_argument("--previous", action="store_true",
                     help="also code lossless rows with each frame predicted from the frame "
-                         "before (--reference previous), without block motion, with it, and "
-                         "with 16³ blocks; their residual is compared with the frame before as "
-                         "it is")
+                         "before (--reference previous: without context carry, with full-"
+                         "precision motion, as it is, with 16³ blocks) and from the frame two "
+                         "before (--reference interleaved); their residual is compared with "
+                         "their reference as it is")
     ap.add_argument("--no-metrics", action="store_true", help="skip D1 PSNR")
     ap.add_argument("--threads", type=int, default=2,
                     help="encode with this many motion threads, and also decode with this many "
@@ -179,10 +188,11 @@ def main(argv: list[str] | None = None) -> int:
         rs = [r for r in rows if r["source"] == label]
         intra = rs[0]["bpp"]
         none = {ref: next((r["residual"] for r in rs if r["config"] == f"{ref}, motion none"), 0)
-                for ref in ("predicted", PREVIOUS)}
+                for ref in ("predicted", PREVIOUS, INTERLEAVED)}
         for r in rs:
             r["vs_intra"] = r["bpp"] / intra
-            base = none[PREVIOUS if r["config"].startswith(PREVIOUS) else "predicted"]
+            base = none[next((ref for ref in (PREVIOUS, INTERLEAVED)
+                              if r["config"].startswith(ref)), "predicted")]
             r["residual_vs_none"] = r["residual"] / base if base and r["residual"] else None
         if label.startswith("loot"):
             rs = rs + loot_anchors

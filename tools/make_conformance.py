@@ -363,6 +363,17 @@ FEATURES = [
     Feature("predicted-tolerance-motion-steps", "The sliding-half frames (8-bit grid, so "
             "coarser steps) with geometry tolerance 1.8, block motion, context carry and "
             "motion on steps.", lambda: _sliding_half(1.8), version="1.6"),
+    Feature("predicted-interleaved", "One GOP of six frames, each predicted from the frame two "
+            "before it (TOOL_INTERLEAVED_REFERENCE; frames 1 and 2 from the key frame): two "
+            "chains, lossless geometry and colour, skeleton motion on steps.",
+            lambda: _seq(6, voxel_size=1.0, gop_threshold=1.0, reference="interleaved"),
+            version="1.6"),
+    Feature("predicted-interleaved-random-access", "Eight frames in GOPs of four, interleaved, "
+            "decoded by random access from frame 7: key frame 4 and frame 5 (frame 7's "
+            "reference) are decoded, frame 6 (the other chain) need not be.",
+            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=4,
+                         reference="interleaved"), {"max_depth": None, "frames": [7, 8]},
+            version="1.6"),
 ]
 
 
@@ -812,10 +823,11 @@ def _forged_motn(steps: tuple[int, int], bone0: dict[int, int]) -> bytes:
     return w.finish()
 
 
-def invalid_streams_v16(steps: bytes, nomo: bytes
+def invalid_streams_v16(steps: bytes, nomo: bytes, inter: bytes
                         ) -> list[tuple[str, str, str, Callable[[], bytes]]]:
     """(name, error class, description, () -> stream) of the invalid 1.6 streams; `steps` is a
-    GOP of three frames with motion on steps, `nomo` predicted frames without motion."""
+    GOP of three frames with motion on steps, `nomo` predicted frames without motion, `inter`
+    a GOP of six interleaved frames."""
     from pccodec.motion.skinning_common import QUAT_ONE
     return [
         ("motion-steps-tool-in-v1.5", "CorruptStreamError", "the stream is labelled version "
@@ -839,6 +851,24 @@ def invalid_streams_v16(steps: bytes, nomo: bytes
         ("motion-steps-cut", "CorruptStreamError", "the first MOTN payload cut to half its "
          "length (CRC and index updated)",
          lambda: _payload_edit(steps, b"MOTN", lambda p: p[:len(p) // 2], fix_index=True)),
+        ("interleaved-tool-in-v1.5", "CorruptStreamError", "the stream is labelled version "
+         "1.5 but its sequence header sets TOOL_INTERLEAVED_REFERENCE, which version 1.6 added",
+         lambda: _relabel_minor(_patched(inter, b"SHDR", sm.SHDR, "tools",
+                                         _tools(inter) & ~ids.TOOL_MOTION_STEPS), 5)),
+        ("interleaved-without-previous-reference", "CorruptStreamError",
+         "TOOL_INTERLEAVED_REFERENCE set without TOOL_PREVIOUS_REFERENCE",
+         lambda: _patched(inter, b"SHDR", sm.SHDR, "tools",
+                          _tools(inter) & ~ids.TOOL_PREVIOUS_REFERENCE)),
+        ("interleaved-cleared", "CorruptStreamError", "TOOL_INTERLEAVED_REFERENCE cleared in "
+         "the sequence header: frame 3 then refers to frame 1, two frames back, which only "
+         "that tool allows", lambda: _patched(inter, b"SHDR", sm.SHDR, "tools",
+                                              _tools(inter) & ~ids.TOOL_INTERLEAVED_REFERENCE)),
+        ("interleaved-three-back", "CorruptStreamError", "frame 4 refers to frame 1, three "
+         "frames back (interleaved references reach two)",
+         lambda: _patched(inter, b"FHDR", sm.FHDR, "ref_index", 1, nth=4)),
+        ("interleaved-key-three-back", "CorruptStreamError", "frame 3 refers to its key frame, "
+         "three frames back: in an interleaved stream a frame names one of the two frames "
+         "before it", lambda: _patched(inter, b"FHDR", sm.FHDR, "ref_index", 0, nth=3)),
     ]
 
 
@@ -989,8 +1019,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"invalid/: NOT GENERATED: base stream missing: {steps.name}")
         return 1
     nomo = bases["predicted-no-motion"]
-    todo += [(*t, nomo if t[0] == "motion-steps-without-skeleton-motion" else steps,
-              VERSION_V16) for t in invalid_streams_v16(steps.read_bytes(), nomo.read_bytes())]
+    inter = valid_dir / f"v{VERSION_V16}-predicted-interleaved.spc"
+    src16 = {"motion-steps-without-skeleton-motion": nomo}
+    todo += [(*t, src16.get(t[0], inter if t[0].startswith("interleaved") else steps),
+              VERSION_V16) for t in invalid_streams_v16(steps.read_bytes(), nomo.read_bytes(),
+                                                        inter.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

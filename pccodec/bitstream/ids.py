@@ -12,7 +12,7 @@ MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2,
 MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk BLKM)
 MINOR_PREVIOUS_REFERENCE = 4       # first minor with TOOL_PREVIOUS_REFERENCE
 MINOR_CONTEXT_CARRY = 5            # first minor with TOOL_CONTEXT_CARRY
-MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS
+MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS, TOOL_INTERLEAVED_REFERENCE
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
@@ -59,13 +59,15 @@ TOOL_PREVIOUS_REFERENCE = 1 << 5  # a predicted frame may be predicted from the 
 TOOL_CONTEXT_CARRY = 1 << 6       # a predicted frame's geometry coder starts from the state its
                                   # reference frame's geometry payload ended with (from minor 5)
 TOOL_MOTION_STEPS = 1 << 7        # bone motion on encoder-chosen steps, w derived (from minor 6)
+TOOL_INTERLEAVED_REFERENCE = 1 << 8   # with bit 5: also the frame two before (from minor 6)
 TOOLS_KNOWN = (TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
                | TOOL_BLOCK_MOTION | TOOL_PREVIOUS_REFERENCE | TOOL_CONTEXT_CARRY
-               | TOOL_MOTION_STEPS)
+               | TOOL_MOTION_STEPS | TOOL_INTERLEAVED_REFERENCE)
 TOOL_MIN_MINOR = {TOOL_BLOCK_MOTION: MINOR_BLOCK_MOTION,      # tools legal only from a minor
                   TOOL_PREVIOUS_REFERENCE: MINOR_PREVIOUS_REFERENCE,
                   TOOL_CONTEXT_CARRY: MINOR_CONTEXT_CARRY,
-                  TOOL_MOTION_STEPS: MINOR_MOTION_STEPS}
+                  TOOL_MOTION_STEPS: MINOR_MOTION_STEPS,
+                  TOOL_INTERLEAVED_REFERENCE: MINOR_MOTION_STEPS}
 
 # sequence_header.skeleton_model.
 SKELETON_NONE = 0

@@ -67,11 +67,14 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--block-size", type=int, choices=(8, 16, 32), metavar="N",
                    help="edge of the motion blocks in voxels: 8, 16 or 32 (default: 32 "
                         "lossless, 16 with --tolerance)")
-    m.add_argument("--reference", choices=("key", "previous"), default="key",
-                   help="what a predicted frame is predicted from: its GOP's key frame, or the "
+    m.add_argument("--reference", choices=("key", "previous", "interleaved"), default="key",
+                   help="what a predicted frame is predicted from: its GOP's key frame; the "
                         "frame before it (nearer in time, so fewer bits; lossless geometry "
                         "only; needs a version 1.4 decoder, which then decodes a GOP's frames "
-                        "one after another) (default key)")
+                        "one after another); or 'interleaved', the frame two before it (even "
+                        "and odd frames form two chains that decode two frames at once, for "
+                        "3-4 %% more bits than 'previous'; needs a version 1.6 decoder) "
+                        "(default key)")
     m.add_argument("--context-carry", choices=("on", "off"), default="on",
                    help="a predicted frame's geometry coder starts from what coding its "
                         "reference frame taught it, instead of from scratch: 7-10 %% fewer "
