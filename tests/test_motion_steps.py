@@ -69,6 +69,15 @@ def test_quantised_motion_lies_on_the_lattice_and_moves_little(depth):
         assert np.abs(coded - exact).max() < 0.3
 
 
+def test_steps_stay_legal_on_the_smallest_grids():
+    for depth in range(0, 22):
+        rs, ts = me.motion_steps(depth)
+        assert 0 <= rs <= ms.MOTION_SHIFT_MAX and 0 <= ts <= ms.MOTION_SHIFT_MAX
+        t = _lattice_motion(np.random.default_rng(depth), (rs, ts), depth=max(depth, 1))[0]
+        assert np.array_equal(ms.read_bone_motion(ms.write_bone_motion(t, None, (rs, ts)),
+                                                  None, steps=True), t)
+
+
 def test_steps_round_trip_and_save_bytes():
     rng = np.random.default_rng(1)
     for steps in [(0, 0), (2, 2), (5, 2), (ms.MOTION_SHIFT_MAX, ms.MOTION_SHIFT_MAX)]:

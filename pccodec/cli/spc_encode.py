@@ -82,7 +82,8 @@ def parser() -> argparse.ArgumentParser:
                         "streams older decoders read (default on)")
     m.add_argument("--motion-steps", choices=("on", "off"), default="on",
                    help="send the bone motion on steps fitted to the grid (each moves a voxel "
-                        "by at most about 1/8 voxel) instead of at full precision: about half "
+                        "by at most about a quarter voxel) instead of at full precision: about "
+                        "half "
                         "the side information; needs a version 1.6 decoder, 'off' writes "
                         "streams older decoders read (default on)")
     m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",

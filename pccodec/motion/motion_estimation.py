@@ -28,6 +28,7 @@ from .skinning_common import (QUAT_BITS, QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_M
                               WEIGHT_ONE, _bone_affines_kernel, bone_affines, check_voxels,
                               derived_w, transform_problem)
 from .motion_search import bone_score, cell_table, split_blend
+from .motion_syntax import MOTION_SHIFT_MAX
 from ..morton import morton_codes
 
 ROOT_FIT_JOINTS = (1, 5, 9, 10, 11)   # joints that move rigidly with the upper torso
@@ -140,7 +141,7 @@ def motion_steps(depth: int) -> tuple[int, int]:
     voxel (limbs are far shorter); translations go in quarter voxels, the motion search's finest
     step. On the walk this halves the bone motion's bytes; the residual does not grow beyond
     the search's own noise (docs/motion-prediction.md §7)."""
-    return max(0, QUAT_BITS - 2 - depth), 2
+    return min(MOTION_SHIFT_MAX, max(0, QUAT_BITS - 2 - depth)), 2
 
 
 def _quantise_bone(rot: np.ndarray, shift: np.ndarray, pivot: np.ndarray,
