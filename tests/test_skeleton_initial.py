@@ -110,3 +110,28 @@ def test_elbow_leaf_is_the_branch_off_the_forearm():
     assert got is not None and np.allclose(got, tree.pg.centroid[12])
     tree, arm = _arm_on_chest(False)
     assert _elbow_leaf(tree, arm, 2, shoulder, wrist, 0.3, Params()) is None
+
+
+def test_shin_length_follows_the_leg_length():
+    # A body with shorter legs for its height (CesiumMan's) has shorter shins: the knee moves
+    # down the leg with the leg length given, ankles and feet stay.
+    from pccodec.skeleton import preprocess as pre
+    from pccodec.skeleton.capsule_body import sample_body, walk_pose
+    from pccodec.skeleton.initial import J, initial_skeleton
+
+    pts = sample_body(walk_pose(0.0), 0.012, np.random.default_rng(0))
+    fn = pre.make_normalisation(pts, np.array([0.0, 1.0, 0.0]))
+    q = pre.voxel_downsample(fn.forward(pts), 0.01)
+    own = initial_skeleton(q)
+    assert own.leg_length is not None and 0.4 < own.leg_length < 0.6
+    short = initial_skeleton(q, leg_length=0.8 * own.leg_length)
+    # leg_geodesic = 0 turns the scaling off: the given length changes nothing.
+    off = Params(leg_geodesic=0)
+    assert np.array_equal(initial_skeleton(q, off, leg_length=0.8 * own.leg_length).joints,
+                          initial_skeleton(q, off).joints)
+    for s in "LR":
+        shin = [np.linalg.norm(x.joints[J[s + "Knee"]] - x.joints[J[s + "Ankle"]])
+                for x in (own, short)]
+        assert 0.03 < shin[0] - shin[1] < 0.07, shin
+        for name in ("Ankle", "Foot"):
+            assert np.abs(own.joints[J[s + name]] - short.joints[J[s + name]]).max() < 2e-3

@@ -79,6 +79,8 @@ def test_walks_in_place_y_up(walker):
     p = skel.positions / skel.units_per_metre
     assert np.all(p[:, 9, 1] > p[:, 11, 1]) and np.all(p[:, 11, 1] > p[:, 14, 1])
     assert np.ptp(p[:, 11, [0, 2]], axis=0).max() < 0.1
+    # Its standing (rest-pose) height is recorded: errors are scaled to a 1.75 m body with it.
+    assert 1.45 < skel.extra["body_height_m"] < 1.55
     # Legs swing: the ankles swap places along the walking axis during the cycle.
     ahead = p[:, 14, 2] - p[:, 18, 2]
     assert ahead.max() > 0.1 and ahead.min() < -0.1

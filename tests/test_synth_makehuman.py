@@ -34,6 +34,7 @@ def test_writes_frames_and_a_valid_skeleton_file(walk):
     assert skel.positions.shape == (5, 20, 3)
     assert skel.units_per_metre == pytest.approx(walk.units_per_metre)
     assert skel.extra["frames"] == [p.name for p in walk.ply_paths]
+    assert skel.extra["body_height_m"] == pytest.approx(1.75)   # the --height given
     for path in walk.ply_paths:
         cloud = read_ply(path)
         # Integer voxel coordinates inside the 2^9 grid, with colours.

@@ -4,7 +4,12 @@
 Generated sequences (a directory written by tools/make_sequence.py: frame_NNNN.ply and
 skeleton.json) are compared with their ground truth: mean per-joint error (cm), temporal jitter
 (mean norm of the second difference, cm), left/right swaps (frames x limb pairs where the
-mirrored assignment is closer to the truth), and seconds per frame. The loot frames (shared
+mirrored assignment is closer to the truth), and seconds per frame. The error is also given
+scaled to a 1.75 m body (the target's terms), from the sequence's standing height
+(body_height_m in skeleton.json; 1.75 m when absent). --depth-floor adds what keeping joints
+within 4.5 cm of the surface (which the loot check needs) costs against that ground truth: the
+truth's own joints moved by the extractor's rule, and the least any joint kept that close
+could be off (a joint d cm deep is at least d - 4.5 cm from any point that shallow). The loot frames (shared
 data, no ground truth) are checked for what can be checked without it: 20 joints per frame,
 each joint's distance to the nearest point (inside the body: <= 5 cm), the spread of bone
 lengths over the frames ((max - min) / median, <= 10 %).
@@ -36,6 +41,7 @@ from pccodec.motion.skeleton_model import JOINT_NAMES  # noqa: E402
 from pccodec.ply import read_ply  # noqa: E402
 from pccodec.sequence_input import resolve_input  # noqa: E402
 from pccodec.skeleton import extract_stages  # noqa: E402
+from pccodec.skeleton.extract import NOMINAL_HEIGHT_M, FrameExtractor  # noqa: E402
 from pccodec.skeleton.adjustment import AdjustParams, adjust  # noqa: E402
 from pccodec.skeleton.initial import Params  # noqa: E402
 from pccodec.skeleton import metrics  # noqa: E402
@@ -50,7 +56,22 @@ def _progress(quiet: bool, desc: str):
     return wrap
 
 
-def run_generated(path: Path, up: str | None, quiet: bool, params: Params) -> dict:
+def depth_floor(clouds: list[np.ndarray], gt: np.ndarray, up: str | None, params: Params,
+                cm: float) -> dict:
+    """Error (cm) that the depth limit alone forces against the ground truth `gt` (F×20×3)."""
+    fx = FrameExtractor(up, params)
+    for c in clouds:
+        fx.push(c)
+    moved = metrics.joint_error(fx.keep_inside(gt), gt) * cm
+    limit = params.max_depth * fx.seq_norm.scale        # input units (scale: the body height)
+    least = np.stack([np.maximum(metrics.distance_to_points(g, c) - limit, 0.0)
+                      for g, c in zip(gt, clouds)]) * cm
+    return {"rule_cm": float(moved.mean()), "least_cm": float(least.mean()),
+            "rule_per_joint_cm": dict(zip(JOINT_NAMES, np.round(moved.mean(0), 2).tolist()))}
+
+
+def run_generated(path: Path, up: str | None, quiet: bool, params: Params,
+                  floor: bool = False) -> dict:
     gt = read_skeleton_json(path / "skeleton.json")
     files = resolve_input(str(path))
     clouds = [read_ply(f).positions for f in files]
@@ -61,18 +82,21 @@ def run_generated(path: Path, up: str | None, quiet: bool, params: Params) -> di
     spf = (time.perf_counter() - t0) / len(clouds)
     cpf = (time.process_time() - c0) / len(clouds)
     cm = 100.0 / gt.units_per_metre
+    height = float(gt.extra.get("body_height_m", NOMINAL_HEIGHT_M))
     rows = {}
     for stage in ("initial", "matched", "adjusted"):
         x = getattr(st, stage)
         err = metrics.joint_error(x, gt.positions) * cm
         rows[stage] = {"error_cm": float(err.mean()),
+                       "error_cm_at_1_75m": float(err.mean() * NOMINAL_HEIGHT_M / height),
                        "max_joint_error_cm": float(err.mean(0).max()),
                        "jitter_cm": metrics.jitter(x) * cm,
                        "lr_swaps": metrics.lr_swaps(x, gt.positions),
                        "per_joint_cm": dict(zip(JOINT_NAMES, np.round(err.mean(0), 2).tolist()))}
-    return {"sequence": str(path), "frames": len(clouds), "points_per_frame":
+    extra = {"depth_floor": depth_floor(clouds, gt.positions, up, params, cm)} if floor else {}
+    return {**extra, "sequence": str(path), "frames": len(clouds), "points_per_frame":
             int(np.mean([len(c) for c in clouds])), "seconds_per_frame": spf,
-            "cpu_seconds_per_frame": cpf,
+            "cpu_seconds_per_frame": cpf, "body_height_m": height,
             "ground_truth_jitter_cm": metrics.jitter(gt.positions) * cm,
             "warnings": st.warnings, "stages": rows}
 
@@ -140,13 +164,20 @@ def _print_generated(r: dict) -> None:
           f"{r['seconds_per_frame']:.3f} s/frame ({r['cpu_seconds_per_frame']:.3f} CPU s), "
           f"ground-truth jitter "
           f"{r['ground_truth_jitter_cm']:.2f} cm")
-    print(f"  {'stage':9s} {'error cm':>9s} {'worst joint':>12s} {'jitter cm':>10s} "
-          f"{'L/R swaps':>10s}")
+    print(f"  body height {r['body_height_m']:.3f} m; 'at 1.75 m' scales the error to a "
+          f"1.75 m body")
+    print(f"  {'stage':9s} {'error cm':>9s} {'at 1.75 m':>10s} {'worst joint':>12s} "
+          f"{'jitter cm':>10s} {'L/R swaps':>10s}")
     for stage, s in r["stages"].items():
-        print(f"  {stage:9s} {s['error_cm']:9.2f} {s['max_joint_error_cm']:12.2f} "
-              f"{s['jitter_cm']:10.2f} {s['lr_swaps']:10d}")
+        print(f"  {stage:9s} {s['error_cm']:9.2f} {s['error_cm_at_1_75m']:10.2f} "
+              f"{s['max_joint_error_cm']:12.2f} {s['jitter_cm']:10.2f} {s['lr_swaps']:10d}")
     pj = r["stages"]["adjusted"]["per_joint_cm"]
     print("  adjusted per joint (cm): " + ", ".join(f"{k} {v:.1f}" for k, v in pj.items()))
+    if "depth_floor" in r:
+        f = r["depth_floor"]
+        print(f"  depth limit's cost against the truth: {f['rule_cm']:.2f} cm with the "
+              f"extractor's rule, at least {f['least_cm']:.2f} cm with any rule; by the rule: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in f["rule_per_joint_cm"].items() if v >= 0.05))
     for w in r["warnings"]:
         print(f"  warning: {w}")
 
@@ -181,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--up", default="y", help="up axis of the generated sequences (default y)")
     ap.add_argument("--loot", metavar="A:B", help="loot frames A..B-1 (1-based), e.g. 1:31")
     ap.add_argument("--png", type=Path, metavar="DIR", help="draw the loot skeletons here")
+    ap.add_argument("--depth-floor", action="store_true",
+                    help="also measure the error that keeping joints within 4.5 cm of the "
+                         "surface forces against the ground truth (generated sequences)")
     ap.add_argument("--units-sweep", action="store_true",
                     help="also run the adjustment-units experiment (synthetic, no data needed)")
     ap.add_argument("--completion", choices=("proportions", "merge_split"),
@@ -194,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     params = Params(completion=a.completion)
     try:
         for s in a.seq:
-            res["generated"].append(run_generated(s, a.up, a.quiet or a.json, params))
+            res["generated"].append(run_generated(s, a.up, a.quiet or a.json, params,
+                                                  a.depth_floor))
             if not a.json:
                 _print_generated(res["generated"][-1])
         if a.loot:

@@ -54,6 +54,7 @@ class FrameExtractor:
         # joints moved later (by the adjustment) can be put back inside the body.
         self.bodies: list[tuple[np.ndarray, pre.Normalisation, np.ndarray]] = []
         self.found: list[set[str]] = []          # per frame: the limbs seen in it
+        self.leg_lengths: list[float] = []       # per frame with both legs: its leg length
 
     def push(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(initial joints, matched joints) in input coordinates, and warnings, for one frame."""
@@ -68,8 +69,11 @@ class FrameExtractor:
         q = pre.voxel_downsample(fn.forward(pts), self.params.grid)
         warns: list[str] = []
         try:
-            fs = initial_skeleton(q, self.params, self.forward)
+            leg = float(np.median(self.leg_lengths)) if self.leg_lengths else None
+            fs = initial_skeleton(q, self.params, self.forward, leg)
             joints, found = fs.joints, fs.found
+            if fs.leg_length is not None:
+                self.leg_lengths.append(fs.leg_length)
             warns += fs.warnings
             self.forward = fs.forward
         except PccodecError:

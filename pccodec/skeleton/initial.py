@@ -68,6 +68,10 @@ class Params:
     toe_depth: float = 0.06
     ankle_from_tip: float = 0.09
     shin: float = 0.222
+    # Shins are scaled by the body's leg length (geodesic from crotch to toes) against this,
+    # MakeHuman's: a big-headed body (CesiumMan's head is 21 % of its height, MakeHuman's 13 %)
+    # has shorter legs for its height, and its knees were 3-5 cm too high. 0 turns it off.
+    leg_geodesic: float = 0.50
     knee_forward: float = 0.015   # knee joint in front of the leg chain (all three test bodies)
     hip_below_waist: float = 0.018
     waist_above_crotch: float = 0.085
@@ -90,6 +94,7 @@ class FrameSkeleton:
     forward: np.ndarray                 # unit horizontal facing direction used for left/right
     warnings: list[str] = field(default_factory=list)
     found: set[str] = field(default_factory=set)   # limb components seen in this frame
+    leg_length: float | None = None     # longer leg's crotch-to-toe geodesic, both legs found
 
 
 class _Tree:
@@ -473,11 +478,13 @@ def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.
 
 
 def initial_skeleton(q: np.ndarray, p: Params | None = None,
-                     forward_hint: np.ndarray | None = None) -> FrameSkeleton:
+                     forward_hint: np.ndarray | None = None,
+                     leg_length: float | None = None) -> FrameSkeleton:
     """Initial skeleton of one downsampled, normalised frame `q` (M×3).
 
     `forward_hint` (the previous frame's facing) keeps left and right the same from frame to
-    frame."""
+    frame. `leg_length` is the sequence's leg length so far (earlier frames' median); without
+    it, this frame's own measurement is used."""
     p = p or Params()
     warns: list[str] = []
     g = seg.knn_graph(q, p.k, p.max_edge)
@@ -564,7 +571,12 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     for name in ("Head", "CShoulder", "Spine", "Waist"):
         out[J[name]] -= fwd * p.trunk_back
 
-    # Legs: with two, the one further to the body's left is the left leg.
+    # Legs: with two, the one further to the body's left is the left leg. The longer leg's
+    # geodesic (a foot lifted or turned shortens the other) sets the shin's length.
+    measured = max(float(pg.dist[f]) - d_crotch for f in feet) if len(feet) == 2 else None
+    leg = leg_length if leg_length is not None else measured
+    shin = p.shin * (float(np.clip(leg / p.leg_geodesic, 0.75, 1.25))
+                     if leg and p.leg_geodesic > 0 else 1.0)
     for f, side in _sides(feet, pg.centroid, out[J["Waist"]], left):
         fp, fs, _ = _limb_chain(tree, f, trunk_set)
         # Hip: beside the Waist, as far out as the thigh's axis where it leaves the trunk.
@@ -576,7 +588,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         s_ank = p.ankle_from_tip
         ankle = _chain_at(fp, fs, s_ank)
         foot = _end_centroid(q, tree, f, fp, fs, s_ank, p.toe_depth, p.foot_from_tip)
-        s_knee = s_ank + p.shin
+        s_knee = s_ank + shin
         # The rings' centroids cut a bent knee's corner on the inside, behind the joint.
         knee = _chain_at(fp, fs, s_knee) + fwd * p.knee_forward
         if p.completion == "merge_split":
@@ -638,4 +650,5 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
         found.add(side + "Arm")
-    return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found)
+    return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found,
+                         measured)

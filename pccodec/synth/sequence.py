@@ -201,6 +201,8 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
         "start_s": round(float(char.start_s), 6), "bits": bits, "up_axis": "+y",
         "seed": seed, "density": density, "fixed_sampling": fixed_sampling,
         "noise_mm": noise_mm, "generator": "tools/make_sequence.py (pccodec.synth)",
+        # Standing (rest-pose) height, so that errors can be scaled to a 1.75 m body.
+        "body_height_m": round(float(np.ptp(char.rest_vertices[:, 1])), 4),
     }
     write_skeleton_json(skel_path, SkeletonSequence(joints_vox, scale, extra=extra))
     png_path = None
