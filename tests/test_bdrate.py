@@ -306,3 +306,37 @@ def test_sweep_runs_tmc3_frame_by_frame(tmp_path, capsys):
     assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--tmc3", str(tmc3),
                           "--tmc3-scales", "half", "--quiet"]) == 1
     assert "--tmc3-scales 'half'" in capsys.readouterr().err
+
+
+def test_sweep_includes_other_codecs_rows_but_not_its_own(tmp_path, capsys):
+    # A re-run of our points takes Draco and TMC13 rows from an earlier table (no tmc3 binary
+    # needed), and never an earlier table's rows of our own codec.
+    pytest.importorskip("DracoPy")
+    pytest.importorskip("matplotlib")
+    from pccodec.metrics.rdtable import read_table, write_csv
+    from pccodec.ply import write_ply
+    rd_sweep, _ = _tools()
+    rng = np.random.default_rng(1)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    u = rng.normal(size=(2000, 3))
+    write_ply(frames / "f0.ply", np.round(u / np.linalg.norm(u, axis=1, keepdims=True) * 50 + 80))
+    first = tmp_path / "first"
+    assert rd_sweep.main([str(frames), "-o", str(first), "--no-spc", "--draco-qp", "6,8",
+                          "--draco-voxel", "", "--geometry-only", "--quiet"]) == 0
+    rows = read_table(first / "rd_table.csv")
+    tmc3 = [dict(r, codec="tmc3", curve="tmc3 geometry (run here)") for r in rows]
+    ours = [dict(rows[0], codec="spc", curve="spc")]
+    table = tmp_path / "table.csv"
+    write_csv(table, rows + tmc3 + ours, rd_sweep.TABLE_COLUMNS)
+    capsys.readouterr()
+    assert rd_sweep.main([str(frames), "-o", str(tmp_path / "again"), "--no-spc", "--no-draco",
+                          "--include", str(table), "--geometry-only", "--quiet", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert sorted(r["codec"] for r in res["rows"]) == ["dracopy", "dracopy", "tmc3", "tmc3"]
+    assert any("4 Draco/TMC13 rows taken from" in n for n in res["notes"])
+    # Rows of other frames are refused.
+    write_csv(table, [dict(r, input_points=7) for r in tmc3], rd_sweep.TABLE_COLUMNS)
+    assert rd_sweep.main([str(frames), "-o", str(tmp_path / "bad"), "--no-spc", "--no-draco",
+                          "--include", str(table), "--quiet"]) == 1
+    assert "rows are of other frames" in capsys.readouterr().err

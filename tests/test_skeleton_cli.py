@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from pccodec.cli.spc_skeleton import main
 from pccodec.motion.skeleton_io import read_skeleton_json
@@ -53,3 +54,25 @@ def test_errors_are_one_line(tmp_path, capsys):
     assert main([str(tmp_path / "frame_0000.ply"), "-o", str(tmp_path / "s.json"),
                  "--up", "w"]) == 1
     assert "up axis" in capsys.readouterr().err
+
+
+def test_bench_scales_errors_to_a_1_75_m_body_and_bounds_the_depth_cost(tmp_path, capsys):
+    # tools/bench_skeleton.py on a small generated CesiumMan sequence (1.507 m tall).
+    import sys
+    from pathlib import Path
+
+    from pccodec.synth.sequence import make_sequence
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+    import bench_skeleton
+
+    make_sequence("gltf", out_dir=tmp_path / "cm", frames=4, fps=5.0, bits=9, density=2.0,
+                  seed=0, png=False)
+    assert bench_skeleton.main(["--seq", str(tmp_path / "cm"), "--depth-floor", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["generated"][0]
+    assert 1.45 < r["body_height_m"] < 1.55
+    for s in r["stages"].values():
+        assert s["error_cm_at_1_75m"] == pytest.approx(s["error_cm"] * 1.75 / r["body_height_m"])
+    f = r["depth_floor"]
+    # The box head's centre is 13 cm deep: keeping joints near the surface costs something,
+    # and no rule can cost less than the geometric bound.
+    assert f["rule_per_joint_cm"]["Head"] > 5 and f["rule_cm"] >= f["least_cm"] > 0.2

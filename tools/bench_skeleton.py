@@ -6,13 +6,16 @@ skeleton.json) are compared with their ground truth: mean per-joint error (cm), 
 (mean norm of the second difference, cm), left/right swaps (frames x limb pairs where the
 mirrored assignment is closer to the truth), and seconds per frame. The error is also given
 scaled to a 1.75 m body (the target's terms), from the sequence's standing height
-(body_height_m in skeleton.json; 1.75 m when absent). --depth-floor adds what keeping joints
-within 4.5 cm of the surface (which the loot check needs) costs against that ground truth: the
-truth's own joints moved by the extractor's rule, and the least any joint kept that close
-could be off (a joint d cm deep is at least d - 4.5 cm from any point that shallow). The loot frames (shared
-data, no ground truth) are checked for what can be checked without it: 20 joints per frame,
-each joint's distance to the nearest point (inside the body: <= 5 cm), the spread of bone
-lengths over the frames ((max - min) / median, <= 10 %).
+(body_height_m in skeleton.json; 1.75 m when absent).
+
+--depth-floor adds what keeping joints within 4.5 cm of the surface on a 1.75 m body (which the
+loot check needs) costs against that ground truth: the truth's own joints moved by the
+extractor's rule, and the least any joint kept that close could be off (a joint d deep is at
+least d - 4.5 cm from any point that shallow).
+
+The loot frames (shared data, no ground truth) are checked for what can be checked without it:
+20 joints per frame, each joint's distance to the nearest point (inside the body: <= 5 cm), the
+spread of bone lengths over the frames ((max - min) / median, <= 10 %).
 
 examples:
   .venv/bin/python tools/bench_skeleton.py --seq /tmp/mh --seq /tmp/cm
@@ -204,9 +207,9 @@ def _print_loot(r: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=NAME, description="\n\n".join(__doc__.split("\n\n")[:2]),
+    ap = argparse.ArgumentParser(prog=NAME, description="\n\n".join(__doc__.split("\n\n")[:4]),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
+                                 epilog="\n\n".join(__doc__.split("\n\n")[4:]))
     ap.add_argument("--seq", type=Path, action="append", default=[], metavar="DIR",
                     help="a generated sequence directory (repeatable)")
     ap.add_argument("--up", default="y", help="up axis of the generated sequences (default y)")

@@ -534,9 +534,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="voxel sizes for Draco on our grid (default: those of --points; "
                          "'' for none)")
     ap.add_argument("--include", action="append", default=[], metavar="TABLE",
-                    help="add the Draco rows of an earlier rd_table.csv/.json of the same frames "
-                         "to the tables, plots and BD-rates instead of re-measuring them "
-                         "(repeatable; combine with --no-draco)")
+                    help="add the Draco and TMC13 rows of an earlier rd_table.csv/.json of the "
+                         "same frames to the tables, plots and BD-rates instead of re-measuring "
+                         "them (repeatable; combine with --no-draco, and without --tmc3 when "
+                         "the table has TMC13 rows)")
     ap.add_argument("--tmc3", metavar="BIN",
                     help="also code the frames' geometry with this TMC13 binary (tmc3) at the "
                          "anchors' scales and configuration (see above)")
@@ -634,13 +635,14 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         bar.close()
     included = []
     for t in a.include:
-        got = [r for r in read_table(t) if r.get("codec") == "dracopy"]
+        # Only the other codecs: our own rows are what a re-run measures again.
+        got = [r for r in read_table(t) if r.get("codec") in ("dracopy", "tmc3")]
         if not got:
-            raise InputError(f"{t}: no Draco rows to include")
+            raise InputError(f"{t}: no Draco or TMC13 rows to include")
         if any(r.get("input_points") != ref.points for r in got):
             raise InputError(f"{t}: its rows are of other frames ({got[0].get('input_points')} "
                              f"input points, these frames have {ref.points})")
-        included.append(f"{len(got)} Draco rows taken from {t}, not re-measured")
+        included.append(f"{len(got)} Draco/TMC13 rows taken from {t}, not re-measured")
         rows += got
 
     names = [p.name.split(".")[0] for p in paths]
