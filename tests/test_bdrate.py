@@ -131,18 +131,29 @@ def _tools():
     return rd_sweep, bd_rate
 
 
-def test_sweep_on_a_ply_folder_with_draco(tmp_path, capsys):
+def _sphere_frames(folder, count: int, points: int, seed: int):
+    """`count` PLY frames of `points` voxels on a sphere (moving by a voxel a frame), coloured."""
+    from pccodec.ply import write_ply
+    rng = np.random.default_rng(seed)
+    folder.mkdir()
+    for i in range(count):
+        u = rng.normal(size=(points, 3))
+        pos = np.round(u / np.linalg.norm(u, axis=1, keepdims=True) * 60 + 100 + i)
+        write_ply(folder / f"f{i}.ply", pos, rng.integers(0, 256, (points, 3), dtype=np.uint8))
+    return folder
+
+
+@pytest.fixture
+def draco_sweep():
+    """(rd_sweep, bd_rate), for sweeps that run Draco and draw plots."""
     pytest.importorskip("DracoPy")
     pytest.importorskip("matplotlib")
-    from pccodec.ply import write_ply
-    rd_sweep, bd_rate = _tools()
-    rng = np.random.default_rng(0)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i in range(2):
-        u = rng.normal(size=(3000, 3))
-        pos = np.round(u / np.linalg.norm(u, axis=1, keepdims=True) * 60 + 100 + i)
-        write_ply(frames / f"f{i}.ply", pos, rng.integers(0, 256, (3000, 3), dtype=np.uint8))
+    return _tools()
+
+
+def test_sweep_on_a_ply_folder_with_draco(tmp_path, capsys, draco_sweep):
+    rd_sweep, bd_rate = draco_sweep
+    frames = _sphere_frames(tmp_path / "frames", 2, 3000, 0)
     out = tmp_path / "out"
     md = tmp_path / "res.md"
     assert rd_sweep.main([str(frames), "-o", str(out), "--no-spc", "--draco-qp", "5,6,7,8",
@@ -308,19 +319,12 @@ def test_sweep_runs_tmc3_frame_by_frame(tmp_path, capsys):
     assert "--tmc3-scales 'half'" in capsys.readouterr().err
 
 
-def test_sweep_includes_other_codecs_rows_but_not_its_own(tmp_path, capsys):
+def test_sweep_includes_other_codecs_rows_but_not_its_own(tmp_path, capsys, draco_sweep):
     # A re-run of our points takes Draco and TMC13 rows from an earlier table (no tmc3 binary
     # needed), and never an earlier table's rows of our own codec.
-    pytest.importorskip("DracoPy")
-    pytest.importorskip("matplotlib")
     from pccodec.metrics.rdtable import read_table, write_csv
-    from pccodec.ply import write_ply
-    rd_sweep, _ = _tools()
-    rng = np.random.default_rng(1)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    u = rng.normal(size=(2000, 3))
-    write_ply(frames / "f0.ply", np.round(u / np.linalg.norm(u, axis=1, keepdims=True) * 50 + 80))
+    rd_sweep, _ = draco_sweep
+    frames = _sphere_frames(tmp_path / "frames", 1, 2000, 1)
     first = tmp_path / "first"
     assert rd_sweep.main([str(frames), "-o", str(first), "--no-spc", "--draco-qp", "6,8",
                           "--draco-voxel", "", "--geometry-only", "--quiet"]) == 0
