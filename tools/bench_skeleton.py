@@ -59,14 +59,12 @@ def _progress(quiet: bool, desc: str):
     return wrap
 
 
-def depth_floor(clouds: list[np.ndarray], gt: np.ndarray, up: str | None, params: Params,
+def depth_floor(fx: FrameExtractor, clouds: list[np.ndarray], gt: np.ndarray,
                 cm: float) -> dict:
-    """Error (cm) that the depth limit alone forces against the ground truth `gt` (F×20×3)."""
-    fx = FrameExtractor(up, params)
-    for c in clouds:
-        fx.push(c)
+    """Error (cm) that the depth limit alone forces against the ground truth `gt` (F×20×3);
+    `fx` is the extractor that has seen `clouds`."""
     moved = metrics.joint_error(fx.keep_inside(gt), gt) * cm
-    limit = params.max_depth * fx.seq_norm.scale        # input units (scale: the body height)
+    limit = fx.params.max_depth * fx.seq_norm.scale     # input units (scale: the body height)
     least = np.stack([np.maximum(metrics.distance_to_points(g, c) - limit, 0.0)
                       for g, c in zip(gt, clouds)]) * cm
     return {"rule_cm": float(moved.mean()), "least_cm": float(least.mean()),
@@ -96,7 +94,7 @@ def run_generated(path: Path, up: str | None, quiet: bool, params: Params,
                        "jitter_cm": metrics.jitter(x) * cm,
                        "lr_swaps": metrics.lr_swaps(x, gt.positions),
                        "per_joint_cm": dict(zip(JOINT_NAMES, np.round(err.mean(0), 2).tolist()))}
-    extra = {"depth_floor": depth_floor(clouds, gt.positions, up, params, cm)} if floor else {}
+    extra = {"depth_floor": depth_floor(st.extractor, clouds, gt.positions, cm)} if floor else {}
     return {**extra, "sequence": str(path), "frames": len(clouds), "points_per_frame":
             int(np.mean([len(c) for c in clouds])), "seconds_per_frame": spf,
             "cpu_seconds_per_frame": cpf, "body_height_m": height,

@@ -26,13 +26,16 @@ _ATTACH = {"LArm": "CShoulder", "RArm": "CShoulder", "LLeg": "Waist", "RLeg": "W
 
 @dataclass
 class Stages:
-    """Joints (F×20×3, input coordinates) after each stage, and what went wrong where."""
+    """Joints (F×20×3, input coordinates) after each stage, and what went wrong where;
+    `extractor` holds the frames' bodies and normalisation (its keep_inside applies the depth
+    limit to other joints, as benchmarks do)."""
 
     initial: np.ndarray
     matched: np.ndarray
     adjusted: np.ndarray
     warnings: list[str] = field(default_factory=list)
     swaps: list[tuple[int, str]] = field(default_factory=list)
+    extractor: FrameExtractor | None = None
 
 
 class FrameExtractor:
@@ -145,7 +148,7 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
     # knee) that can take it deeper than any one frame put it, so it is brought back.
     adjusted = fx.keep_inside(fx.from_sequence_coords(adjust(m_seq, adjust_params)))
     swaps = _swaps(np.stack(init), np.stack(matched))
-    return Stages(np.stack(init), np.stack(matched), adjusted, warns, swaps)
+    return Stages(np.stack(init), np.stack(matched), adjusted, warns, swaps, fx)
 
 
 def _back_fill(matched: np.ndarray, found: list[set[str]]) -> tuple[np.ndarray, list[str]]:
