@@ -8,6 +8,7 @@ from pccodec.motion.skeleton_model import COMPONENTS, JOINT_INDEX, bone_lengths
 from pccodec.skeleton import FrameExtractor, extract_skeletons, extract_stages
 from pccodec.skeleton.capsule_body import sample_body, walk_pose
 from pccodec.skeleton import metrics
+from pccodec.skeleton.extract import CARRY_FRAMES, _carry_over
 
 J = JOINT_INDEX
 
@@ -91,6 +92,25 @@ def test_arm_missing_from_the_start_takes_its_first_seen_pose():
     assert np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean() < template_err
 
 
+def test_arm_unseen_for_long_takes_the_frames_own_guess():
+    # Unseen from frame 2 on: frames 2 .. 1 + CARRY_FRAMES carry frame 1's arm (relative to
+    # CShoulder), later frames keep their own guess; nothing else moves.
+    n = CARRY_FRAMES + 4
+    own = np.stack([walk_pose(0.35 * k) for k in range(n)])
+    every = {"LArm", "RArm", "LLeg", "RLeg"}
+    found = [every, every] + [every - {"LArm"}] * (n - 2)
+    out = _carry_over(own, found)
+    arm, cs = list(COMPONENTS["LArm"]), J["CShoulder"]
+    for t in range(2, 2 + CARRY_FRAMES):
+        assert np.allclose(out[t, arm] - out[t, cs], own[1, arm] - own[1, cs]), t
+    for t in range(2 + CARRY_FRAMES, n):
+        assert np.array_equal(out[t, arm], own[t, arm]), t
+    rest = [k for k in range(20) if k not in arm]
+    assert np.array_equal(out[:, rest], own[:, rest])
+    assert not np.allclose(own[2 + CARRY_FRAMES, arm] - own[2 + CARRY_FRAMES, cs],
+                           own[1, arm] - own[1, cs])
+
+
 def test_frames_swapped_in_time_give_warning():
     frames, gt = walk_frames(8)
     frames[4], frames[5] = frames[5], frames[4]
@@ -165,5 +185,5 @@ def test_tilted_capture_still_works(walk):
     a = np.radians(12)
     rot = np.array([[1.0, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
     fx = FrameExtractor(None)
-    joints = np.stack([fx.push(f @ rot.T)[1] for f in frames[:3]])
+    joints = np.stack([fx.push(f @ rot.T)[0] for f in frames[:3]])
     assert metrics.joint_error(joints, gt[:3] @ rot.T).mean() < 0.08

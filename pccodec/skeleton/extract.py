@@ -1,7 +1,7 @@
 """Skeletons for a sequence of point clouds: the STC pipeline end to end (encoder side).
 
-Per frame (usable incrementally, see FrameExtractor): normalise, downsample, initial skeleton,
-left/right matching against the previous frame. Per sequence (or per window): the
+Per frame (usable incrementally, see FrameExtractor): normalise, downsample, initial skeleton.
+Per sequence (or per window): left/right matching, limbs not seen carried over, the
 spatial–temporal adjustment. Results are in the input's coordinates.
 """
 from __future__ import annotations
@@ -18,10 +18,15 @@ from ..motion.skeleton_model import COMPONENTS, JOINT_INDEX
 from . import preprocess as pre
 from .adjustment import AdjustParams, adjust
 from .initial import Params, initial_skeleton, onto_body, template
-from .matching import match_to, order_warnings
+from .matching import match_sequence, order_warnings
 
 NOMINAL_HEIGHT_M = 1.75   # assumed body height when units_per_metre is not given
 _ATTACH = {"LArm": "CShoulder", "RArm": "CShoulder", "LLeg": "Waist", "RLeg": "Waist"}
+# A limb not seen keeps its last pose for this many frames (0.2 s at 30 fps). A carried pose goes
+# stale: on two more windows of the generated walks, where an arm lay on the body for 20-30
+# frames, carrying it all the way left arm joints 12-37 cm off (no limit: 8.2 and 6.2 cm of mean
+# error; this limit: 6.5 and 5.5; 3 frames made CesiumMan worse, 10 and 15 the walks).
+CARRY_FRAMES = 6
 
 
 @dataclass
@@ -39,7 +44,7 @@ class Stages:
 
 
 class FrameExtractor:
-    """Frame-by-frame extraction: initial skeleton + matching to the previous frame.
+    """Frame-by-frame extraction: the initial skeletons (matching needs the sequence).
 
     The first frame fixes the rotation (up axis) and the scale (its height) for all later
     frames, so motion between frames is real motion. `push` never raises on a strange body:
@@ -50,7 +55,7 @@ class FrameExtractor:
         self.up_axis = up_axis
         self.params = params or Params()
         self.seq_norm: pre.Normalisation | None = None
-        self.prev: np.ndarray | None = None      # previous matched joints, sequence coords
+        self.prev: np.ndarray | None = None      # previous initial joints, sequence coords
         self.forward: np.ndarray | None = None
         self.index = 0
         # Per frame: its downsampled points (float32), normalisation and facing, so that
@@ -59,8 +64,9 @@ class FrameExtractor:
         self.found: list[set[str]] = []          # per frame: the limbs seen in it
         self.leg_lengths: list[float] = []       # per frame with both legs: its leg length
 
-    def push(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """(initial joints, matched joints) in input coordinates, and warnings, for one frame."""
+    def push(self, positions: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Initial joints (20×3, input coordinates) and warnings for one frame; the limbs it
+        saw are appended to `found`."""
         i = self.index
         self.index += 1
         pts = pre.check_points(positions, f"frame {i}")
@@ -90,22 +96,12 @@ class FrameExtractor:
                 # Whole previous skeleton, moved with the body's centroid.
                 prev_f = fn.forward(sn.inverse(self.prev))
                 joints = prev_f - prev_f.mean(axis=0) + joints.mean(axis=0)
-                found = set(_ATTACH)
+                found = set(self.found[-1])
         self.bodies.append((q.astype(np.float32), fn, self.forward if self.forward is not None
                             else np.array([0.0, 0.0, 1.0])))
         self.found.append(set(found))
-        initial = sn.forward(fn.inverse(joints))
-        seq = initial.copy()
-        if self.prev is not None:
-            seq, _ = match_to(self.prev, seq)
-            # A limb not seen in this frame keeps its previous pose relative to where it hangs.
-            for comp, anchor in _ATTACH.items():
-                if comp not in found:
-                    a = JOINT_INDEX[anchor]
-                    idx = list(COMPONENTS[comp])
-                    seq[idx] = self.prev[idx] - self.prev[a] + seq[a]
-        self.prev = seq
-        return sn.inverse(initial), sn.inverse(seq), [f"frame {i}: {w}" for w in warns]
+        self.prev = sn.forward(fn.inverse(joints))
+        return sn.inverse(self.prev), [f"frame {i}: {w}" for w in warns]
 
     def keep_inside(self, joints: np.ndarray) -> np.ndarray:
         """Joints (F×20×3, input coordinates, one per pushed frame) with the thick parts'
@@ -131,24 +127,38 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
                    progress: Callable[[Iterable], Iterable] | None = None) -> Stages:
     """Run the whole pipeline; `frames` yields N×3 position arrays (or is a list of them)."""
     fx = FrameExtractor(up_axis, params)
-    init, matched, warns = [], [], []
+    init, warns = [], []
     it = progress(frames) if progress else frames
     for pos in it:
-        a, b, w = fx.push(pos)
+        a, w = fx.push(pos)
         init.append(a)
-        matched.append(b)
         warns += w
     if not init:
         raise InputError("no frames to extract skeletons from")
-    matched, filled = _back_fill(np.stack(matched), fx.found)
+    initial = np.stack(init)
+    m_seq, swaps = match_sequence(fx.to_sequence_coords(initial), fx.found)
+    m_seq, filled = _back_fill(_carry_over(m_seq, fx.found), fx.found)
     warns += filled
-    m_seq = fx.to_sequence_coords(matched)
     warns += order_warnings(m_seq)
     # The adjustment averages a joint's positions over time; in a thick part (the trunk, a
     # knee) that can take it deeper than any one frame put it, so it is brought back.
     adjusted = fx.keep_inside(fx.from_sequence_coords(adjust(m_seq, adjust_params)))
-    swaps = _swaps(np.stack(init), np.stack(matched))
-    return Stages(np.stack(init), np.stack(matched), adjusted, warns, swaps, fx)
+    return Stages(initial, fx.from_sequence_coords(m_seq), adjusted, warns, swaps, fx)
+
+
+def _carry_over(matched: np.ndarray, found: list[set[str]]) -> np.ndarray:
+    """A limb not seen in a frame keeps its pose in the frame before, relative to where it
+    hangs, for up to CARRY_FRAMES frames; after that it takes the frame's own guess (the
+    standing template's, an arm hanging at the side)."""
+    out = matched.copy()
+    unseen = dict.fromkeys(_ATTACH, 0)
+    for t in range(1, len(out)):
+        for comp, anchor in _ATTACH.items():
+            unseen[comp] = 0 if comp in found[t] else unseen[comp] + 1
+            if 0 < unseen[comp] <= CARRY_FRAMES:
+                a, idx = JOINT_INDEX[anchor], list(COMPONENTS[comp])
+                out[t, idx] = out[t - 1, idx] - out[t - 1, a] + out[t, a]
+    return out
 
 
 def _back_fill(matched: np.ndarray, found: list[set[str]]) -> tuple[np.ndarray, list[str]]:
@@ -166,16 +176,6 @@ def _back_fill(matched: np.ndarray, found: list[set[str]]) -> tuple[np.ndarray, 
         span = "frame 0" if first == 1 else f"frames 0-{first - 1}"
         warns.append(f"{span}: {comp} posed as in frame {first}, the first that shows it")
     return out, warns
-
-
-def _swaps(init: np.ndarray, matched: np.ndarray) -> list[tuple[int, str]]:
-    out = []
-    for t in range(len(init)):
-        for comp in ("LArm", "LLeg"):
-            idx = list(COMPONENTS[comp])
-            if not np.allclose(init[t, idx], matched[t, idx]):
-                out.append((t, "arms" if comp == "LArm" else "legs"))
-    return out
 
 
 def extract_skeletons(frames: Iterable[np.ndarray], units_per_metre: float | None = None,

@@ -495,8 +495,9 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     ext = tree.extremities(4, p.min_persistence)
     if len(ext) < 4:
         warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
-                     "the missing ones are carried over from the previous frame "
-                     "(a standing template in the first frame)")
+                     "the missing ones are carried over from the previous frames "
+                     "(for 6 frames at most; then, and in the first frame, a standing "
+                     "template's)")
     leaves = [e[0] for e in ext]
     by_height = sorted(leaves, key=lambda n: pg.centroid[n, 1])
     feet = [n for n in by_height[:2] if pg.centroid[n, 1] < 0.25]
