@@ -9,8 +9,9 @@ and each frame whose labelling differs from its own (the initial skeleton's left
 body's facing) costs SWAP_PRIOR. Frame by frame, one bad frame (an arm found on the body, a
 facing read backwards) decided the labelling of every frame after it; the whole-sequence choice
 swaps a run of frames only when what it saves at the run's ends outweighs the run's length.
-Two frames are compared on a pair only when both frames saw both of its limbs: the pose carried
-over for a limb not seen is no evidence, and one limb alone compares in one labelling only.
+Two frames are compared on a pair only when both frames saw both of its limbs: the pose a limb
+not seen holds (the template's) is no evidence, and one limb alone compares in one labelling
+only.
 """
 from __future__ import annotations
 
