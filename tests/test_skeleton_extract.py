@@ -8,7 +8,6 @@ from pccodec.motion.skeleton_model import COMPONENTS, JOINT_INDEX, bone_lengths
 from pccodec.skeleton import FrameExtractor, extract_skeletons, extract_stages
 from pccodec.skeleton.capsule_body import sample_body, walk_pose
 from pccodec.skeleton import metrics
-from pccodec.skeleton.extract import CARRY_FRAMES, _carry_over
 
 J = JOINT_INDEX
 
@@ -74,41 +73,58 @@ def test_missing_arm_gives_skeleton_and_warning():
     seq, warns = extract_skeletons(frames, units_per_metre=1.0, up_axis="y")
     assert seq.positions.shape == (4, 20, 3) and np.all(np.isfinite(seq.positions))
     assert any(w.startswith("frame 2:") and "limb" in w for w in warns)
-    # The missing arm is carried from frame 1 and stays beside the body.
+    # The missing arm is tracked from frame 1 (with no points of its own to fit, it keeps
+    # frame 1's pose) and stays beside the body.
+    assert "frame 2: LArm tracked from frame 1, the nearest that shows it" in warns
     arm = list(COMPONENTS["LArm"])
     assert np.linalg.norm(seq.positions[2, arm] - gt[2, arm], axis=-1).mean() < 0.15
 
 
-def test_arm_missing_from_the_start_takes_its_first_seen_pose():
+def test_arm_missing_from_the_start_is_tracked_back_from_its_first_frame():
     frames, gt = walk_frames(4, drop={0: ("LArm",)})
     st = extract_stages(frames, up_axis="y")
-    assert "frame 0: LArm posed as in frame 1, the first that shows it" in st.warnings
-    arm, cs = list(COMPONENTS["LArm"]), J["CShoulder"]
-    # Frame 0 holds frame 1's arm relative to CShoulder, not the standing template's.
-    assert np.allclose(st.matched[0, arm] - st.matched[0, cs],
-                       st.matched[1, arm] - st.matched[1, cs])
-    assert np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean() < 0.15
-    template_err = np.linalg.norm(st.initial[0, arm] - gt[0, arm], axis=-1).mean()
-    assert np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean() < template_err
+    assert "frame 0: LArm tracked from frame 1, the nearest that shows it" in st.warnings
+    arm = list(COMPONENTS["LArm"])
+    # Nearer the truth than frame 0's own guess (an arm hanging from its shoulder).
+    guess_err = np.linalg.norm(st.initial[0, arm] - gt[0, arm], axis=-1).mean()
+    err = np.linalg.norm(st.matched[0, arm] - gt[0, arm], axis=-1).mean()
+    assert err < 0.15 and err < guess_err
 
 
-def test_arm_unseen_for_long_takes_the_frames_own_guess():
-    # Unseen from frame 2 on: frames 2 .. 1 + CARRY_FRAMES carry frame 1's arm (relative to
-    # CShoulder), later frames keep their own guess; nothing else moves.
-    n = CARRY_FRAMES + 4
-    own = np.stack([walk_pose(0.35 * k) for k in range(n)])
-    every = {"LArm", "RArm", "LLeg", "RLeg"}
-    found = [every, every] + [every - {"LArm"}] * (n - 2)
-    out = _carry_over(own, found)
-    arm, cs = list(COMPONENTS["LArm"]), J["CShoulder"]
-    for t in range(2, 2 + CARRY_FRAMES):
-        assert np.allclose(out[t, arm] - out[t, cs], own[1, arm] - own[1, cs]), t
-    for t in range(2 + CARRY_FRAMES, n):
-        assert np.array_equal(out[t, arm], own[t, arm]), t
-    rest = [k for k in range(20) if k not in arm]
-    assert np.array_equal(out[:, rest], own[:, rest])
-    assert not np.allclose(own[2 + CARRY_FRAMES, arm] - own[2 + CARRY_FRAMES, cs],
-                           own[1, arm] - own[1, cs])
+def test_sequence_whose_first_feet_point_backwards_is_read_again():
+    # Frames 0-1 have their feet turned round (toes behind the ankles), so they read the
+    # body as facing -z, and the frames after them would follow; most frames' feet say +z.
+    rng = np.random.default_rng(1)
+    gt = np.stack([walk_pose(0.35 * k) for k in range(6)])
+    posed = gt.copy()
+    for t in (0, 1):
+        for s in "LR":
+            a, f = J[s + "Ankle"], J[s + "Foot"]
+            posed[t, f, 2] = 2 * posed[t, a, 2] - posed[t, f, 2]
+    frames = [sample_body(g, 0.012, rng) for g in posed]
+    st = extract_stages(frames, up_axis="y")
+    assert any(w.startswith("facing: the first frames' feet read it backwards") for w in st.warnings)
+    x = st.adjusted
+    for comp in ("LArm", "LLeg"):
+        idx, ridx = list(COMPONENTS[comp]), list(COMPONENTS["R" + comp[1:]])
+        assert np.all(x[:, idx, 0].mean(axis=1) > x[:, ridx, 0].mean(axis=1))
+
+
+def test_crossed_arms_keep_their_sides():
+    # Forearms crossed in front of the chest (apart, at two heights): each hand is on the
+    # other side of the body, but each arm joins the trunk at its own shoulder.
+    h = 1.75
+    j = walk_pose(0.0)
+    for s, sign, wrist_y in (("L", 1.0, 0.74), ("R", -1.0, 0.64)):
+        j[J[s + "Elbow"]] = np.array([0.13 * sign, 0.70, 0.15]) * h
+        j[J[s + "Wrist"]] = np.array([-0.03 * sign, wrist_y, 0.26]) * h
+        j[J[s + "Hand"]] = np.array([-0.07 * sign, wrist_y, 0.28]) * h
+    frame = sample_body(j, 0.012, np.random.default_rng(2))
+    st = extract_stages([frame, frame], up_axis="y")
+    x = st.initial[0]
+    for s in "LR":
+        assert np.linalg.norm(x[J[s + "Hand"]] - j[J[s + "Hand"]]) < 0.08, s
+        assert np.linalg.norm(x[J[s + "Shoulder"]] - j[J[s + "Shoulder"]]) < 0.08, s
 
 
 def test_frames_swapped_in_time_give_warning():

@@ -2,8 +2,8 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _neck_base, _toward_surface,
-                                      _Tree, merge_split)
+from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _neck_base, _torso_check,
+                                      _toward_surface, _Tree, merge_split)
 from pccodec.skeleton.segmentation import PatchGraph
 
 TD = 0.01 + 0.02 * np.arange(25)     # ring depths below the top of the head
@@ -135,3 +135,38 @@ def test_shin_length_follows_the_leg_length():
         assert 0.03 < shin[0] - shin[1] < 0.07, shin
         for name in ("Ankle", "Foot"):
             assert np.abs(own.joints[J[s + name]] - short.joints[J[s + name]]).max() < 2e-3
+
+
+def _torso(width, depth, n=4000, seed=0):
+    """Points of an upright elliptic tube (a trunk from the neck, depth 0.15, to the crotch,
+    0.45) cut into ten rings, as the trunk's patches."""
+    rng = np.random.default_rng(seed)
+    a, h = rng.uniform(0, 2 * np.pi, n), rng.uniform(0.45, 0.85, n)
+    q = np.stack([0.5 * width * np.cos(a), h, 0.5 * depth * np.sin(a)], axis=1)
+    labels = np.minimum(((0.85 - h) / 0.04).astype(int), 9)
+    dist = 0.15 + 0.03 * np.arange(10) + 0.015
+    pg = PatchGraph(labels, np.zeros((10, 3)), np.bincount(labels, minlength=10),
+                    np.arange(10), dist, np.zeros((0, 2), dtype=int), 0)
+    return q, pg
+
+
+def _turned(deg):
+    r = np.radians(deg)
+    return np.array([np.sin(r), 0.0, np.cos(r)])
+
+
+def test_torso_overrules_feet_that_turn_far_from_it():
+    q, pg = _torso(0.34, 0.2)        # wide along x: the body faces +z or -z
+    p = Params()
+    trunk = list(range(10))
+    # Feet 50 degrees off: the torso's facing, on the feet's side (+z, or -z when they point
+    # backwards).
+    assert np.allclose(_torso_check(q, pg, trunk, 0.15, 0.45, _turned(50), p), [0, 0, 1],
+                       atol=0.05)
+    assert np.allclose(_torso_check(q, pg, trunk, 0.15, 0.45, _turned(180 + 50), p),
+                       [0, 0, -1], atol=0.05)
+    # 20 degrees off: the feet are more precise, and kept.
+    assert np.array_equal(_torso_check(q, pg, trunk, 0.15, 0.45, _turned(20), p), _turned(20))
+    # A torso about as deep as wide (CesiumMan's box) has no axis to go by.
+    q, pg = _torso(0.26, 0.22)
+    assert np.array_equal(_torso_check(q, pg, trunk, 0.15, 0.45, _turned(50), p), _turned(50))

@@ -65,6 +65,32 @@ def test_torso_joints_follow_the_makehuman_definitions():
     assert 0.4 < (j[JOINT_INDEX["Head"], 1] - skull_base) / (crown - skull_base) < 0.55
 
 
+def test_limb_ends_are_where_makehumans_are():
+    # No joint of this rig is at the knuckles or the ball of the foot: Hand and Foot are put
+    # as far along the hand and the foot as MakeHuman's are (0.544 of wrist to fingertip,
+    # 0.709 of ankle to toe tip), on the hand and on the sole; not at the hand's centroid or
+    # the forefoot's mid-foot hinge.
+    ch = load_gltf(DEFAULT_GLB)
+    rest = ch.global_matrices_rest()
+    j = ch.joints20(rest)
+    verts = ch.skin(rest)
+    for side, wrist in (("L", "Skeleton_arm_joint_L__2_"), ("R", "Skeleton_arm_joint_R__3_")):
+        w = rest[ch.node(wrist)][:3, 3]
+        hand = j[JOINT_INDEX[side + "Hand"]]
+        outward = verts[(verts[:, 0] - w[0]) * np.sign(w[0]) > 0]   # the hand's vertices
+        tip = outward[np.argmax(np.linalg.norm(outward - w, axis=1))]
+        along = (hand - w) @ (tip - w) / np.linalg.norm(tip - w) ** 2
+        assert 0.5 < along < 0.6
+        assert np.linalg.norm(outward - hand, axis=1).min() < 0.03
+    for side in "LR":
+        ankle, foot = j[JOINT_INDEX[side + "Ankle"]], j[JOINT_INDEX[side + "Foot"]]
+        toes = verts[np.abs(verts[:, 0] - ankle[0]) < 0.08]
+        toes = toes[toes[:, 1] < 0.1]
+        heel, toe = toes[:, 2].min(), toes[:, 2].max()
+        assert 0.7 < (foot[2] - heel) / (toe - heel) < 0.85      # MakeHuman's: 0.77
+        assert foot[1] < 0.04 and abs(foot[0] - ankle[0]) < 0.03
+
+
 def test_texture_colours_are_used(walker):
     col = read_ply(walker.ply_paths[0]).colours
     # CesiumMan is white with blue and green patterns: many distinct colours, not one.

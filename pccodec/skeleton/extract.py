@@ -1,8 +1,9 @@
 """Skeletons for a sequence of point clouds: the STC pipeline end to end (encoder side).
 
 Per frame (usable incrementally, see FrameExtractor): normalise, downsample, initial skeleton.
-Per sequence (or per window): left/right matching, limbs not seen carried over, the
-spatial–temporal adjustment. Results are in the input's coordinates.
+Per sequence (or per window): a second reading when the first frames faced the wrong way,
+left/right matching, limbs not seen tracked from the frames that did, the spatial–temporal
+adjustment. Results are in the input's coordinates.
 """
 from __future__ import annotations
 
@@ -14,19 +15,13 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError, PccodecError
 from ..motion.skeleton_io import SkeletonSequence
-from ..motion.skeleton_model import COMPONENTS, JOINT_INDEX
 from . import preprocess as pre
 from .adjustment import AdjustParams, adjust
 from .initial import Params, initial_skeleton, onto_body, template
 from .matching import match_sequence, order_warnings
+from .tracking import track_limbs
 
 NOMINAL_HEIGHT_M = 1.75   # assumed body height when units_per_metre is not given
-_ATTACH = {"LArm": "CShoulder", "RArm": "CShoulder", "LLeg": "Waist", "RLeg": "Waist"}
-# A limb not seen keeps its last pose for this many frames (0.2 s at 30 fps). A carried pose goes
-# stale: on two more windows of the generated walks, where an arm lay on the body for 20-30
-# frames, carrying it all the way left arm joints 12-37 cm off (no limit: 8.2 and 6.2 cm of mean
-# error; this limit: 6.5 and 5.5; 3 frames made CesiumMan worse, 10 and 15 the walks).
-CARRY_FRAMES = 6
 
 
 @dataclass
@@ -51,12 +46,15 @@ class FrameExtractor:
     it falls back to the previous skeleton (or a template) and says so in its warnings.
     """
 
-    def __init__(self, up_axis: str | None = None, params: Params | None = None) -> None:
+    def __init__(self, up_axis: str | None = None, params: Params | None = None,
+                 forward: np.ndarray | None = None) -> None:
         self.up_axis = up_axis
         self.params = params or Params()
         self.seq_norm: pre.Normalisation | None = None
         self.prev: np.ndarray | None = None      # previous initial joints, sequence coords
-        self.forward: np.ndarray | None = None
+        self.forward = forward                   # facing (normalised coords) for the next frame
+        # Per frame: +1 / -1 when its feet alone face the way it was read / the other way.
+        self.feet_agree: list[int] = []
         self.index = 0
         # Per frame: its downsampled points (float32), normalisation and facing, so that
         # joints moved later (by the adjustment) can be put back inside the body.
@@ -73,9 +71,26 @@ class FrameExtractor:
         if self.seq_norm is None:
             up = pre.up_vector(pts, self.up_axis)
             self.seq_norm = pre.make_normalisation(pts, up)
+        fn = pre.make_normalisation(pts, self.seq_norm.rotation[1], self.seq_norm.scale)
+        return self._read(i, pre.voxel_downsample(fn.forward(pts), self.params.grid), fn)
+
+    def read_again(self, forward: np.ndarray) -> tuple[FrameExtractor, list[np.ndarray],
+                                                       list[str]]:
+        """A new extractor that reads the frames pushed so far again (from their downsampled
+        points) with `forward` as the first frame's facing; its initial joints and warnings."""
+        fx = FrameExtractor(self.up_axis, self.params, forward)
+        fx.seq_norm, fx.index = self.seq_norm, len(self.bodies)
+        init, warns = [], []
+        for i, (q, fn, _) in enumerate(self.bodies):
+            a, w = fx._read(i, q.astype(np.float64), fn)
+            init.append(a)
+            warns += w
+        return fx, init, warns
+
+    def _read(self, i: int, q: np.ndarray, fn: pre.Normalisation) -> tuple[np.ndarray, list[str]]:
+        """The initial skeleton of frame i from its downsampled points `q`."""
         sn = self.seq_norm
-        fn = pre.make_normalisation(pts, sn.rotation[1], sn.scale)
-        q = pre.voxel_downsample(fn.forward(pts), self.params.grid)
+        assert sn is not None
         warns: list[str] = []
         try:
             leg = float(np.median(self.leg_lengths)) if self.leg_lengths else None
@@ -85,6 +100,8 @@ class FrameExtractor:
                 self.leg_lengths.append(fs.leg_length)
             warns += fs.warnings
             self.forward = fs.forward
+            if fs.own_forward is not None:
+                self.feet_agree.append(1 if fs.own_forward @ fs.forward >= 0 else -1)
         except PccodecError:
             raise
         except Exception as e:  # a degenerate segmentation must not stop a sequence
@@ -102,6 +119,18 @@ class FrameExtractor:
         self.found.append(set(found))
         self.prev = sn.forward(fn.inverse(joints))
         return sn.inverse(self.prev), [f"frame {i}: {w}" for w in warns]
+
+    def track_limbs(self, joints: np.ndarray) -> tuple[np.ndarray, list[set[str]], list[str]]:
+        """Joints (F×20×3, sequence coordinates, one per pushed frame) with the limbs a frame
+        did not see tracked from the frames that did (pccodec.skeleton.tracking); also what
+        each frame saw after that and the warnings."""
+        sn = self.seq_norm
+        assert sn is not None
+        own = np.stack([fn.forward(sn.inverse(j)) for j, (_, fn, _) in zip(joints, self.bodies)])
+        own, found, warns = track_limbs([q.astype(np.float64) for q, _, _ in self.bodies],
+                                        own, self.found)
+        out = np.stack([sn.forward(fn.inverse(j)) for j, (_, fn, _) in zip(own, self.bodies)])
+        return out, found, warns
 
     def keep_inside(self, joints: np.ndarray) -> np.ndarray:
         """Joints (F×20×3, input coordinates, one per pushed frame) with the thick parts'
@@ -128,54 +157,28 @@ def extract_stages(frames: Iterable[np.ndarray], up_axis: str | None = None,
     """Run the whole pipeline; `frames` yields N×3 position arrays (or is a list of them)."""
     fx = FrameExtractor(up_axis, params)
     init, warns = [], []
-    it = progress(frames) if progress else frames
-    for pos in it:
+    for pos in progress(frames) if progress else frames:
         a, w = fx.push(pos)
         init.append(a)
         warns += w
     if not init:
         raise InputError("no frames to extract skeletons from")
+    if sum(fx.feet_agree) < 0:
+        # Each frame reads its facing from the feet, held to the frame before's; when the first
+        # frames' feet read it backwards, the rest follow. When most frames' feet, read alone,
+        # say the other way, the sequence is read again facing that way from its first frame.
+        fx, init, warns = fx.read_again(-fx.bodies[0][2])
+        warns.append("facing: the first frames' feet read it backwards, against most frames' "
+                     "own; read again facing the other way")
     initial = np.stack(init)
     m_seq, swaps = match_sequence(fx.to_sequence_coords(initial), fx.found)
-    m_seq, filled = _back_fill(_carry_over(m_seq, fx.found), fx.found)
-    warns += filled
+    m_seq, fx.found, tracked = fx.track_limbs(m_seq)
+    warns += tracked
     warns += order_warnings(m_seq)
     # The adjustment averages a joint's positions over time; in a thick part (the trunk, a
     # knee) that can take it deeper than any one frame put it, so it is brought back.
     adjusted = fx.keep_inside(fx.from_sequence_coords(adjust(m_seq, adjust_params)))
     return Stages(initial, fx.from_sequence_coords(m_seq), adjusted, warns, swaps, fx)
-
-
-def _carry_over(matched: np.ndarray, found: list[set[str]]) -> np.ndarray:
-    """A limb not seen in a frame keeps its pose in the frame before, relative to where it
-    hangs, for up to CARRY_FRAMES frames; after that it takes the frame's own guess (the
-    standing template's, an arm hanging at the side)."""
-    out = matched.copy()
-    unseen = dict.fromkeys(_ATTACH, 0)
-    for t in range(1, len(out)):
-        for comp, anchor in _ATTACH.items():
-            unseen[comp] = 0 if comp in found[t] else unseen[comp] + 1
-            if 0 < unseen[comp] <= CARRY_FRAMES:
-                a, idx = JOINT_INDEX[anchor], list(COMPONENTS[comp])
-                out[t, idx] = out[t - 1, idx] - out[t - 1, a] + out[t, a]
-    return out
-
-
-def _back_fill(matched: np.ndarray, found: list[set[str]]) -> tuple[np.ndarray, list[str]]:
-    """A limb missed from the first frame on (an arm against the body) carried a standing
-    template's pose until it was first seen; it takes the pose it had then instead, relative
-    to where it hangs, which is nearer the truth than the template's. (On a generated walk
-    whose left arm swings against the body for 5 frames: arm joints 10–14 → 6–8 cm off.)"""
-    out, warns = matched.copy(), []
-    for comp, anchor in _ATTACH.items():
-        first = next((t for t, f in enumerate(found) if comp in f), None)
-        if not first:
-            continue
-        a, idx = JOINT_INDEX[anchor], list(COMPONENTS[comp])
-        out[:first, idx] = out[first, idx] - out[first, a] + out[:first, a][:, None]
-        span = "frame 0" if first == 1 else f"frames 0-{first - 1}"
-        warns.append(f"{span}: {comp} posed as in frame {first}, the first that shows it")
-    return out, warns
 
 
 def extract_skeletons(frames: Iterable[np.ndarray], units_per_metre: float | None = None,

@@ -86,6 +86,9 @@ class Params:
     # Limb completion: "proportions" (resample each chain at standard lengths) or
     # "merge_split" (the paper's rule; measured in docs/skeleton-extraction.md).
     completion: str = "proportions"
+    # Facing: the feet's, unless the torso's differs by more than torso_turn degrees (below).
+    torso_elongation: float = 1.5
+    torso_turn: float = 30.0
 
 
 @dataclass
@@ -95,6 +98,9 @@ class FrameSkeleton:
     warnings: list[str] = field(default_factory=list)
     found: set[str] = field(default_factory=set)   # limb components seen in this frame
     leg_length: float | None = None     # longer leg's crotch-to-toe geodesic, both legs found
+    # The feet's facing without the previous frame's (None without feet): whether a sequence
+    # was read facing the wrong way from its first frames on (extract.py) is decided by these.
+    own_forward: np.ndarray | None = None
 
 
 class _Tree:
@@ -444,6 +450,30 @@ def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> n
     return f / n if n > 1e-9 else hint
 
 
+def _torso_check(q: np.ndarray, pg: seg.PatchGraph, trunk: list[int], d_neck: float,
+                 d_crotch: float, fwd: np.ndarray, p: Params) -> np.ndarray:
+    """The feet's facing, or the torso's where they disagree by more than `torso_turn`.
+
+    Feet turned out (a wide stance, a dance step) read the facing up to 90 degrees off; the
+    torso between chest and belly is wider than deep, so the normal to its long horizontal axis
+    is the facing too, less precise (shoulders and hips turn against each other in a walk)
+    but never far off. Only a torso at least `torso_elongation` times as wide as deep is
+    asked: CesiumMan's box torso (1.3-1.4) has no clear axis; MakeHuman's is 1.6-2.0."""
+    span = d_crotch - d_neck
+    nodes = [n for n in trunk if d_neck + 0.2 * span <= pg.dist[n] <= d_neck + 0.7 * span]
+    pts = q[np.isin(pg.labels, nodes)][:, [0, 2]]
+    if len(pts) < 20:
+        return fwd
+    c = pts - pts.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c)
+    if np.sqrt(w[1] / max(w[0], 1e-12)) < p.torso_elongation:
+        return fwd
+    across = v[:, 1]
+    torso = np.array([-across[1], 0.0, across[0]])
+    torso = torso if torso @ fwd >= 0 else -torso
+    return torso if torso @ fwd < np.cos(np.radians(p.torso_turn)) else fwd
+
+
 def _neck_base(td: np.ndarray, radius: np.ndarray) -> float | None:
     """Geodesic depth of the base of the neck on the trunk: going down from the head's widest
     ring, the first depth where the trunk is 1.3 × as wide as the narrowest ring so far.
@@ -495,9 +525,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     ext = tree.extremities(4, p.min_persistence)
     if len(ext) < 4:
         warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
-                     "the missing ones are carried over from the previous frames "
-                     "(for 6 frames at most; then, and in the first frame, a standing "
-                     "template's)")
+                     "the missing ones are tracked from the frames that show them")
     leaves = [e[0] for e in ext]
     by_height = sorted(leaves, key=lambda n: pg.centroid[n, 1])
     feet = [n for n in by_height[:2] if pg.centroid[n, 1] < 0.25]
@@ -518,17 +546,6 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     tc = pg.centroid[trunk]
     td = pg.dist[trunk]
 
-    # Facing direction from the feet (toes point forward), for left/right.
-    votes = [v for v in (_foot_direction(q, tree, f, trunk_set, p) for f in feet)
-             if v is not None]
-    fwd = _facing(votes, forward_hint)
-    if fwd is None:
-        fwd = np.array([0.0, 0.0, 1.0])
-        warns.append("no foot direction and no previous frame: facing +z assumed")
-    left = np.cross([0.0, 1.0, 0.0], fwd)
-
-    out = template(fwd)
-    found: set[str] = set()
     # Neck: below the head's widest ring, the trunk first widens past 1.3 × its narrowest
     # radius at the base of the neck; interpolated so the level-set width does not quantise it.
     radius = np.array([np.mean(np.linalg.norm(q[pg.labels == n] - pg.centroid[n], axis=1))
@@ -545,6 +562,20 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     if d_sh is None:
         d_sh = 0.2
         warns.append("no neck found on the trunk: head and shoulders placed by proportion")
+    # Facing direction from the feet (toes point forward), for left/right.
+    votes = [v for v in (_foot_direction(q, tree, f, trunk_set, p) for f in feet)
+             if v is not None]
+    fwd = _facing(votes, forward_hint)
+    own = _facing(votes, None)
+    if fwd is not None:
+        fwd = _torso_check(q, pg, trunk, d_sh, float(pg.dist[waist_node]), fwd, p)
+    if fwd is None:
+        fwd = np.array([0.0, 0.0, 1.0])
+        warns.append("no foot direction and no previous frame: facing +z assumed")
+    left = np.cross([0.0, 1.0, 0.0], fwd)
+
+    out = template(fwd)
+    found: set[str] = set()
     out[J["Head"]] = _chain_at(tc, td, p.head_frac * d_sh)
     out[J["CShoulder"]] = _chain_at(tc, td, d_sh + p.cshoulder_below_neck)
 
@@ -599,7 +630,13 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         found.add(side + "Leg")
     # Arms.
     kd = cKDTree(q)
-    for h, side in _sides(hands, pg.centroid, out[J["CShoulder"]], left):
+    # An arm is left or right by where it joins the trunk, not by where its hand is: hands
+    # cross the midline (arms folded, a hand on the other shoulder; the dance steps of
+    # 131_01 from 3.5 s: 10.95 -> 6.16 cm).
+    joins = pg.centroid.copy()
+    for h in hands:
+        joins[h] = _limb_chain(tree, h, trunk_set)[0][-1]
+    for h, side in _sides(hands, joins, out[J["CShoulder"]], left):
         hp, hs, _ = _limb_chain(tree, h, trunk_set)
         path = tree.path(h)[: len(hp)]
         n_ok = _clean_chain(pg.size[path])
@@ -647,9 +684,18 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         off_elbow = float(kd.query(elbow)[0])
         if max(off_hand, off_elbow) > p.max_off_surface or \
                 reach > 1.15 * (p.upper_arm + p.forearm):
-            warns.append(f"{side} arm not found clearly (on the body?): carried over")
+            warns.append(f"{side} arm not found clearly (on the body?): tracked from the "
+                         "frames that show it")
             continue
         out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
         found.add(side + "Arm")
+    # An arm not seen lies on the body. Until the frames around it say where (tracking), it
+    # hangs straight down from its shoulder at the model's bone lengths: the template's arm,
+    # a fixed standing pose, is 0.06-0.1 longer and ignores where the shoulder is.
+    hang = np.cumsum([p.upper_arm, p.forearm, p.wrist_from_tip - p.hand_from_tip])
+    for side in ("L", "R"):
+        if side + "Arm" not in found:
+            for name, r in zip(("Elbow", "Wrist", "Hand"), hang):
+                out[J[side + name]] = out[J[side + "Shoulder"]] - np.array([0.0, r, 0.0])
     return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found,
-                         measured)
+                         measured, own)

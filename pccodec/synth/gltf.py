@@ -22,8 +22,10 @@ _MAX_ACCESSOR = 50_000_000
 
 # CesiumMan's joints for the 20-joint model: (carrier node, rest point). The joint is a point
 # carried rigidly by the carrier; None means the carrier's origin, otherwise a weighted sum
-# of rest-pose anchors: node origins, or "centroid:NODE", the rest centroid of the vertices
-# that NODE drives most. This rig has no hand or head-centre joint. The torso joints mean what
+# of rest-pose anchors: node origins, "centroid:NODE", the rest centroid of the vertices
+# that NODE drives most, or "tip:NODE", the one of the vertices NODE or a node below it drives
+# most that is farthest from NODE's origin (a fingertip, the toes' tip). This rig has no hand,
+# ball-of-foot or head-centre joint. The torso joints mean what
 # MakeHuman's do (makehuman.JOINT_POINTS), so that errors against either ground truth measure
 # the same thing (the rig's proportions are odd: hip joints 2 cm above the crotch, MakeHuman's
 # 12 cm; a head 21 % of the height, MakeHuman's 13 %):
@@ -40,6 +42,16 @@ _MAX_ACCESSOR = 50_000_000
 #   head-bone midpoint is (47 %). (It was 30 % of the way to that centroid, 14 % of the way to
 #   the crown, to keep it nearer the skin: the box head's centre is 13 cm from its skin.)
 #   Carried by neck_joint_1, like CShoulder, so the Head-CShoulder bone stays rigid.
+# The limb ends mean what MakeHuman's do too, as a fraction of the way from the wrist (ankle) to
+# the farthest fingertip (toe tip): MakeHuman's Hand, the middle finger's knuckle, is 0.544 of
+# the way; its Foot, the middle toe's root (the ball of the foot), 0.709.
+# - Hand: 0.544 of the way from arm_joint_L__2_ to its fingertip, carried by the hand. (It was
+#   the hand vertices' centroid, 0.36 of the way: 3.3 cm short.)
+# - Foot: 0.709 of the way from leg_joint_L_3 to the toes' tip, carried by leg_joint_L_3 as
+#   MakeHuman's toe root is by its foot bone (so the Ankle-Foot bone stays rigid). (It was
+#   leg_joint_L_5's origin, the forefoot's hinge, mid-foot: 0.41 of the way from heel to toe,
+#   where MakeHuman's ball of the foot is at 0.77; 10 cm behind it.)
+_HAND, _FOOT = 0.544, 0.709
 _Anchors = tuple[tuple[float, str], ...]
 CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
     "CShoulder": ("Skeleton_neck_joint_1", None),
@@ -49,15 +61,19 @@ CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
     "LShoulder": ("Skeleton_arm_joint_L__4_", None),
     "LElbow": ("Skeleton_arm_joint_L__3_", None),
     "LWrist": ("Skeleton_arm_joint_L__2_", None),
-    "LHand": ("Skeleton_arm_joint_L__2_", ((1.0, "centroid:Skeleton_arm_joint_L__2_"),)),
+    "LHand": ("Skeleton_arm_joint_L__2_", ((1 - _HAND, "Skeleton_arm_joint_L__2_"),
+                                           (_HAND, "tip:Skeleton_arm_joint_L__2_"))),
     "RShoulder": ("Skeleton_arm_joint_R", None),
     "RElbow": ("Skeleton_arm_joint_R__2_", None),
     "RWrist": ("Skeleton_arm_joint_R__3_", None),
-    "RHand": ("Skeleton_arm_joint_R__3_", ((1.0, "centroid:Skeleton_arm_joint_R__3_"),)),
+    "RHand": ("Skeleton_arm_joint_R__3_", ((1 - _HAND, "Skeleton_arm_joint_R__3_"),
+                                           (_HAND, "tip:Skeleton_arm_joint_R__3_"))),
     "LHip": ("leg_joint_L_1", None), "LKnee": ("leg_joint_L_2", None),
-    "LAnkle": ("leg_joint_L_3", None), "LFoot": ("leg_joint_L_5", None),
+    "LAnkle": ("leg_joint_L_3", None),
+    "LFoot": ("leg_joint_L_3", ((1 - _FOOT, "leg_joint_L_3"), (_FOOT, "tip:leg_joint_L_3"))),
     "RHip": ("leg_joint_R_1", None), "RKnee": ("leg_joint_R_2", None),
-    "RAnkle": ("leg_joint_R_3", None), "RFoot": ("leg_joint_R_5", None),
+    "RAnkle": ("leg_joint_R_3", None),
+    "RFoot": ("leg_joint_R_3", ((1 - _FOOT, "leg_joint_R_3"), (_FOOT, "tip:leg_joint_R_3"))),
 }
 
 
@@ -138,28 +154,46 @@ class GltfCharacter:
             if (carrier, anchors) not in self._rest_points:
                 # The point in the carrier's local frame, from the rest pose (computed once).
                 rest = self.global_matrices_rest()
-                point = sum(w * (self._rest_centroid(self.node(a[9:]), rest)
-                                 if a.startswith("centroid:") else rest[self.node(a)][:3, 3])
-                            for w, a in anchors)
+                point = sum(w * self._rest_anchor(a, rest) for w, a in anchors)
                 self._rest_points[(carrier, anchors)] = np.linalg.solve(rest[c],
                                                                         np.append(point, 1.0))
             out[k] = (glob[c] @ self._rest_points[(carrier, anchors)])[:3]
         return out
 
-    def _rest_centroid(self, node: int, rest: np.ndarray) -> np.ndarray:
-        """Rest-pose centroid (world) of the vertices whose strongest influence is `node`."""
-        if node not in self.skin_joints:
-            raise InputError(f"glTF node {self.node_names[node]!r} is not a skin joint")
-        slot = self.skin_joints.index(node)
+    def _rest_anchor(self, anchor: str, rest: np.ndarray) -> np.ndarray:
+        """Rest-pose position (world) of one anchor of a joint spec."""
+        kind, _, name = anchor.rpartition(":")
+        node = self.node(name)
+        if not kind:
+            return rest[node][:3, 3]
+        if kind == "centroid":
+            return self._rest_vertices([node], rest).mean(axis=0)
+        if kind == "tip":
+            below = [n for n in range(len(self.node_names)) if self._under(n, node)]
+            pts = self._rest_vertices([n for n in below if n in self.skin_joints], rest)
+            return pts[np.argmax(np.linalg.norm(pts - rest[node][:3, 3], axis=1))]
+        raise InputError(f"unknown joint anchor {anchor!r}")
+
+    def _under(self, n: int, node: int) -> bool:
+        while n >= 0 and n != node:
+            n = int(self.node_parents[n])
+        return n == node
+
+    def _rest_vertices(self, nodes: list[int], rest: np.ndarray) -> np.ndarray:
+        """Rest-pose positions (world) of the vertices whose strongest influence is in `nodes`."""
+        for node in nodes:
+            if node not in self.skin_joints:
+                raise InputError(f"glTF node {self.node_names[node]!r} is not a skin joint")
+        slots = [self.skin_joints.index(node) for node in nodes]
         strongest = self.joint_idx[np.arange(len(self.joint_idx)),
                                    np.argmax(self.joint_w, axis=1)]
-        members = strongest == slot
+        members = np.isin(strongest, slots)
         if not np.any(members):
-            raise InputError(f"glTF joint {self.node_names[node]!r} drives no vertex most")
+            names = ", ".join(self.node_names[n] for n in nodes)
+            raise InputError(f"glTF joint(s) {names} drive no vertex most")
         bind = rest[list(self.skin_joints)] @ self.inverse_bind
         m = np.einsum("vk,vkij->vij", self.joint_w[members], bind[self.joint_idx[members]])
-        pts = np.einsum("vij,vj->vi", m[:, :3, :3], self.vertices[members]) + m[:, :3, 3]
-        return pts.mean(axis=0)
+        return np.einsum("vij,vj->vi", m[:, :3, :3], self.vertices[members]) + m[:, :3, 3]
 
     def global_matrices_rest(self) -> np.ndarray:
         """Node matrices of the default (unanimated) node transforms."""
