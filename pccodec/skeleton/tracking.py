@@ -205,8 +205,8 @@ def _warnings(tracked: dict[str, list[tuple[int, int]]], found: list[set[str]],
     for comp, frames in tracked.items():
         for t, _ in sorted(frames):
             if comp in found[t] and comp not in seen[t]:
-                out.append(f"frame {t}: {comp} found, but its track from the frames before "
-                           "fits better and disagrees: tracked instead")
+                out.append(f"frame {t}: {comp} found, but its track from the frame before "
+                           "fits the points and disagrees: tracked instead")
         runs: list[list[int]] = []
         for t, src in sorted(frames):
             if runs and runs[-1][1] == t - 1 and runs[-1][2] == src:
