@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..motion.skeleton_model import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+from .tracking import segment_distance
 
 J = JOINT_INDEX
 # (lateral, height, forward) of each joint, as fractions of the body height.
@@ -93,7 +94,7 @@ def sample_body(joints: np.ndarray, spacing: float, rng: np.random.Generator,
     # Keep only the outer surface of the union.
     keep = np.ones(len(allp), dtype=bool)
     for a, b, r in caps:
-        keep &= _capsule_distance(allp, a, b) >= r * (1 - 1e-9)
+        keep &= segment_distance(allp, a, b) >= r * (1 - 1e-9)
     return allp[keep]
 
 
@@ -117,9 +118,3 @@ def _capsule_points(a: np.ndarray, b: np.ndarray, r: float, n: int,
     d = p - c
     nd = np.linalg.norm(d, axis=1, keepdims=True)
     return c + r * d / np.maximum(nd, 1e-12)
-
-
-def _capsule_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)

@@ -66,7 +66,8 @@ class Pose:
         return Pose(model.joints[0].copy(), np.eye(3), np.eye(3))
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point of p (N×3) to the segment a-b."""
     ab = b - a
     t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
     return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
@@ -76,11 +77,11 @@ def limb_model(q: np.ndarray, joints: np.ndarray, comp: str) -> LimbModel:
     """The model of limb `comp` from a frame's points `q` and its 20 joints."""
     root, mid, end, tip = COMPONENTS[comp]
     # Only points near the limb can belong to it; the other bones are asked about those only.
-    near = np.min([_segment_distance(q, joints[PARENTS[j]], joints[j]) for j in (mid, end, tip)],
+    near = np.min([segment_distance(q, joints[PARENTS[j]], joints[j]) for j in (mid, end, tip)],
                   axis=0) < BONE_RADIUS
     p = q[near]
     bones = [j for j in range(len(PARENTS)) if PARENTS[j] >= 0]
-    d = np.stack([_segment_distance(p, joints[PARENTS[j]], joints[j]) for j in bones], axis=1)
+    d = np.stack([segment_distance(p, joints[PARENTS[j]], joints[j]) for j in bones], axis=1)
     nearest = np.asarray(bones)[np.argmin(d, axis=1)]
     upper, lower = p[nearest == mid], p[np.isin(nearest, [end, tip])]
     # A few hundred points pin two rigid parts down as well as thousands, at a fraction of
