@@ -38,8 +38,8 @@ SHIFT_DAMPING = 3e-2  # per pair, per body height² of root movement
 REJECT_FIT = 0.8
 REJECT_DISTANCE = 0.08
 # A fit this poor found no limb to follow (a capture that missed the arm): the limb keeps its
-# pose from the frame before instead. (An arm lying on the body fits 0.5-0.7; a missing one
-# pulled onto the torso 0.1-0.2.)
+# pose from the frame before instead. (An arm lying on the body fits 0.5-0.7; the test body's
+# arm left out of a frame, pulled onto the torso, 0.14.)
 HOLD_FIT = 0.3
 
 
