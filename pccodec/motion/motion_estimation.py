@@ -108,10 +108,10 @@ def _axis_angle_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     else:
         axis = axis / s
         theta = np.arctan2(s, c)
-    return _axis_rotation(axis, theta)
+    return axis_rotation(axis, theta)
 
 
-def _axis_rotation(axis: np.ndarray, theta: float) -> np.ndarray:
+def axis_rotation(axis: np.ndarray, theta: float) -> np.ndarray:
     """Rotation by theta about a unit axis (Rodrigues)."""
     kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
@@ -271,7 +271,7 @@ def _icp_bone(src: np.ndarray, wts: np.ndarray, tree: cKDTree, target: np.ndarra
         h += np.eye(6) * (ICP_DAMPING * np.trace(h) / 6 + 1e-9)
         x = np.linalg.solve(h, aw.T @ b)
         angle = float(np.linalg.norm(x[:3]))
-        d = _axis_rotation(x[:3] / angle, angle) if angle > 1e-12 else np.eye(3)
+        d = axis_rotation(x[:3] / angle, angle) if angle > 1e-12 else np.eye(3)
         rot, shift = d @ rot, d @ (shift - c) + c + x[3:]
         if it in ICP_SNAPSHOTS:
             out.append((rot, shift))

@@ -633,11 +633,12 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     # An arm is left or right by where it joins the trunk, not by where its hand is: hands
     # cross the midline (arms folded, a hand on the other shoulder; the dance steps of
     # 131_01 from 3.5 s: 10.95 -> 6.16 cm).
+    chains = {h: _limb_chain(tree, h, trunk_set) for h in hands}
     joins = pg.centroid.copy()
-    for h in hands:
-        joins[h] = _limb_chain(tree, h, trunk_set)[0][-1]
+    for h, (hp, _, _) in chains.items():
+        joins[h] = hp[-1]
     for h, side in _sides(hands, joins, out[J["CShoulder"]], left):
-        hp, hs, _ = _limb_chain(tree, h, trunk_set)
+        hp, hs, _ = chains[h]
         path = tree.path(h)[: len(hp)]
         n_ok = _clean_chain(pg.size[path])
         hp, hs = hp[:n_ok], hs[:n_ok]

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..motion.motion_estimation import axis_rotation
 from ..motion.skeleton_model import COMPONENTS, PARENTS
 
 LIMBS = ("LArm", "RArm", "LLeg", "RLeg")
@@ -91,13 +92,9 @@ def limb_model(q: np.ndarray, joints: np.ndarray, comp: str) -> LimbModel:
 
 
 def _rotation(w: np.ndarray) -> np.ndarray:
-    """Rotation by the vector w (Rodrigues)."""
+    """Rotation by the vector w."""
     th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = w / th
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(th) * kx + (1.0 - np.cos(th)) * kx @ kx
+    return axis_rotation(w / th, th) if th > 1e-12 else np.eye(3)
 
 
 def _cross_matrices(v: np.ndarray) -> np.ndarray:
