@@ -73,6 +73,6 @@ def test_bench_scales_errors_to_a_1_75_m_body_and_bounds_the_depth_cost(tmp_path
     for s in r["stages"].values():
         assert s["error_cm_at_1_75m"] == pytest.approx(s["error_cm"] * 1.75 / r["body_height_m"])
     f = r["depth_floor"]
-    # The box head's centre is 13 cm deep: keeping joints near the surface costs something,
+    # The big head's centre is 8.5 cm deep: keeping joints near the surface costs something,
     # and no rule can cost less than the geometric bound.
-    assert f["rule_per_joint_cm"]["Head"] > 5 and f["rule_cm"] >= f["least_cm"] > 0.2
+    assert f["rule_per_joint_cm"]["Head"] > 3 and f["rule_cm"] >= f["least_cm"] > 0.2

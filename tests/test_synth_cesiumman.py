@@ -10,7 +10,9 @@ from pccodec.motion.skeleton_model import JOINT_INDEX
 from pccodec.ply import read_ply
 from pccodec.synth.checks import bone_length_spread, joint_surface_distances_m
 from pccodec.synth.gltf import load_gltf
-from pccodec.synth.sequence import DEFAULT_GLB, make_sequence
+from pccodec.synth.makehuman import JOINT_POINTS, load_makehuman
+from pccodec.synth.sequence import DEFAULT_GLB, MAKEHUMAN_DIR, make_sequence
+from pccodec.synth.surface import front_back
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +38,11 @@ def test_skin_reproduces_bind_pose_and_animates():
 def test_joints_inside_and_bones_rigid(walker):
     d = joint_surface_distances_m(walker.ply_paths, walker.skeleton_path)
     head = JOINT_INDEX["Head"]
-    assert np.delete(d, head, axis=1).max() < 0.08
-    # Head is the skull's centre, and the box head's centre is ~13 cm from its skin: deep, but
-    # inside the head, between its front and back and its sides at that height.
-    assert 0.08 < d[:, head].max() < 0.15
+    assert np.delete(d, head, axis=1).max() < 0.06
+    # Head is half way up the skull and toward its back, and the box head is big: 8 cm from
+    # its skin, deeper than any other joint, but inside the head, between its front and back
+    # and its sides at that height.
+    assert 0.06 < d[:, head].max() < 0.1
     skel = read_skeleton_json(walker.skeleton_path)
     for ply, joints in zip(walker.ply_paths, skel.positions):
         pts = read_ply(ply).positions
@@ -47,7 +50,8 @@ def test_joints_inside_and_bones_rigid(walker):
         ring = pts[np.abs(pts[:, 1] - j[1]) < 0.01 * skel.units_per_metre]
         assert np.all(ring[:, [0, 2]].min(axis=0) < j[[0, 2]])
         assert np.all(j[[0, 2]] < ring[:, [0, 2]].max(axis=0))
-    assert bone_length_spread(walker.skeleton_path).max() < 0.01
+    # The neck bends between CShoulder (behind the neck's pivot) and the shoulders.
+    assert bone_length_spread(walker.skeleton_path).max() < 0.015
 
 
 def test_torso_joints_follow_the_makehuman_definitions():
@@ -63,6 +67,24 @@ def test_torso_joints_follow_the_makehuman_definitions():
     skull_base = rest[ch.node("Skeleton_neck_joint_2")][1, 3]
     crown = ch.skin(rest)[:, 1].max()
     assert 0.4 < (j[JOINT_INDEX["Head"], 1] - skull_base) / (crown - skull_base) < 0.55
+
+
+def test_torso_joints_lie_as_far_back_as_makehumans():
+    # MakeHuman's torso joints lie toward the back, as a spine does; the rig's in the middle.
+    # On a line from back to front through each (rest poses), CesiumMan's are moved to
+    # MakeHuman's fractions of the way from the back skin.
+    mh = load_makehuman(MAKEHUMAN_DIR)
+    ch = load_gltf(DEFAULT_GLB)
+    rest = ch.global_matrices_rest()
+    j, verts = ch.joints20(rest), ch.skin(rest)
+    for name in ("Head", "CShoulder", "Spine", "Waist"):
+        back, front = front_back(mh.vertices, mh.faces, mh.point(JOINT_POINTS[name])[1])
+        assert 0.2 < back / (back + front) < 0.35
+        cm_back, cm_front = front_back(verts, ch.faces, j[JOINT_INDEX[name]])
+        assert cm_back / (cm_back + cm_front) == pytest.approx(back / (back + front), abs=0.005)
+    # Where the rig's own joint lies: half way through the body.
+    b, f = front_back(verts, ch.faces, rest[ch.node("Skeleton_torso_joint_2")][:3, 3])
+    assert 0.45 < b / (b + f) < 0.6
 
 
 def test_limb_ends_are_where_makehumans_are():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trimesh
 
 from pccodec.errors import InputError
 from pccodec.synth import surface
@@ -81,3 +82,17 @@ def test_body_colours_have_regions_and_detail():
             assert np.abs(means[i] - means[j]).max() > 20
         assert c[region == i].std(axis=0).max() > 3
     np.testing.assert_array_equal(c, body_colours(p, region))
+
+
+def test_front_back_finds_the_nearest_surface_on_either_side():
+    # A box 2 × 2 × 1 (z from -0.25 to 0.75) inside a bigger one: the inner faces are nearer.
+    outer, inner = trimesh.creation.box((4, 4, 3)), trimesh.creation.box((2, 2, 1))
+    inner.apply_translation((0, 0, 0.25))
+    v = np.vstack([outer.vertices, inner.vertices])
+    f = np.vstack([outer.faces, inner.faces + len(outer.vertices)])
+    back, front = surface.front_back(v, f, np.array([0.3, -0.2, 0.0]))
+    assert back == pytest.approx(0.25) and front == pytest.approx(0.75)
+    # Through a corner the line crosses two triangles' shared edge: still one distance.
+    assert surface.front_back(v, f, np.array([0.0, 0.0, 0.0])) == pytest.approx((0.25, 0.75))
+    with pytest.raises(InputError, match="not inside"):
+        surface.front_back(v, f, np.array([3.0, 0.0, 0.0]))

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..motion.skeleton_model import JOINT_NAMES
+from .surface import front_back
 
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
@@ -42,6 +43,12 @@ _MAX_ACCESSOR = 50_000_000
 #   head-bone midpoint is (47 %). (It was 30 % of the way to that centroid, 14 % of the way to
 #   the crown, to keep it nearer the skin: the box head's centre is 13 cm from its skin.)
 #   Carried by neck_joint_1, like CShoulder, so the Head-CShoulder bone stays rigid.
+# - Depth: MakeHuman's torso joints lie toward the back, as a spine and a skull's centre do.
+#   On a line front to back through each, in its rest mesh, they are 0.25-0.33 of the way from
+#   the back skin to the front (_FROM_BACK); the rig's lie in the middle, 0.48-0.58. Each is
+#   moved back along that line, in the rest pose, to MakeHuman's fraction: Head 6.7 cm, Spine
+#   6.0, Waist 4.9 and CShoulder 3.1 (at 1.75 m). Spine, now off the lumbar joint, is carried
+#   by the pelvis, as MakeHuman's lower back is, which keeps Waist-Spine rigid.
 # The limb ends mean what MakeHuman's do too, as a fraction of the way from the wrist (ankle) to
 # the farthest fingertip (toe tip): MakeHuman's Hand, the middle finger's knuckle, is 0.544 of
 # the way; its Foot, the middle toe's root (the ball of the foot), 0.709.
@@ -52,11 +59,12 @@ _MAX_ACCESSOR = 50_000_000
 #   leg_joint_L_5's origin, the forefoot's hinge, mid-foot: 0.41 of the way from heel to toe,
 #   where MakeHuman's ball of the foot is at 0.77; 10 cm behind it.)
 _HAND, _FOOT = 0.544, 0.709
+_FROM_BACK = {"Head": 0.265, "CShoulder": 0.331, "Spine": 0.252, "Waist": 0.273}
 _Anchors = tuple[tuple[float, str], ...]
 CESIUMMAN_JOINTS: dict[str, tuple[str, _Anchors | None]] = {
     "CShoulder": ("Skeleton_neck_joint_1", None),
     "Head": ("Skeleton_neck_joint_1", ((1.0, "centroid:Skeleton_neck_joint_2"),)),
-    "Spine": ("Skeleton_torso_joint_2", None),
+    "Spine": ("Skeleton_torso_joint_1", ((1.0, "Skeleton_torso_joint_2"),)),
     "Waist": ("Skeleton_torso_joint_1", None),
     "LShoulder": ("Skeleton_arm_joint_L__4_", None),
     "LElbow": ("Skeleton_arm_joint_L__3_", None),
@@ -104,7 +112,7 @@ class GltfCharacter:
     node_matrix: dict[int, np.ndarray]   # nodes given by a fixed matrix instead of TRS
     channels: list[_Channel]
     duration: float
-    _rest_points: dict[tuple, np.ndarray] = field(default_factory=dict)
+    _rest_points: dict[str, np.ndarray] = field(default_factory=dict)
 
     def node(self, name: str) -> int:
         try:
@@ -140,24 +148,25 @@ class GltfCharacter:
         blended = np.einsum("vk,vkij->vij", self.joint_w, joint_m[self.joint_idx])
         return np.einsum("vij,vj->vi", blended[:, :3, :3], self.vertices) + blended[:, :3, 3]
 
-    def joints20(self, glob: np.ndarray,
-                 spec: dict[str, tuple[str, _Anchors | None]] = CESIUMMAN_JOINTS
-                 ) -> np.ndarray:
+    def joints20(self, glob: np.ndarray) -> np.ndarray:
         """The 20 ground-truth joints (20×3) for node matrices `glob`."""
         out = np.empty((len(JOINT_NAMES), 3))
         for k, name in enumerate(JOINT_NAMES):
-            carrier, anchors = spec[name]
+            carrier, anchors = CESIUMMAN_JOINTS[name]
             c = self.node(carrier)
-            if anchors is None:
+            if anchors is None and name not in _FROM_BACK:
                 out[k] = glob[c][:3, 3]
                 continue
-            if (carrier, anchors) not in self._rest_points:
+            if name not in self._rest_points:
                 # The point in the carrier's local frame, from the rest pose (computed once).
                 rest = self.global_matrices_rest()
-                point = sum(w * self._rest_anchor(a, rest) for w, a in anchors)
-                self._rest_points[(carrier, anchors)] = np.linalg.solve(rest[c],
-                                                                        np.append(point, 1.0))
-            out[k] = (glob[c] @ self._rest_points[(carrier, anchors)])[:3]
+                point = (rest[c][:3, 3] if anchors is None else
+                         sum(w * self._rest_anchor(a, rest) for w, a in anchors))
+                if name in _FROM_BACK:
+                    back, front = front_back(self.skin(rest), self.faces, point)
+                    point = point + [0.0, 0.0, _FROM_BACK[name] * (back + front) - back]
+                self._rest_points[name] = np.linalg.solve(rest[c], np.append(point, 1.0))
+            out[k] = (glob[c] @ self._rest_points[name])[:3]
         return out
 
     def _rest_anchor(self, anchor: str, rest: np.ndarray) -> np.ndarray:

@@ -30,6 +30,25 @@ def sample_triangles(rng: np.random.Generator, areas: np.ndarray, n: int
     return tri, bary
 
 
+def front_back(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray
+               ) -> tuple[float, float]:
+    """Distances from `point` (inside the mesh) to the surface straight behind it and straight in
+    front of it along z, the facing axis of both characters' rest poses: where the line through
+    `point` parallel to z crosses the nearest triangle on either side."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    e1, e2, r = b[:, :2] - a[:, :2], c[:, :2] - a[:, :2], point[:2] - a[:, :2]
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    flat = np.abs(det) < 1e-15            # triangles seen edge-on along z
+    det = np.where(flat, 1.0, det)
+    u = (r[:, 0] * e2[:, 1] - e2[:, 0] * r[:, 1]) / det
+    v = (e1[:, 0] * r[:, 1] - r[:, 0] * e1[:, 1]) / det
+    hit = ~flat & (u >= 0) & (v >= 0) & (u + v <= 1)
+    z = (a[:, 2] + u * (b[:, 2] - a[:, 2]) + v * (c[:, 2] - a[:, 2]))[hit] - point[2]
+    if not (np.any(z < 0) and np.any(z > 0)):
+        raise InputError(f"point {np.round(point, 3).tolist()} is not inside the mesh along z")
+    return float(-z[z < 0].max()), float(z[z > 0].min())
+
+
 def interpolate(values: np.ndarray, faces: np.ndarray, tri: np.ndarray, bary: np.ndarray
                 ) -> np.ndarray:
     """Per-vertex values (V×C) at barycentric points of triangles `tri`."""
