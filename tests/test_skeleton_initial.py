@@ -2,8 +2,9 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _neck_base, _torso_check,
-                                      _toward_surface, _Tree, merge_split)
+from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _head_loop, _limb_chain,
+                                      _neck_base, _torso_check, _toward_surface, _Tree,
+                                      merge_split)
 from pccodec.skeleton.segmentation import PatchGraph
 
 TD = 0.01 + 0.02 * np.arange(25)     # ring depths below the top of the head
@@ -170,3 +171,43 @@ def test_torso_overrules_feet_that_turn_far_from_it():
     # A torso about as deep as wide (CesiumMan's box) has no axis to go by.
     q, pg = _torso(0.26, 0.22)
     assert np.array_equal(_torso_check(q, pg, trunk, 0.15, 0.45, _turned(50), p), _turned(50))
+
+
+def _arm_loop(hand_from: int):
+    """Patches of a trunk (0, the top of the head, down to 7) and a right arm in two halves:
+    the shoulder half (8, 9) leaves the trunk at patch 4, below the neck; the hand half
+    (11 the hand, 12, 13, 10) hangs from trunk patch `hand_from` (1: the hand touches the
+    head). The tree cuts the loop between 9 and 10, which are leaves beside each other."""
+    trunk = [(0, 1.0 - 0.05 * k, 0) for k in range(8)]
+    shoulder_half = [(-0.1, 0.75, 0), (-0.18, 0.72, 0), (-0.24, 0.8, 0)]        # 8, 9, 10
+    hand_half = [(-0.08, 0.93, 0.02), (-0.13, 0.9, 0.03), (-0.2, 0.85, 0.04)]   # 11, 12, 13
+    if hand_from != 1:
+        hand_half = [(x, y - 0.3, z) for x, y, z in hand_half]
+    centroid = np.array(trunk + shoulder_half + hand_half, dtype=float)
+    edges = [(k, k + 1) for k in range(7)] + [(4, 8), (8, 9), (9, 10), (hand_from, 11),
+                                              (11, 12), (12, 13), (10, 13)]
+    n = len(centroid)
+    pg = PatchGraph(np.arange(n), centroid, np.full(n, 50), np.arange(n), np.zeros(n),
+                    np.array(edges), 0)
+    pg.dist[:] = _Tree(pg).d         # as the level sets would have it
+    return _Tree(pg), set(range(8))
+
+
+def test_a_hand_on_the_head_is_read_round_the_loop():
+    # From either leaf, the arm runs from the hand (where it meets the head) to the shoulder,
+    # and the hand's half is returned (to be kept out of the shoulder band).
+    tree, trunk = _arm_loop(hand_from=1)
+    assert [n for n in tree.leaves() if n >= 8] == [9, 10]
+    p = Params()
+    for leaf in (9, 10):
+        loop = _head_loop(tree, leaf, trunk, _limb_chain(tree, leaf, trunk), 0.19, p)
+        assert loop is not None
+        poly, hand_half = loop
+        np.testing.assert_allclose(poly, tree.pg.centroid[[11, 12, 13, 10, 9, 8]])
+        assert sorted(hand_half) == [10, 11, 12, 13]
+    # A hand on the hip closes a loop too, but below the neck: not read this way.
+    tree, trunk = _arm_loop(hand_from=7)
+    cut = [int(n) for n in tree.leaves() if n >= 8]
+    assert cut == [10, 13]
+    for leaf in cut:
+        assert _head_loop(tree, leaf, trunk, _limb_chain(tree, leaf, trunk), 0.19, p) is None

@@ -89,6 +89,9 @@ class Params:
     # Facing: the feet's, unless the torso's differs by more than torso_turn degrees (below).
     torso_elongation: float = 1.5
     torso_turn: float = 30.0
+    # A hand touching the head: the arm's shoulder half joins the trunk at most this far
+    # below the neck base.
+    loop_join_band: float = 0.2
 
 
 @dataclass
@@ -373,6 +376,50 @@ def _elbow_leaf(tree: _Tree, arm: list[int], k_wrist: int, shoulder: np.ndarray,
     return out
 
 
+def _off_trunk(tree: _Tree, n: int, trunk: set[int]) -> list[int]:
+    """Patches from n up to (excluding) the first trunk patch."""
+    path = tree.path(n)
+    return path[:next((i for i, m in enumerate(path) if m in trunk), len(path))]
+
+
+def _head_loop(tree: _Tree, leaf: int, trunk: set[int], chain: tuple, d_sh: float,
+               p: Params) -> tuple[np.ndarray, list[int]] | None:
+    """A hand touching the head closes a loop: the tree (rooted at the head) reaches the hand
+    through the head, and the arm's two halves meet in a cut, which is a leaf. When one half
+    of `leaf`'s arm joins the trunk above the neck base (`d_sh`) and a patch across the cut
+    leads to the shoulders (or the other way round): the arm's centroids from the hand, where
+    it meets the head, toward the shoulder, and the patches of the hand's half."""
+    pg = tree.pg
+    hp, _, join = chain
+    hand_half = pg.dist[join] < d_sh
+    best = None
+    for a, b in pg.edges[(pg.edges[:, 0] == leaf) | (pg.edges[:, 1] == leaf)]:
+        m = int(b if a == leaf else a)
+        if m in tree.path(leaf) or leaf in tree.path(m):
+            continue                              # not across the cut: up or down the branch
+        if m in trunk:
+            # The shoulder half lies in the trunk's own patches (the cut is at the shoulder).
+            if not (hand_half and d_sh <= pg.dist[m] <= d_sh + p.loop_join_band):
+                continue
+            cand = (pg.dist[m], np.empty((0, 3)), [])
+        else:
+            mp, _, mjoin = _limb_chain(tree, m, trunk)
+            if (pg.dist[mjoin] < d_sh) == hand_half:
+                continue
+            shoulder_join = mjoin if hand_half else join
+            if not d_sh <= pg.dist[shoulder_join] <= d_sh + p.loop_join_band:
+                continue
+            cand = (pg.dist[m], mp, _off_trunk(tree, m, trunk))
+        if best is None or cand[0] > best[0]:
+            best = cand
+    if best is None:
+        return None
+    _, mp, m_patches = best
+    if hand_half:
+        return np.vstack([hp[::-1], mp]), _off_trunk(tree, leaf, trunk)
+    return np.vstack([mp[::-1], hp]), m_patches
+
+
 def _subtree(tree: _Tree, node: int) -> np.ndarray:
     """Mask of the patches at or below `node` in the tree."""
     inside = np.zeros(len(tree.d), dtype=bool)
@@ -579,8 +626,18 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     out[J["Head"]] = _chain_at(tc, td, p.head_frac * d_sh)
     out[J["CShoulder"]] = _chain_at(tc, td, d_sh + p.cshoulder_below_neck)
 
+    # Arms whose hand touches the head (below); that hand's half of the arm lies as deep as
+    # the shoulders, and is left out of the shoulder band.
+    chains = {h: _limb_chain(tree, h, trunk_set) for h in hands}
+    looped, on_head = {}, []
+    for h in hands:
+        loop = _head_loop(tree, h, trunk_set, chains[h], d_sh, p)
+        if loop is not None:
+            looped[h] = loop[0]
+            on_head += loop[1]
     # L/R Shoulder: the CShoulder patch split in three across the body.
     sel = (dist >= d_sh - p.shoulder_band_above) & (dist <= d_sh + p.shoulder_band)
+    sel &= ~np.isin(pg.labels, on_head)
     if sel.sum() >= 9:
         sp = q[sel]
         lat = (sp - out[J["CShoulder"]]) @ left
@@ -633,10 +690,10 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     # An arm is left or right by where it joins the trunk, not by where its hand is: hands
     # cross the midline (arms folded, a hand on the other shoulder; the dance steps of
     # 131_01 from 3.5 s: 10.95 -> 6.16 cm).
-    chains = {h: _limb_chain(tree, h, trunk_set) for h in hands}
     joins = pg.centroid.copy()
     for h, (hp, _, _) in chains.items():
-        joins[h] = hp[-1]
+        joins[h] = looped[h][-1] if h in looped else hp[-1]
+    full_arm = p.upper_arm + p.forearm + p.wrist_from_tip
     for h, side in _sides(hands, joins, out[J["CShoulder"]], left):
         hp, hs, _ = chains[h]
         path = tree.path(h)[: len(hp)]
@@ -644,7 +701,19 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         hp, hs = hp[:n_ok], hs[:n_ok]
         shoulder = out[J[side + "Shoulder"]]
         s_elb = p.wrist_from_tip + p.forearm
-        if _cut_tip(pg.size[path[:n_ok]], hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
+        loop = None
+        if h in looped:
+            # From the hand to the shoulder, measured from the fingertips: the fingers lying
+            # on the head are in the head's patches, the arm's own patches start at the knuckles.
+            loop = np.vstack([looped[h], shoulder])
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0),
+                                                                  axis=1))])
+            if 0.6 * full_arm <= arc[-1] <= 1.6 * full_arm:
+                hp, hs = loop, arc + p.hand_from_tip
+            else:
+                loop = None
+        if loop is None and _cut_tip(pg.size[path[:n_ok]],
+                                     hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
             # The hand lies on the body (a hand on the buttock, on the thigh), and the
             # geodesic reached it from there: the chain is the arm up from the wrist. The
             # hand carries on the forearm's line.
@@ -664,6 +733,15 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             nv = float(np.linalg.norm(v))
             hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
             elbow = _chain_at(hp, hs, s_elb)
+            if loop is not None:
+                # A bent arm's rings cut the elbow's corner, and arc lengths along them run
+                # short: the elbow is the corner itself, the centroid between wrist and
+                # shoulder farthest from the line between them.
+                rel = hp - shoulder
+                u = wrist - shoulder
+                u = u / max(float(np.linalg.norm(u)), 1e-12)
+                off = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+                elbow = hp[int(np.argmax(np.where(hs > p.wrist_from_tip, off, -1.0)))].copy()
         if hs[-1] < s_elb:
             # The forearm ran into the body before the elbow. A bent elbow held off the body
             # sticks out as a leaf of its own (the tree reaches it down the upper arm, the
