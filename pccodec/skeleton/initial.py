@@ -392,10 +392,11 @@ def _head_loop(tree: _Tree, leaf: int, trunk: set[int], chain: tuple, d_sh: floa
     pg = tree.pg
     hp, _, join = chain
     hand_half = pg.dist[join] < d_sh
+    up = set(tree.path(leaf))
     best = None
     for a, b in pg.edges[(pg.edges[:, 0] == leaf) | (pg.edges[:, 1] == leaf)]:
         m = int(b if a == leaf else a)
-        if m in tree.path(leaf) or leaf in tree.path(m):
+        if m in up or leaf in tree.path(m):
             continue                              # not across the cut: up or down the branch
         if m in trunk:
             # The shoulder half lies in the trunk's own patches (the cut is at the shoulder).
