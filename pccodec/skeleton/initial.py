@@ -376,10 +376,9 @@ def _elbow_leaf(tree: _Tree, arm: list[int], k_wrist: int, shoulder: np.ndarray,
     return out
 
 
-def _off_trunk(tree: _Tree, n: int, trunk: set[int]) -> list[int]:
-    """Patches from n up to (excluding) the first trunk patch."""
-    path = tree.path(n)
-    return path[:next((i for i, m in enumerate(path) if m in trunk), len(path))]
+def _arc(pts: np.ndarray) -> np.ndarray:
+    """Arc length along a polyline at each of its points, from the first."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
 
 
 def _head_loop(tree: _Tree, leaf: int, trunk: set[int], chain: tuple, d_sh: float,
@@ -410,14 +409,14 @@ def _head_loop(tree: _Tree, leaf: int, trunk: set[int], chain: tuple, d_sh: floa
             shoulder_join = mjoin if hand_half else join
             if not d_sh <= pg.dist[shoulder_join] <= d_sh + p.loop_join_band:
                 continue
-            cand = (pg.dist[m], mp, _off_trunk(tree, m, trunk))
+            cand = (pg.dist[m], mp, tree.path(m)[: len(mp)])
         if best is None or cand[0] > best[0]:
             best = cand
     if best is None:
         return None
     _, mp, m_patches = best
     if hand_half:
-        return np.vstack([hp[::-1], mp]), _off_trunk(tree, leaf, trunk)
+        return np.vstack([hp[::-1], mp]), tree.path(leaf)[: len(hp)]
     return np.vstack([mp[::-1], hp]), m_patches
 
 
@@ -707,8 +706,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             # From the hand to the shoulder, measured from the fingertips: the fingers lying
             # on the head are in the head's patches, the arm's own patches start at the knuckles.
             loop = np.vstack([looped[h], shoulder])
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0),
-                                                                  axis=1))])
+            arc = _arc(loop)
             if 0.6 * full_arm <= arc[-1] <= 1.6 * full_arm:
                 hp, hs = loop, arc + p.hand_from_tip
             else:
@@ -718,9 +716,7 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             # The hand lies on the body (a hand on the buttock, on the thigh), and the
             # geodesic reached it from there: the chain is the arm up from the wrist. The
             # hand carries on the forearm's line.
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(hp, axis=0),
-                                                                  axis=1))])
-            hs = arc + p.wrist_from_tip
+            hs = _arc(hp) + p.wrist_from_tip
             wrist = hp[0]
             elbow = _chain_at(hp, hs, s_elb)
             v = wrist - elbow
