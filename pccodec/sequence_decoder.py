@@ -177,7 +177,10 @@ class SpcReader:
             self._f, self._owned = source, False
         self._reader = ChunkReader(self._f)
         first = self._reader.next()
-        if first is None or first.type != ids.CHUNK_SEQUENCE_HEADER:
+        # SHDR is the first chunk: an ancillary chunk before it (which the chunk reader skips
+        # if unknown) is as wrong as a critical one (docs/bitstream.md §1).
+        if (first is None or first.type != ids.CHUNK_SEQUENCE_HEADER
+                or first.offset != ids.FILE_HEADER_SIZE):
             raise CorruptStreamError("stream does not start with a sequence header",
                                      offset=ids.FILE_HEADER_SIZE)
         self.header: SequenceHeader = read_sequence_header(first.payload, first.offset + 8,

@@ -101,6 +101,9 @@ def read_sequence_header(payload: bytes, offset: int = 0,
         raise CorruptStreamError(f"unknown colour_format {colour_format}", **where)
     if skeleton_model not in (ids.SKELETON_NONE, ids.SKELETON_STC20):
         raise CorruptStreamError(f"unknown skeleton_model {skeleton_model}", **where)
+    if colour_format != ids.COLOUR_NONE and grid_bits == 0:
+        # Colour coding needs a grid of at least one bit (docs/colour-coding.md §1).
+        raise CorruptStreamError("colour on a grid of 0 bits", **where)
     # The tools bits must agree with the fields they summarise, so that no two decoders can
     # disagree on which chunks a frame carries.
     if (bool(tools & ids.TOOL_COLOUR) != (colour_format != ids.COLOUR_NONE)
