@@ -44,10 +44,23 @@ def frame_md5(frame: DecodedFrame) -> str:
     return hashlib.md5(canonical_bytes(frame.voxels, frame.colours, frame.level)).hexdigest()
 
 
-def frame_record(frame: DecodedFrame) -> dict:
-    """What a valid stream's description records of one decoded frame."""
-    return {"index": int(frame.index), "points": len(frame), "colour": frame.colours is not None,
-            "md5": frame_md5(frame)}
+def positions_md5(frame: DecodedFrame) -> str:
+    """MD5 of the frame's input-space positions (docs/bitstream.md §3, §5) in the canonical
+    order, each point as three little-endian f64 x, y, z."""
+    order = np.argsort(morton_codes(np.asarray(frame.voxels, dtype=np.int64).reshape(-1, 3)),
+                       kind="stable")
+    return hashlib.md5(np.asarray(frame.positions, dtype="<f8").reshape(-1, 3)[order]
+                       .tobytes()).hexdigest()
+
+
+def frame_record(frame: DecodedFrame, positions: bool = False) -> dict:
+    """What a valid stream's description records of one decoded frame (with `positions`, also
+    the MD5 of its input-space positions)."""
+    rec = {"index": int(frame.index), "points": len(frame), "colour": frame.colours is not None,
+           "md5": frame_md5(frame)}
+    if positions:
+        rec["positions_md5"] = positions_md5(frame)
+    return rec
 
 
 def _order_problem(frame: DecodedFrame) -> str | None:
@@ -125,8 +138,9 @@ def check_valid(spc: Path, desc: dict, threads: int = 1) -> str | None:
         problem = _order_problem(f)
         if problem:
             return problem
-        rec = frame_record(f)
-        for key in ("index", "points", "md5"):
+        rec = frame_record(f, "positions_md5" in w)
+        for key in ("index", "points", "md5") + (("positions_md5",) if "positions_md5" in w
+                                                 else ()):
             if rec[key] != w.get(key):
                 return f"frame {w.get('index')}: {key} is {rec[key]}, expected {w.get(key)}"
         if "colour" in w and rec["colour"] != w["colour"]:
