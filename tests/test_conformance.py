@@ -77,6 +77,28 @@ def test_runner_fails_on_a_wrong_hash(tmp_path, capsys):
     assert "FAIL" in capsys.readouterr().out
 
 
+def test_runner_checks_recorded_positions(tmp_path):
+    # valid/v1.0-lod-positions records the MD5 of the level-of-detail nodes' input-space
+    # positions (docs/bitstream.md §5): a decoder placing them elsewhere fails.
+    src = ROOT / "valid" / f"v{mc.VERSION}-lod-positions.json"
+    frozen = json.loads(src.read_text())
+    assert all("positions_md5" in f for f in frozen["frames"])
+    _copy(tmp_path, src, lambda d: None)
+    assert _only_result(tmp_path).ok
+
+    def corner(frame):          # the node's first voxel instead of its cube's centre
+        return np.asarray(frame.seq.origin) + (frame.voxels << (frame.seq.grid_bits
+                                                                 - frame.level)) * frame.seq.voxel_size
+    import pccodec.sequence_common as sc
+    original = sc.DecodedFrame.positions
+    try:
+        sc.DecodedFrame.positions = property(corner)
+        r = _only_result(tmp_path)
+    finally:
+        sc.DecodedFrame.positions = original
+    assert not r.ok and "positions_md5" in r.message
+
+
 def test_runner_fails_on_a_wrong_point_count_or_frame_count(tmp_path):
     src = ROOT / "valid" / f"v{mc.VERSION}-several-gops.json"
     _copy(tmp_path, src, lambda d: d["frames"][0].update(points=d["frames"][0]["points"] + 1))

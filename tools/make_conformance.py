@@ -19,6 +19,7 @@ import json
 import struct
 import sys
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -136,6 +137,7 @@ class Feature:
     post: Callable[[bytes], bytes] | None = None    # rewrite the encoded stream
     same_frames: bool = True                        # decodes to the input frames (if lossless)
     version: str = VERSION                          # the bitstream version that added it
+    positions: bool = False                         # also record input-space positions
 
     @property
     def filename(self) -> str:
@@ -269,8 +271,10 @@ FEATURES = [
             {"max_depth": None, "frames": [5, 6]}),
     Feature("zero-point-frame", "Three frames, the middle one empty (zero points).", _with_empty),
     Feature("single-point", "Two key frames of one coloured point each.", _single_point),
-    Feature("single-point-zero-grid", "One frame of one point, geometry only: the grid has "
-            "grid_bits 0 (a single voxel).", _single_point_zero_grid),
+    Feature("single-point-zero-grid", "One frame of one point, geometry only, on the "
+            "smallest grid the encoder writes (grid_bits 1; the name is older than the fix of "
+            "its description): valid/v1.0-grid-bits-0 has a grid of 0 bits.",
+            _single_point_zero_grid),
     Feature("zero-frames", "A sequence of no frames: sequence header, empty frame index, end.",
             _integer_frames, post=_drop_all_frames, same_frames=False),
     Feature("max-grid", "One key frame on the largest grid the format allows (grid_bits 21), "
@@ -305,8 +309,9 @@ FEATURES = [
             "and block motion (lossy predicted geometry).",
             lambda: _sliding_half(1.8), version="1.3"),
     Feature("predicted-previous", "One GOP of four frames, each predicted from the frame before "
-            "it (TOOL_PREVIOUS_REFERENCE): skeleton motion, the reference skeleton moved by each "
-            "frame's motion, lossless geometry and colour.",
+            "it (TOOL_PREVIOUS_REFERENCE): skeleton motion relative to the reference's own "
+            "skeleton (every predicted frame carries a SKEL chunk, whose joints the next frame's "
+            "bone motion pivots on), lossless geometry and colour.",
             lambda: _seq(4, voxel_size=1.0, gop_threshold=1.0, reference="previous"),
             version="1.4"),
     Feature("predicted-previous-random-access", "Six frames in GOPs of three, each predicted "
@@ -386,6 +391,184 @@ def _recode_motion(stream: bytes, steps: tuple[int, int]) -> bytes:
     return _payload_edit(stream, b"MOTN", edit, fix_index=True)
 
 
+# --- streams that pin rules the first streams left open (issue 28) -------------------------
+# Features whose stream is the encoder's output edited where the encoder has no option for
+# what the stream must show (a 0-bit grid, a colour method and reference mode it never picks,
+# a flag it never sets on a key frame). The edits go through pccodec's own writers.
+OLD_TOOLS = {"block_motion": False, "context_carry": False, "motion_steps": False}
+
+
+@contextmanager
+def _captured(name: str):
+    """The (args, kwargs, result) of every call the sequence decoder makes to its imported
+    function `name` while the block runs (decode with one thread: calls in frame order)."""
+    from pccodec import sequence_decoder as sd
+    original, calls = getattr(sd, name), []
+
+    def spy(*a, **k):
+        out = original(*a, **k)
+        calls.append((a, k, out))
+        return out
+    setattr(sd, name, spy)
+    try:
+        yield calls
+    finally:
+        setattr(sd, name, original)
+
+
+def _decoded(stream: bytes) -> list:
+    return conformance.decode_frames(stream)
+
+
+def _colour_references(stream: bytes) -> list:
+    """The reference colours (None for a key frame) each frame's COLR is decoded against."""
+    with _captured("decode_colours") as calls:
+        _decoded(stream)
+    return [k.get("reference") for _, k, _ in calls]
+
+
+def _colour_payload(voxels: np.ndarray, colours: np.ndarray, depth: int, method: int,
+                    ref_mode: int, reference: np.ndarray | None, qp: int = 0) -> bytes:
+    """A COLR payload of `method` and `ref_mode` (method 1: no skipped levels) through the
+    encoder's coders, for voxels in Morton order."""
+    from pccodec.attributes import colour_common as cc
+    from pccodec.attributes import colour_encoder as ce
+    order, codes = cc.decode_order(voxels, depth)
+    n = len(voxels)
+    if method == cc.METHOD_PREDICTIVE:
+        sig = cc.rgb_to_ycocg(cc.in_decode_order(colours, order)).astype(np.int64)
+        if ref_mode != cc.REF_NONE:
+            sig -= cc.rgb_to_ycocg(cc.in_decode_order(reference, order))
+        nb, nd = cc.find_neighbours(cc.in_decode_order(voxels, order), codes, depth)
+        return (cc.write_header(method, 0, 0, ref_mode, n)
+                + ce._encode_predictive(np.ascontiguousarray(sig), nb, nd, ref_mode))
+    qp_c = min(qp + ce.default_chroma_qp_offset(qp), cc.MAX_QP)
+    sig = cc.rgb_to_yuv_fixed(cc.in_decode_order(colours, order))
+    if ref_mode != cc.REF_NONE:
+        sig = sig - cc.rgb_to_yuv_fixed(cc.in_decode_order(reference, order))
+    pairs, level_start = cc.raht_pairs(codes, depth)
+    body, _ = ce._encode_raht(sig, codes, pairs, level_start, cc.qp_step(qp), cc.qp_step(qp_c),
+                              cc.skip_array(0, 0), method)
+    return cc.write_header(method, qp, qp_c, ref_mode, n) + body
+
+
+def _set_colour(stream: bytes, nth: int, payload: bytes) -> bytes:
+    return _payload_edit(stream, b"COLR", lambda p: payload, nth=nth, fix_index=True)
+
+
+def _grid_bits_0(stream: bytes) -> bytes:
+    """The stream on a grid of 0 bits: sequence header grid_bits 0, every GEOM payload the
+    flags byte alone (a one-voxel grid codes nothing)."""
+    head, chunks = sm.split(stream)
+    chunks = [sm.patch(c, sm.SHDR, "grid_bits", 0) if c.type == b"SHDR" else
+              replace(c, payload=b"\x00") if c.type == b"GEOM" else c for c in chunks]
+    return sm.join(head, chunks, fix_index=True)
+
+
+def _geom_trailing_bytes(stream: bytes) -> bytes:
+    """Bytes after the flags byte of the zero-point frame's GEOM (frame 1), which codes
+    nothing: a decoder does not read them."""
+    return _payload_edit(stream, b"GEOM", lambda p: p[:1] + b"not read by any decoder", nth=1,
+                         fix_index=True)
+
+
+def _predicted_ref_dpcm(stream: bytes) -> bytes:
+    """Frame 1's colour re-coded in method 0 with ref_mode 2 (the residual against the carried
+    colours, predicted from the neighbours'): lossless, so the same frames."""
+    from pccodec.attributes import colour_common as cc
+    frames, refs = _decoded(stream), _colour_references(stream)
+    f = frames[1]
+    return _set_colour(stream, 1, _colour_payload(f.voxels, f.colours, f.level,
+                                                  cc.METHOD_PREDICTIVE, cc.REF_DPCM, refs[1]))
+
+
+def _predicted_raht_ref(stream: bytes, qp: int = 34) -> bytes:
+    """Key frame 0 re-coded in colour method 1 (RAHT without skipped levels, version 1.0),
+    then frame 1 in method 1 with ref_mode 1 against the colours carried from the re-coded key
+    frame; labelled 1.0. The source colours are the frames the encoder's stream decodes to."""
+    from pccodec.attributes import colour_common as cc
+    frames = _decoded(stream)
+    f0, f1 = frames[0], frames[1]
+    s1 = _set_colour(stream, 0, _colour_payload(f0.voxels, f0.colours, f0.level, cc.METHOD_RAHT,
+                                                cc.REF_NONE, None, qp))
+    ref = _colour_references(s1)[1]
+    s2 = _set_colour(s1, 1, _colour_payload(f1.voxels, f1.colours, f1.level, cc.METHOD_RAHT,
+                                            cc.REF_DIRECT, ref, qp))
+    return _relabel_minor(s2, 0)
+
+
+def _key_fresh_flag(stream: bytes) -> bytes:
+    """Key frame 0's GEOM sets FLAG_FRESH (bit 1) in a context-carry stream: a key frame
+    starts from a fresh state anyway, so the flag changes nothing."""
+    return _payload_edit(stream, b"GEOM", lambda p: bytes([p[0] | 0x02]) + p[1:])
+
+
+def _block_radius_15(stream: bytes) -> bytes:
+    """Every BLKM re-coded with radius 15 and its own block size and offsets: the same
+    predictions, and radius 15 is the longest Exp-Golomb prefix its max_bits 5 allows a legal
+    value (four 1s, then the 0)."""
+    from pccodec.motion.motion_syntax import write_block_motion
+    with _captured("read_block_motion") as calls:
+        _decoded(stream)
+    head, chunks = sm.split(stream)
+    blkm = [k for k, c in enumerate(chunks) if c.type == b"BLKM"]
+    assert len(blkm) == len(calls), "one read_block_motion call per BLKM chunk"
+    for k, (_, _, (log2, offsets)) in zip(blkm, calls):
+        if log2:
+            chunks[k] = replace(chunks[k], payload=write_block_motion(offsets, log2, 15))
+    return sm.join(head, chunks, fix_index=True)
+
+
+def _positions_frames():
+    clouds, _ = body_sequence(2)
+    return clouds, {"voxel_size": 0.7, "intra_only": True}
+
+
+FEATURES += [
+    Feature("grid-bits-0", "Two key frames of one point each, geometry only, on a grid of 0 "
+            "bits (a single voxel): the sequence header says grid_bits 0 and each GEOM payload "
+            "is its flags byte alone.", lambda: (_single_point_zero_grid()[0] * 2,
+                                                 {"voxel_size": 1.0, "intra_only": True}),
+            post=_grid_bits_0, same_frames=False),
+    Feature("zero-point-geom-trailing-bytes", "Three frames, the middle one a predicted frame "
+            "of zero points whose GEOM payload has 23 bytes after its flags byte: a payload "
+            "that codes nothing is not read past its flags byte, so they are ignored.",
+            lambda: (_with_empty()[0], {**_with_empty()[1], **OLD_TOOLS, "gop_threshold": 1.0}),
+            post=_geom_trailing_bytes),
+    Feature("predicted-colour-ref-dpcm", "A key frame and a predicted frame with skeleton "
+            "motion whose lossless colour (method 0) uses ref_mode 2: the residual against the "
+            "carried colours, predicted from the neighbours' residuals.",
+            lambda: _seq(2, n=800, voxel_size=1.0, gop_threshold=1.0, **OLD_TOOLS),
+            post=_predicted_ref_dpcm),
+    Feature("predicted-colour-raht-ref", "A key frame in colour method 1 (RAHT, qp 34) and a "
+            "predicted frame in method 1 with ref_mode 1 (RAHT of the difference to the carried "
+            "colours).", lambda: _seq(2, n=800, voxel_size=1.0, gop_threshold=1.0,
+                                      colour="lossy", colour_qp=34, **OLD_TOOLS),
+            post=_predicted_raht_ref, same_frames=False),
+    Feature("lod-positions", "Two key frames on voxel size 0.7 decoded at level of detail 3; "
+            "the description also records the MD5 of the nodes' input-space positions (the "
+            "centres of their cubes, conformance/README.md).", _positions_frames,
+            {"max_depth": 3, "frames": None}, positions=True),
+    Feature("block-motion-radius-15", "The sliding-half frames with block motion, every BLKM "
+            "re-coded with radius 15: the longest legal Exp-Golomb prefix of its field (four "
+            "1s under max_bits 5), same predictions.",
+            lambda: _sliding_half(context_carry=False, motion_steps=False),
+            post=_block_radius_15, version="1.3"),
+    Feature("key-fresh-flag", "A GOP of three frames with context carry whose key frame's GEOM "
+            "sets the fresh flag: a key frame starts from a fresh state anyway, so nothing "
+            "changes.", lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, block_motion=False,
+                                     motion_steps=False),
+            post=_key_fresh_flag, version="1.5"),
+    Feature("predicted-interleaved-random-access-even", "One GOP of eight interleaved frames "
+            "decoded by random access from frame 6: its chain 4, 2 and the key frame are "
+            "decoded, and the MOTN chunks of frames 1, 3 and 5, which it skips, are still read "
+            "(bone motion is differential in stream order); frame 7 then needs frame 5.",
+            lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=8,
+                         reference="interleaved"), {"max_depth": None, "frames": [6, 8]},
+            version="1.6"),
+]
+
+
 def encode_feature(feature: Feature) -> bytes:
     frames, kw = feature.make()
     kw = {k: v for k, v in kw.items() if v is not None}
@@ -405,7 +588,8 @@ def describe_valid(feature: Feature, data: bytes) -> dict:
     return {"description": feature.description, "version": feature.version,
             "stream": {"frame_count": header.frame_count, "grid_bits": header.grid_bits,
                        "tools": header.tools, "frame_types": types, "bytes": len(data)},
-            "decode": dec, "frames": [conformance.frame_record(f) for f in frames]}
+            "decode": dec, "frames": [conformance.frame_record(f, feature.positions)
+                                      for f in frames]}
 
 
 def write_pair(spc: Path, data: bytes, desc: dict, force: bool) -> str:
@@ -543,7 +727,8 @@ def invalid_streams(base: bytes, intra: bytes, maxg: bytes, nomo: bytes
          lambda: _patched(base, b"SHDR", S, "reserved", 1)),
         ("shdr-unknown-tool", "CorruptStreamError", "sequence header tools bit 7 set",
          lambda: _patched(base, b"SHDR", S, "tools", 0x87)),
-        ("shdr-trailing-bytes", "CorruptStreamError", "a 49-byte sequence header",
+        ("shdr-trailing-bytes", "CorruptStreamError", "a 53-byte sequence header (the 52 "
+         "bytes and a zero byte)",
          lambda: _payload_edit(base, b"SHDR", lambda p: p + b"\0", fix_index=True)),
         ("fhdr-reserved", "CorruptStreamError", "frame header reserved u8 = 1 (frame 1)",
          lambda: _patched(base, b"FHDR", F, "reserved8", 1, nth=1)),
@@ -872,6 +1057,74 @@ def invalid_streams_v16(steps: bytes, nomo: bytes, inter: bytes
     ]
 
 
+# Invalid streams that pin rules the first ones left unstated (issue 28), by base stream.
+def _blocked_budget(blk: bytes) -> bytes:
+    """Frame 1's BLKM forged to one 256³ block moved by (-15, 0, 0), which drops the voxels
+    of its prediction with x < 15, and its num_points set to the point budget counted with
+    the prediction *before* block motion: beyond the budget counted after it, as §9 says."""
+    from pccodec.errors import PccodecError
+    forged = _payload_edit(blk, b"BLKM", lambda p: _forged_blkm(8, 15, [(-15, 0, 0)]),
+                           fix_index=True)
+    with _captured("apply_block_motion") as calls:
+        try:
+            _decoded(forged)
+        except PccodecError:
+            pass                      # frame 1's geometry no longer matches its prediction
+    before, after = len(calls[0][0][0]), len(calls[0][2][0])
+    assert after < before, "the forged offset must drop voxels off the grid"
+    _, chunks = sm.split(forged)
+    geom = len(chunks[sm.find(chunks, b"GEOM", 1)].payload)
+    return _patched(forged, b"FHDR", sm.FHDR, "num_points", point_budget(geom, before), nth=1)
+
+
+def _ancillary_first(stream: bytes) -> bytes:
+    head, chunks = sm.split(stream)
+    return sm.join(head, [sm.RawChunk(b"zzzz", b"an ancillary chunk before SHDR")] + chunks,
+                   fix_index=True)
+
+
+def invalid_streams_rules(short: bytes, point: bytes, blk: bytes, mix: bytes
+                          ) -> list[tuple[str, str, str, str, Callable[[], bytes]]]:
+    """(name, base, error class, description, () -> stream); `short` is BASE_STREAM, `point`
+    valid/v1.0-single-point (colour), `blk` BASE_STREAM_V13, `mix` BASE_STREAM_V12."""
+    S, F = sm.SHDR, sm.FHDR
+    return [
+        ("ancillary-before-shdr", "short", "CorruptStreamError", "an unknown ancillary chunk "
+         "(zzzz) between the file header and SHDR, which must be the first chunk",
+         lambda: _ancillary_first(short)),
+        ("fps-num-zero", "short", "CorruptStreamError", "frame rate numerator 0",
+         lambda: _patched(short, b"SHDR", S, "fps_num", 0)),
+        ("first-frame-predicted", "short", "CorruptStreamError", "frame 0 says frame_type 1 "
+         "(predicted): the first frame of a stream is a key frame",
+         lambda: _patched(short, b"FHDR", F, "frame_type", 1, nth=0)),
+        ("colr-ref-mode-3", "short", "CorruptStreamError", "frame 1's COLR payload says "
+         "ref_mode 3 (undefined)",
+         lambda: _payload_edit(short, b"COLR", lambda p: _colr_field(p, 4, 3), nth=1)),
+        ("colr-ref-mode-on-key-frame", "short", "CorruptStreamError", "key frame 0's COLR "
+         "payload says ref_mode 1: a key frame has no reference colours",
+         lambda: _payload_edit(short, b"COLR", lambda p: _colr_field(p, 4, 1), nth=0)),
+        ("colour-grid-bits-0", "point", "CorruptStreamError", "colour_format 1 on a grid of 0 "
+         "bits (grid_bits 0, each GEOM its flags byte alone): colour needs a grid of at least "
+         "1 bit", lambda: _grid_bits_0(point)),
+        ("geom-fresh-key-without-carry", "short15", "CorruptStreamError", "key frame 0's "
+         "geometry payload sets FLAG_FRESH in a stream labelled 1.5 without "
+         "TOOL_CONTEXT_CARRY", lambda: _payload_edit(_relabel_minor(short, 5), b"GEOM",
+                                                     lambda p: bytes([p[0] | 0x02]) + p[1:])),
+        ("colr-ref-mode-2-raht", "mix", "CorruptStreamError", "the first COLR payload (method "
+         "3) says ref_mode 2, which only method 0 has",
+         lambda: _payload_edit(mix, b"COLR", lambda p: _colr_field(p, 4, 2))),
+        ("blkm-radius-prefix-max-bits", "blk", "CorruptStreamError", "the first BLKM payload "
+         "codes radius 31: an Exp-Golomb prefix of exactly max_bits (5) 1s, read in full, and "
+         "then a radius above 15", lambda: _payload_edit(
+             blk, b"BLKM", lambda p: _forged_blkm(4, 31, []), fix_index=True)),
+        ("budget-counts-blocked-prediction", "blk", "LimitExceededError", "predicted frame 1 "
+         "announces the point budget of its GEOM payload plus the voxels of its prediction "
+         "before block motion; its BLKM moves one 256³ block by (-15, 0, 0), dropping voxels "
+         "off the grid, and the budget counts the prediction after block motion",
+         lambda: _blocked_budget(blk)),
+    ]
+
+
 def _shdr(data: bytes) -> bytes:
     _, chunks = sm.split(data)
     return chunks[sm.find(chunks, b"SHDR")].payload
@@ -1024,6 +1277,14 @@ def main(argv: list[str] | None = None) -> int:
     todo += [(*t, src16.get(t[0], inter if t[0].startswith("interleaved") else steps),
               VERSION_V16) for t in invalid_streams_v16(steps.read_bytes(), nomo.read_bytes(),
                                                         inter.read_bytes())]
+    rule_bases = {"short": (short, VERSION), "point": (valid_dir / f"v{VERSION}-single-point.spc",
+                                                       VERSION),
+                  "short15": (short, VERSION_V15), "blk": (blk, VERSION_V13),
+                  "mix": (mix, VERSION_V12)}
+    rules = invalid_streams_rules(*(rule_bases[k][0].read_bytes()
+                                    for k in ("short", "point", "blk", "mix")))
+    todo += [(name, error, description, make, *rule_bases[base])
+             for name, base, error, description, make in rules]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue
