@@ -16,7 +16,7 @@ from typing import BinaryIO, Callable, Iterator
 
 import numpy as np
 
-from .attributes import colour_common
+from .attributes import colour_syntax
 from .attributes.carry import carry_colours
 from .attributes.colour_decoder import decode_colours
 from .bitstream import ids
@@ -595,7 +595,7 @@ class SpcReader:
                 "pts": fc.header.pts, "points": fc.header.num_points,
                 "ref": fc.header.ref_index, "offset": fc.offset, "bytes": fc.size,
                 **{f"{k}_bytes": v for k, v in fc.component_bytes().items()},
-                "colour_coding": None if colr is None else colour_common.describe(colr.payload)}
+                "colour_coding": None if colr is None else colour_syntax.describe(colr.payload)}
 
     def close(self) -> None:
         if self._owned:

@@ -13,7 +13,7 @@ from typing import BinaryIO, Callable
 import numpy as np
 
 from .attributes.carry import carry_colours
-from .attributes.colour_common import read_skip_levels
+from .attributes.colour_syntax import read_skip_levels
 from .attributes.colour_encoder import encode_colours
 from .bitstream import ids
 from .bitstream.container import ChunkWriter

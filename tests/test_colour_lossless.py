@@ -5,6 +5,10 @@ import numpy as np
 import pytest
 
 from pccodec.attributes import colour_common as cc
+from pccodec.attributes import colour_syntax as cs
+from pccodec.attributes import neighbour_search as ns
+from pccodec.attributes import predictive_common as pc
+from pccodec.attributes import raht_common as raht
 from pccodec.attributes import reference as ref
 from pccodec.attributes.colour_decoder import decode_colours
 from pccodec.attributes.colour_encoder import (encode_colours, encode_predictive_kernel,
@@ -22,7 +26,7 @@ from colour_helpers import shell_cloud
 def test_ycocg_r_is_exactly_reversible():
     rgb = np.array([(r, g, b) for r in range(0, 256, 5) for g in range(0, 256, 3)
                     for b in (0, 1, 127, 128, 254, 255)], dtype=np.uint8)
-    ycc = cc.rgb_to_ycocg(rgb)
+    ycc = pc.rgb_to_ycocg(rgb)
     assert ycc[:, 0].min() >= 0 and ycc[:, 0].max() <= 255
     assert np.abs(ycc[:, 1:]).max() <= 255
     back, ok = ycocg_to_rgb8(ycc)
@@ -36,7 +40,7 @@ def test_isqrt_is_exact():
     rng = np.random.default_rng(0)
     xs = [0, 1, 2, 3, 4, (1 << 62) - 1, (1 << 52) + 1] + rng.integers(0, 1 << 62, 300).tolist()
     for x in xs:
-        r = int(cc.isqrt(np.int64(x)))
+        r = int(raht.isqrt(np.int64(x)))
         assert r == math.isqrt(x), x
 
 
@@ -48,7 +52,7 @@ def test_morton_and_neighbours_match_reference(seed):
     assert codes.tolist() == [ref.morton_code(*map(int, p), depth) for p in vox]
     order, sorted_codes = cc.decode_order(vox, depth)
     coords = cc.in_decode_order(vox, order)
-    nb, nd = cc.find_neighbours(coords, sorted_codes, depth)
+    nb, nd = ns.find_neighbours(coords, sorted_codes, depth)
     expect = ref.neighbours([tuple(map(int, p)) for p in coords])
     assert sum(len(e) for e in expect) > len(expect)     # the cloud really has neighbours
     for i, e in enumerate(expect):
@@ -56,26 +60,26 @@ def test_morton_and_neighbours_match_reference(seed):
         assert got == e
 
 
-@pytest.mark.parametrize("seed,mode", [(0, cc.REF_NONE), (1, cc.REF_NONE), (2, cc.REF_DIRECT),
-                                       (3, cc.REF_DPCM)])
+@pytest.mark.parametrize("seed,mode", [(0, cs.REF_NONE), (1, cs.REF_NONE), (2, cs.REF_DIRECT),
+                                       (3, cs.REF_DPCM)])
 def test_predictive_kernels_match_reference(seed, mode):
     vox, col = shell_cloud(seed, 250)
     order, codes = cc.decode_order(vox, 5)
-    nb, nd = cc.find_neighbours(cc.in_decode_order(vox, order), codes, 5)
-    sig = cc.rgb_to_ycocg(cc.in_decode_order(col, order))
-    if mode != cc.REF_NONE:
-        sig = sig - cc.rgb_to_ycocg(np.roll(cc.in_decode_order(col, order), 1, axis=0))
-    default = np.array([128, 0, 0] if mode == cc.REF_NONE else [0, 0, 0], dtype=np.int64)
-    use_nb = mode != cc.REF_DIRECT
+    nb, nd = ns.find_neighbours(cc.in_decode_order(vox, order), codes, 5)
+    sig = pc.rgb_to_ycocg(cc.in_decode_order(col, order))
+    if mode != cs.REF_NONE:
+        sig = sig - pc.rgb_to_ycocg(np.roll(cc.in_decode_order(col, order), 1, axis=0))
+    default = np.array([128, 0, 0] if mode == cs.REF_NONE else [0, 0, 0], dtype=np.int64)
+    use_nb = mode != cs.REF_DIRECT
     buf = np.zeros(sig.shape[0] * 12 + 64, dtype=np.uint8)
     need = encode_predictive_kernel(np.ascontiguousarray(sig), nb, nd, use_nb, default,
-                                    rc.new_model(cc.N_MODEL_DPCM), rc.new_encoder_state(), buf)
+                                    rc.new_model(pc.N_MODEL_DPCM), rc.new_encoder_state(), buf)
     nbrs = [[(int(q), int(d)) for q, d in zip(nb[i], nd[i]) if q >= 0] for i in range(len(nb))]
     expect = ref.encode_predictive(sig.tolist(), nbrs, use_nb, default.tolist())
     assert bytes(buf[:need]) == expect
     assert ref.decode_predictive(expect, nbrs, use_nb, default.tolist()) == sig.tolist()
     out, overrun, ok = decode_predictive_kernel(np.frombuffer(expect, np.uint8), 0, nb, nd,
-                                                use_nb, default, rc.new_model(cc.N_MODEL_DPCM))
+                                                use_nb, default, rc.new_model(pc.N_MODEL_DPCM))
     assert ok and overrun <= 8 and np.array_equal(out, sig)
 
 
@@ -100,12 +104,12 @@ def test_reference_colours_shrink_the_payload_and_roundtrip():
     near = np.clip(col.astype(int) + rng.integers(-2, 3, size=col.shape), 0, 255).astype(np.uint8)
     intra = encode_colours(vox, col, 6)
     inter = encode_colours(vox, col, 6, reference=near)
-    assert cc.read_header(inter, len(vox))[3] != cc.REF_NONE and len(inter) < len(intra)
+    assert cs.read_header(inter, len(vox))[3] != cs.REF_NONE and len(inter) < len(intra)
     assert np.array_equal(decode_colours(vox, inter, 6, reference=near), col)
     # a useless reference: the encoder falls back to intra coding
     junk = rng.integers(0, 256, size=col.shape).astype(np.uint8)
     fallback = encode_colours(vox, col, 6, reference=junk)
-    assert cc.read_header(fallback, len(vox))[3] == cc.REF_NONE
+    assert cs.read_header(fallback, len(vox))[3] == cs.REF_NONE
     assert np.array_equal(decode_colours(vox, fallback, 6, reference=junk), col)
 
 
@@ -133,10 +137,10 @@ def test_loot_frame_lossless_exact_and_below_tmc13():
     path = loot_frame(1)
     if path is None:
         pytest.skip("shared loot frames not available")
-    pc = read_ply(path)
-    vox = np.rint(pc.positions).astype(np.int64)
-    payload = encode_colours(vox, pc.colours, 10)
-    assert np.array_equal(decode_colours(vox, payload, 10), pc.colours)
+    cloud = read_ply(path)
+    vox = np.rint(cloud.positions).astype(np.int64)
+    payload = encode_colours(vox, cloud.colours, 10)
+    assert np.array_equal(decode_colours(vox, payload, 10), cloud.colours)
     # TMC13 v23 lossless RAHT spends 8.63 colour bits per point on this frame (anchors)
     assert len(payload) * 8 / vox.shape[0] < 8.63
 
@@ -161,4 +165,4 @@ def test_screened_modes_pick_what_coding_every_mode_picks(monkeypatch, reference
     assert sum(n == len(vox) for n in calls) == 1           # one mode coded in full
     monkeypatch.setattr(ce, "SCREEN_MIN_POINTS", 10 ** 9)
     assert screened == encode_colours(vox, col, 9, reference=ref)
-    assert (cc.read_header(screened, len(vox))[3] == cc.REF_NONE) == (reference == "junk")
+    assert (cs.read_header(screened, len(vox))[3] == cs.REF_NONE) == (reference == "junk")

@@ -4,6 +4,9 @@ import numpy as np
 import pytest
 
 from pccodec.attributes import colour_common as cc
+from pccodec.attributes import colour_syntax as cs
+from pccodec.attributes import raht_mixing as mixing
+from pccodec.attributes import raht_common as raht
 from pccodec.attributes import reference as ref
 from pccodec.attributes.colour_decoder import decode_colours, decode_raht_kernel
 from pccodec.attributes.colour_encoder import (RDO_LAMBDA, _encode_raht, encode_colours,
@@ -20,15 +23,15 @@ def _y_psnr(a, b):
 
 
 def test_qp_step_doubles_every_six():
-    assert cc.qp_step(4) == 64
-    for qp in range(1, cc.MAX_QP - 6):
-        assert cc.qp_step(qp + 6) == 2 * cc.qp_step(qp)
-        assert cc.qp_step(qp + 1) > cc.qp_step(qp)
+    assert raht.qp_step(4) == 64
+    for qp in range(1, cs.MAX_QP - 6):
+        assert raht.qp_step(qp + 6) == 2 * raht.qp_step(qp)
+        assert raht.qp_step(qp + 1) > raht.qp_step(qp)
 
 
 def test_fixed_point_colour_matrices_roundtrip_closely():
     rgb = np.random.default_rng(0).integers(0, 256, size=(5000, 3)).astype(np.uint8)
-    back = cc.yuv_fixed_to_rgb(cc.rgb_to_yuv_fixed(rgb))
+    back = raht.yuv_fixed_to_rgb(raht.rgb_to_yuv_fixed(rgb))
     assert np.abs(back.astype(int) - rgb).max() <= 1
 
 
@@ -37,8 +40,8 @@ def test_raht_kernels_match_reference(seed):
     depth = 5
     vox, col = shell_cloud(seed, 200, depth=depth, noise=10.0)
     order, codes = cc.decode_order(vox, depth)
-    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
-    pairs, level_start = cc.raht_pairs(codes, depth)
+    values = raht.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
+    pairs, level_start = raht.raht_pairs(codes, depth)
     ref_pairs = ref.raht_pairs(codes.tolist(), depth)
     levels = np.repeat(np.arange(3 * depth), np.diff(level_start))
     assert [(int(b), *map(int, p)) for b, p in zip(levels, pairs)] == ref_pairs
@@ -46,20 +49,20 @@ def test_raht_kernels_match_reference(seed):
     rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
     assert h.tolist() == rh and dc.tolist() == rdc
     # method 1 (no skipped levels, no previous-pair contexts), method 2, then method 3
-    m1, m2, m3 = cc.METHOD_RAHT, cc.METHOD_RAHT_LOD, cc.METHOD_RAHT_MIX
+    m1, m2, m3 = cs.METHOD_RAHT, cs.METHOD_RAHT_LOD, cs.METHOD_RAHT_MIX
     for qp, qpc, skip, method in ((10, 16, (0, 0, 0), m1), (28, 34, (0, 0, 0), m1),
                                   (10, 16, (0, 0, 0), m2), (28, 34, (2, 5, 5), m2),
                                   (40, 40, (7, 3, 3), m2), (10, 16, (0, 0, 0), m3),
                                   (28, 34, (0, 0, 0), m3), (34, 40, (2, 5, 5), m3)):
-        sy, sc = cc.qp_step(qp), cc.qp_step(qpc)
+        sy, sc = raht.qp_step(qp), raht.qp_step(qpc)
         body, mean = _encode_raht(values, codes, pairs, level_start, sy, sc, np.array(skip),
                                   method)
         assert body == ref.encode_raht(values.tolist(), codes.tolist(), depth, sy, sc,
                                        RDO_LAMBDA, skip, method)
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
                                               level_start, sy, sc, np.array(skip), method != m1,
-                                              method == m3, rc.new_model(cc.N_MODEL_RAHT_MIX),
-                                              cc.raht_mixer())
+                                              method == m3, rc.new_model(mixing.N_MODEL_RAHT_MIX),
+                                              mixing.raht_mixer())
         assert ok and overrun <= 8
         assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip, method)
         assert mean.tolist() == out.tolist()      # the encoder knows the decoder's values
@@ -86,7 +89,7 @@ def test_lossy_reference_mode_helps_when_the_reference_is_close():
     near = np.clip(col.astype(int) + rng.integers(-1, 2, size=col.shape), 0, 255).astype(np.uint8)
     intra = encode_colours(vox, col, 7, qp=22)
     inter = encode_colours(vox, col, 7, qp=22, reference=near)
-    assert cc.read_header(inter, len(vox))[3] == cc.REF_DIRECT
+    assert cs.read_header(inter, len(vox))[3] == cs.REF_DIRECT
     assert len(inter) < len(intra)
     assert _y_psnr(col, decode_colours(vox, inter, 7, reference=near)) > 38
 
@@ -100,9 +103,9 @@ def test_chroma_offset_trades_chroma_bits():
     vox, col = shell_cloud(5, 1500, depth=7, noise=8.0)
     plain = encode_colours(vox, col, 7, qp=28)
     coarse = encode_colours(vox, col, 7, qp=28, chroma_qp_offset=12)
-    assert cc.read_header(coarse, len(vox))[2] == 40
-    assert cc.read_header(plain, len(vox))[2] == 34          # the default offset at qp 28: 6
-    assert cc.read_header(encode_colours(vox, col, 7, qp=46), len(vox))[2] == 58   # 12 at 40+
+    assert cs.read_header(coarse, len(vox))[2] == 40
+    assert cs.read_header(plain, len(vox))[2] == 34          # the default offset at qp 28: 6
+    assert cs.read_header(encode_colours(vox, col, 7, qp=46), len(vox))[2] == 58   # 12 at 40+
     assert len(coarse) < len(plain)
     p_plain = _psnrs(col, decode_colours(vox, plain, 7))
     p_coarse = _psnrs(col, decode_colours(vox, coarse, 7))
@@ -115,29 +118,29 @@ def test_method_1_payloads_still_decode():
     # v1.0 streams carry method 1 (no level fields): the same body without skipped levels
     vox, col = shell_cloud(6, 1200, depth=7, noise=8.0)
     order, codes = cc.decode_order(vox, 7)
-    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
-    pairs, level_start = cc.raht_pairs(codes, 7)
-    body, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(30), cc.qp_step(36),
-                              cc.skip_array(0, 0), cc.METHOD_RAHT)
-    payload = cc.write_header(cc.METHOD_RAHT, 30, 36, cc.REF_NONE, len(vox)) + body
+    values = raht.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
+    pairs, level_start = raht.raht_pairs(codes, 7)
+    body, mean = _encode_raht(values, codes, pairs, level_start, raht.qp_step(30), raht.qp_step(36),
+                              cs.skip_array(0, 0), cs.METHOD_RAHT)
+    payload = cs.write_header(cs.METHOD_RAHT, 30, 36, cs.REF_NONE, len(vox)) + body
     out = decode_colours(vox, payload, 7)
-    assert np.array_equal(out, cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order))
+    assert np.array_equal(out, cc.from_decode_order(raht.yuv_fixed_to_rgb(mean), order))
 
 
 def test_encoder_skips_fine_levels_at_low_rates():
     vox, col = shell_cloud(7, 4000, depth=8, noise=6.0)
     payload = encode_colours(vox, col, 8, qp=46)
-    assert payload[1] == cc.METHOD_RAHT_MIX
-    skip_y, skip_c = cc.read_skip_levels(payload, payload[1], 8)
+    assert payload[1] == cs.METHOD_RAHT_MIX
+    skip_y, skip_c = cs.read_skip_levels(payload, payload[1], 8)
     assert skip_y > 0 and skip_c >= skip_y
     # the search's choice against coding every level: fewer bytes, hardly any luma lost
     order, codes = cc.decode_order(vox, 8)
-    values = cc.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
-    pairs, level_start = cc.raht_pairs(codes, 8)
-    full, mean = _encode_raht(values, codes, pairs, level_start, cc.qp_step(46),
-                              cc.qp_step(payload[3]), cc.skip_array(0, 0))
-    full_rgb = cc.from_decode_order(cc.yuv_fixed_to_rgb(mean), order)
-    assert len(payload) < cc.body_start(cc.METHOD_RAHT_MIX) + len(full)
+    values = raht.rgb_to_yuv_fixed(cc.in_decode_order(col, order))
+    pairs, level_start = raht.raht_pairs(codes, 8)
+    full, mean = _encode_raht(values, codes, pairs, level_start, raht.qp_step(46),
+                              raht.qp_step(payload[3]), cs.skip_array(0, 0))
+    full_rgb = cc.from_decode_order(raht.yuv_fixed_to_rgb(mean), order)
+    assert len(payload) < cs.body_start(cs.METHOD_RAHT_MIX) + len(full)
     assert _y_psnr(col, decode_colours(vox, payload, 8)) > _y_psnr(col, full_rgb) - 0.5
 
 
@@ -158,7 +161,7 @@ def test_screened_lossy_modes_and_the_skip_hint(monkeypatch):
             assert screened == encode_colours(vox, col, 8, qp=22, reference=ref)
     for qp in (16, 34):
         plain = encode_colours(vox, col, 8, qp=qp)
-        skips = cc.read_skip_levels(plain, plain[1], 8)
+        skips = cs.read_skip_levels(plain, plain[1], 8)
         assert encode_colours(vox, col, 8, qp=qp, skip_hint=skips) == plain
         decoded = decode_colours(vox, encode_colours(vox, col, 8, qp=qp, skip_hint=(20, 24)), 8)
         assert _y_psnr(col, decoded) > 20                    # any start gives a valid payload
@@ -168,7 +171,7 @@ def test_screened_lossy_modes_and_the_skip_hint(monkeypatch):
             m.setattr(ce, "_encode_raht", lambda *a, **k: coded.append(a[5]) or
                       _encode_raht(*a, **k))
             fixed = encode_colours(vox, col, 8, qp=qp, skip_hint=(3, 5), skip_search=False)
-        assert cc.read_skip_levels(fixed, fixed[1], 8) == (3, 5) and len(coded) == 1
+        assert cs.read_skip_levels(fixed, fixed[1], 8) == (3, 5) and len(coded) == 1
         assert _y_psnr(col, decode_colours(vox, fixed, 8)) > 20
 
 
@@ -182,7 +185,7 @@ def test_sequence_searches_skipped_levels_every_interval(small_walk, tmp_path, m
 
     def spy(*a, **k):
         payload = real(*a, **k)
-        calls.append((k["skip_search"], k["skip_hint"], cc.read_skip_levels(payload, payload[1],
+        calls.append((k["skip_search"], k["skip_hint"], cs.read_skip_levels(payload, payload[1],
                                                                            a[2])))
         return payload
     monkeypatch.setattr(se, "encode_colours", spy)

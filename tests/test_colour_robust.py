@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pccodec.attributes import colour_common as cc
+from pccodec.attributes import colour_syntax as cs
 from pccodec.attributes.colour_decoder import decode_colours
 from pccodec.attributes.colour_encoder import encode_colours
 from pccodec.errors import CorruptStreamError, PccodecError
@@ -30,7 +30,7 @@ def _decode_or_error(payload, reference=None):
 @pytest.mark.parametrize("kind", sorted(PAYLOADS))
 def test_truncated_payloads_raise_or_decode(kind):
     data = PAYLOADS[kind]
-    for cut in list(range(0, cc.HEADER_SIZE + 2)) + [len(data) // 2, len(data) - 20]:
+    for cut in list(range(0, cs.HEADER_SIZE + 2)) + [len(data) // 2, len(data) - 20]:
         _decode_or_error(data[:cut])
     with pytest.raises(CorruptStreamError):
         decode_colours(VOX, data[:len(data) // 2], 6)
@@ -47,7 +47,7 @@ def test_bad_header_fields_are_rejected(offset, value):
 def test_reference_mode_without_reference_is_rejected():
     near = np.clip(COL.astype(int) + 1, 0, 255).astype(np.uint8)
     data = encode_colours(VOX, COL, 6, reference=near)
-    assert cc.read_header(data, len(VOX))[3] != cc.REF_NONE
+    assert cs.read_header(data, len(VOX))[3] != cs.REF_NONE
     with pytest.raises(CorruptStreamError):
         decode_colours(VOX, data, 6)
     with pytest.raises(CorruptStreamError):
@@ -60,7 +60,7 @@ def test_reference_mode_without_reference_is_rejected():
 def test_corrupted_bodies_never_crash(kind, flips):
     data = bytearray(PAYLOADS[kind])
     for pos, x in flips:
-        p = cc.HEADER_SIZE + pos % (len(data) - cc.HEADER_SIZE)
+        p = cs.HEADER_SIZE + pos % (len(data) - cs.HEADER_SIZE)
         data[p] ^= x
     _decode_or_error(bytes(data))
 
@@ -68,19 +68,19 @@ def test_corrupted_bodies_never_crash(kind, flips):
 @pytest.mark.parametrize("fields", [b"", b"\x03", bytes([19, 0]), bytes([0, 19])])
 def test_bad_level_fields_are_rejected(fields):
     # depth 6: 18 binary levels; a payload that ends inside the fields is corrupt as well
-    header = cc.write_header(cc.METHOD_RAHT_LOD, 30, 36, cc.REF_NONE, len(VOX))
+    header = cs.write_header(cs.METHOD_RAHT_LOD, 30, 36, cs.REF_NONE, len(VOX))
     with pytest.raises(CorruptStreamError):
         decode_colours(VOX, header + fields, 6)
 
 
 def test_methods_are_legal_only_from_their_minor_version():
     lossy = PAYLOADS["lossy"]
-    assert lossy[1] == cc.METHOD_RAHT_MIX
+    assert lossy[1] == cs.METHOD_RAHT_MIX
     assert np.array_equal(decode_colours(VOX, lossy, 6, minor=2), decode_colours(VOX, lossy, 6))
     for minor in (0, 1):
         with pytest.raises(CorruptStreamError, match="unknown in a version 1"):
             decode_colours(VOX, lossy, 6, minor=minor)
-    method2 = lossy[:1] + bytes([cc.METHOD_RAHT_LOD]) + lossy[2:]
+    method2 = lossy[:1] + bytes([cs.METHOD_RAHT_LOD]) + lossy[2:]
     with pytest.raises(CorruptStreamError, match="version 1.0"):
         decode_colours(VOX, method2, 6, minor=0)
 
@@ -89,8 +89,8 @@ def test_methods_are_legal_only_from_their_minor_version():
 @given(body=st.binary(min_size=0, max_size=64), method=st.sampled_from([0, 1, 2, 3]),
        qp=st.integers(1, 63))
 def test_random_bodies_never_crash(body, method, qp):
-    header = cc.write_header(method, 0 if method == cc.METHOD_PREDICTIVE else qp,
-                             0 if method == cc.METHOD_PREDICTIVE else qp, cc.REF_NONE, len(VOX))
+    header = cs.write_header(method, 0 if method == cs.METHOD_PREDICTIVE else qp,
+                             0 if method == cs.METHOD_PREDICTIVE else qp, cs.REF_NONE, len(VOX))
     _decode_or_error(header + body)
 
 

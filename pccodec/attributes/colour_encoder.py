@@ -12,12 +12,18 @@ import numpy as np
 from numba import njit
 
 from ..entropy import rangecoder as rc
+from ..entropy.mixer import to_p16
 from ..errors import InputError
 from . import colour_common as cc
+from . import colour_syntax as cs
+from . import raht_mixing as mixing
+from . import neighbour_search as ns
+from . import predictive_common as pc
+from . import raht_common as raht
 
 
 # Most places one point's three residuals can take in the record (zero, sign, unary, tail).
-_POINT_PLACES = 3 * (2 + cc.UNARY_BINS + rc.RECORD_UINT_MAX)
+_POINT_PLACES = 3 * (2 + pc.UNARY_BINS + rc.RECORD_UINT_MAX)
 
 
 @njit(cache=True, inline="always")
@@ -25,18 +31,18 @@ def enc_residual(probs, bits, t, model, ctx, ch, r):
     """Binarise r: zero flag, sign, unary magnitude bins, Exp-Golomb tail (§5), recorded from
     place t (rc.record_bit); returns the next place."""
     if r == 0:
-        return rc.record_bit(probs, bits, t, model, cc.CTX_ZERO + ctx, 0)
-    t = rc.record_bit(probs, bits, t, model, cc.CTX_ZERO + ctx, 1)
-    t = rc.record_bit(probs, bits, t, model, cc.CTX_SIGN + ch, 1 if r < 0 else 0)
+        return rc.record_bit(probs, bits, t, model, pc.CTX_ZERO + ctx, 0)
+    t = rc.record_bit(probs, bits, t, model, pc.CTX_ZERO + ctx, 1)
+    t = rc.record_bit(probs, bits, t, model, pc.CTX_SIGN + ch, 1 if r < 0 else 0)
     m = (r if r > 0 else -r) - 1
-    base = cc.CTX_MAG + ctx * cc.UNARY_BINS
-    for b in range(cc.UNARY_BINS):
+    base = pc.CTX_MAG + ctx * pc.UNARY_BINS
+    for b in range(pc.UNARY_BINS):
         more = 1 if m > b else 0
         t = rc.record_bit(probs, bits, t, model, base + b, more)
         if not more:
             return t
-    return rc.record_uint(probs, bits, t, model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX,
-                          cc.EG_PREFIX_CTX, m - cc.UNARY_BINS)
+    return rc.record_uint(probs, bits, t, model, pc.CTX_EG + ch * cc.EG_PREFIX_CTX,
+                          cc.EG_PREFIX_CTX, m - pc.UNARY_BINS)
 
 
 @njit(cache=True, nogil=True)
@@ -53,17 +59,17 @@ def encode_predictive_kernel(sig, nb, nd, use_nb, default, model, st, buf):
         if t > rc.RECORD_BLOCK - _POINT_PLACES:
             rc.enc_run(st, buf, probs, bits, t)
             t = 0
-        m, wsum = cc.gather_neighbours(nb, nd, i, qs, ws)
+        m, wsum = pc.gather_neighbours(nb, nd, i, qs, ws)
         cross = 0
         for ch in range(3):
             if use_nb:
                 fb = sig[i - 1, ch] if i > 0 else default[ch]
-                pred = cc.predict(sig, qs, ws, m, wsum, ch, fb)
+                pred = pc.predict(sig, qs, ws, m, wsum, ch, fb)
             else:
                 pred = 0
             r = sig[i, ch] - pred
-            act = cc.activity_class(absres, qs, m, ch)
-            t = enc_residual(probs, bits, t, model, cc.residual_context(act, cross, ch), ch, r)
+            act = pc.activity_class(absres, qs, m, ch)
+            t = enc_residual(probs, bits, t, model, pc.residual_context(act, cross, ch), ch, r)
             a = r if r >= 0 else -r
             absres[i, ch] = a
             cross += a
@@ -85,9 +91,9 @@ def _run_coder(kernel, *args) -> bytes:
 
 
 def _encode_predictive(sig: np.ndarray, nb: np.ndarray, nd: np.ndarray, ref_mode: int) -> bytes:
-    default = np.array([0, 0, 0] if ref_mode != cc.REF_NONE else [128, 0, 0], dtype=np.int64)
-    use_nb = ref_mode != cc.REF_DIRECT
-    return _run_coder(encode_predictive_kernel, sig, nb, nd, use_nb, default, cc.N_MODEL_DPCM)
+    default = np.array([0, 0, 0] if ref_mode != cs.REF_NONE else [128, 0, 0], dtype=np.int64)
+    use_nb = ref_mode != cs.REF_DIRECT
+    return _run_coder(encode_predictive_kernel, sig, nb, nd, use_nb, default, pc.N_MODEL_DPCM)
 
 
 @njit(cache=True, nogil=True)
@@ -117,17 +123,17 @@ def enc_coef_tail(probs, bits, t, model, mctx, ch, a):
     """Binarise a magnitude a ≥ 2 after its one flag: unary bins, Exp-Golomb (§6.4), recorded
     from place t; returns the next place."""
     m = a - 2
-    for b in range(cc.COEF_UNARY):
+    for b in range(raht.COEF_UNARY):
         more = 1 if m > b else 0
-        t = rc.record_bit(probs, bits, t, model, cc.RCTX_MAG + mctx + b, more)
+        t = rc.record_bit(probs, bits, t, model, raht.RCTX_MAG + mctx + b, more)
         if not more:
             return t
-    return rc.record_uint(probs, bits, t, model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX,
-                          cc.EG_PREFIX_CTX, m - cc.COEF_UNARY)
+    return rc.record_uint(probs, bits, t, model, raht.RCTX_EG + ch * cc.EG_PREFIX_CTX,
+                          cc.EG_PREFIX_CTX, m - raht.COEF_UNARY)
 
 
 # Most places one pair's three coefficients can take in the record (zero, sign, one, tail).
-_PAIR_PLACES = 3 * (3 + cc.COEF_UNARY + rc.RECORD_UINT_MAX)
+_PAIR_PLACES = 3 * (3 + raht.COEF_UNARY + rc.RECORD_UINT_MAX)
 
 
 @njit(cache=True, inline="always")
@@ -150,12 +156,12 @@ def _coef_cost(model, pnz, pone, mctx, a):
     bits = _p_cost(pnz, 1) + 1.0 + _p_cost(pone, 1 if a > 1 else 0)
     if a > 1:
         m = a - 2
-        for b in range(cc.COEF_UNARY):
-            bits += _bit_cost(model, cc.RCTX_MAG + mctx + b, 1 if m > b else 0)
+        for b in range(raht.COEF_UNARY):
+            bits += _bit_cost(model, raht.RCTX_MAG + mctx + b, 1 if m > b else 0)
             if m <= b:
                 break
-        if m >= cc.COEF_UNARY:
-            bits += 2.0 * np.log2(m - cc.COEF_UNARY + 1.0) + 1.0
+        if m >= raht.COEF_UNARY:
+            bits += 2.0 * np.log2(m - raht.COEF_UNARY + 1.0) + 1.0
     return bits
 
 
@@ -175,15 +181,15 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     n = codes.shape[0]
     levels = level_start.shape[0] - 1
     for ch in range(3):
-        rc.enc_uint(st, buf, model, cc.RCTX_DC + ch * 24, 24, rc.zigzag(dc[ch]))
+        rc.enc_uint(st, buf, model, raht.RCTX_DC + ch * 24, 24, rc.zigzag(dc[ch]))
     mean = np.zeros((n, 3), dtype=np.int64)
     if n > 0:
         mean[0, :] = dc
-    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = cc.raht_buffers(codes, pairs, mixmode)
-    zc = np.zeros(cc.N_MIX_ZERO, dtype=np.int64)
-    oc = np.zeros(cc.N_MIX_ONE, dtype=np.int64)
-    zs = np.zeros(cc.N_MIX_ZERO + 1, dtype=np.int64)
-    os_ = np.zeros(cc.N_MIX_ONE + 1, dtype=np.int64)
+    par, aq, nodes, ncodes, tmp, hpred, hcurv, hnst, m = raht.raht_buffers(codes, pairs, mixmode)
+    zc = np.zeros(mixing.N_MIX_ZERO, dtype=np.int64)
+    oc = np.zeros(mixing.N_MIX_ONE, dtype=np.int64)
+    zs = np.zeros(mixing.N_MIX_ZERO + 1, dtype=np.int64)
+    os_ = np.zeros(mixing.N_MIX_ONE + 1, dtype=np.int64)
     probs = np.empty(rc.RECORD_BLOCK, dtype=np.uint16)
     bits = np.empty(rc.RECORD_BLOCK, dtype=np.uint8)
     t = 0
@@ -192,7 +198,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
         pe = level_start[b + 1]
         if ps == pe:
             continue
-        cc.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
+        raht.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
                               par, aq, hcurv, hnst, mixmode)
         for p in range(ps, pe):
             if t > rc.RECORD_BLOCK - _PAIR_PLACES:
@@ -201,31 +207,31 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
             w2 = e - mid
-            ratio = cc.step_ratio(w1, w2)
+            ratio = raht.step_ratio(w1, w2)
             pp = par[s]
             for ch in range(3):
-                stp = cc.coef_step(step_y if ch == 0 else step_c, ratio)
+                stp = raht.coef_step(step_y if ch == 0 else step_c, ratio)
                 hp = hpred[p - ps, ch]
                 if b < skip[ch]:
                     aq[p, ch] = 0
-                    cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
+                    raht.raht_synthesis(mean, s, mid, w1, w2, ch, hp)
                     continue
                 r = h[p, ch] - hp
                 a = r if r >= 0 else -r
-                ctx, sel = cc.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
+                ctx, sel = mixing.coef_contexts(nbstate, mixmode, pp, p, ps, aq, ch, e - s, b, hp,
                                             stp, hcurv, hnst, zc, oc)
-                mctx = cc.mag_context(ch, e - s)
+                mctx = raht.mag_context(ch, e - s)
                 pz12 = 0
                 po12 = 0
                 if mixmode:
-                    pz12 = cc.mix_predict(model, weights, zc, cc.N_MIX_ZERO, sel, zs)
-                    po12 = cc.mix_predict(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS,
+                    pz12 = mixing.mix_predict(model, weights, zc, mixing.N_MIX_ZERO, sel, zs)
+                    po12 = mixing.mix_predict(model, weights, oc, mixing.N_MIX_ONE, sel + mixing.N_MIX_SETS,
                                           os_)
-                    pnz = cc.to_p16(pz12)
-                    pone = cc.to_p16(po12)
+                    pnz = to_p16(pz12)
+                    pone = to_p16(po12)
                 else:
-                    pnz = rc.model_p1(model, cc.zero_ctx(ctx))
-                    pone = rc.model_p1(model, cc.one_ctx(ctx))
+                    pnz = rc.model_p1(model, raht.zero_ctx(ctx))
+                    pone = rc.model_p1(model, raht.one_ctx(ctx))
                 x = a / stp
                 v = (2 * a + stp) // (2 * stp)
                 best = v
@@ -241,26 +247,26 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
                 nz = 1 if v else 0
                 t = rc.record_bit_p(probs, bits, t, pnz, nz)
                 if mixmode:
-                    cc.mix_learn(model, weights, zc, cc.N_MIX_ZERO, sel, zs, pz12, nz)
+                    mixing.mix_learn(model, weights, zc, mixing.N_MIX_ZERO, sel, zs, pz12, nz)
                 else:
-                    rc.model_update(model, cc.zero_ctx(ctx), nz)
+                    rc.model_update(model, raht.zero_ctx(ctx), nz)
                 if nz:
-                    t = rc.record_bit(probs, bits, t, model, cc.sign_context(ch, hp),
+                    t = rc.record_bit(probs, bits, t, model, raht.sign_context(ch, hp),
                                       1 if r < 0 else 0)
                     big = 1 if v > 1 else 0
                     t = rc.record_bit_p(probs, bits, t, pone, big)
                     if mixmode:
-                        cc.mix_learn(model, weights, oc, cc.N_MIX_ONE, sel + cc.N_MIX_SETS, os_,
+                        mixing.mix_learn(model, weights, oc, mixing.N_MIX_ONE, sel + mixing.N_MIX_SETS, os_,
                                      po12, big)
                     else:
-                        rc.model_update(model, cc.one_ctx(ctx), big)
+                        rc.model_update(model, raht.one_ctx(ctx), big)
                     if big:
                         t = enc_coef_tail(probs, bits, t, model, mctx, ch, v)
                 aq[p, ch] = v
-                cc.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
+                raht.raht_synthesis(mean, s, mid, w1, w2, ch, hp + (v if r >= 0 else -v) * stp)
             par[s] = p
             par[mid] = p
-        m = cc.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
+        m = raht.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
     rc.enc_run(st, buf, probs, bits, t)
     return rc.enc_finish(st, buf), mean
 
@@ -292,7 +298,7 @@ RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's cho
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
                  step_y: int, step_c: int, skip: np.ndarray,
-                 method: int = cc.METHOD_RAHT_MIX) -> tuple[bytes, np.ndarray]:
+                 method: int = cs.METHOD_RAHT_MIX) -> tuple[bytes, np.ndarray]:
     """(body, decoded leaf values) of RAHT method 1, 2 or 3 with the given skipped levels (all
     zero for method 1)."""
     h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
@@ -300,9 +306,9 @@ def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_st
     while True:
         buf = np.zeros(size, dtype=np.uint8)
         need, mean = encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip,
-                                        method != cc.METHOD_RAHT, method == cc.METHOD_RAHT_MIX,
-                                        RDO_LAMBDA, rc.new_model(cc.N_MODEL_RAHT_MIX),
-                                        cc.raht_mixer(),
+                                        method != cs.METHOD_RAHT, method == cs.METHOD_RAHT_MIX,
+                                        RDO_LAMBDA, rc.new_model(mixing.N_MODEL_RAHT_MIX),
+                                        mixing.raht_mixer(),
                                         rc.new_encoder_state(), buf)
         if need <= size:
             return bytes(buf[:need]), mean
@@ -345,7 +351,7 @@ class _SkipSearch:
 
     def cost(self, sy: int, sc: int) -> float:
         if (sy, sc) not in self.memo:
-            body, mean = _encode_raht(self.sig, *self.args, cc.skip_array(sy, sc))
+            body, mean = _encode_raht(self.sig, *self.args, cs.skip_array(sy, sc))
             d = (((mean - self.sig).astype(np.float64) ** 2).sum(axis=0) * self.w).sum()
             self.memo[sy, sc] = (d + RDO_LAMBDA * 8 * len(body), body)
         return self.memo[sy, sc][0]
@@ -419,44 +425,44 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
     c = _check_colours(colours, n, "colours")
-    if not isinstance(qp, (int, np.integer)) or not 0 <= qp <= cc.MAX_QP:
-        raise InputError(f"colour: qp must be 0..{cc.MAX_QP}, got {qp!r}")
+    if not isinstance(qp, (int, np.integer)) or not 0 <= qp <= cs.MAX_QP:
+        raise InputError(f"colour: qp must be 0..{cs.MAX_QP}, got {qp!r}")
     ref = None if reference is None else _check_colours(reference, n, "reference")
     order, codes = cc.decode_order(v, depth)
     candidates = []
     if qp == 0:
-        ycc = cc.rgb_to_ycocg(cc.in_decode_order(c, order))
-        ref_ycc = None if ref is None else cc.rgb_to_ycocg(cc.in_decode_order(ref, order))
+        ycc = pc.rgb_to_ycocg(cc.in_decode_order(c, order))
+        ref_ycc = None if ref is None else pc.rgb_to_ycocg(cc.in_decode_order(ref, order))
         vd = cc.in_decode_order(v, order)
-        nb, nd = cc.find_neighbours(vd, codes, depth)
-        modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT, cc.REF_DPCM]
-        sigs = {m: np.ascontiguousarray(ycc if m == cc.REF_NONE else ycc - ref_ycc)
+        nb, nd = ns.find_neighbours(vd, codes, depth)
+        modes = [cs.REF_NONE] if ref is None else [cs.REF_NONE, cs.REF_DIRECT, cs.REF_DPCM]
+        sigs = {m: np.ascontiguousarray(ycc if m == cs.REF_NONE else ycc - ref_ycc)
                 for m in modes}
         k = n // SCREEN_FRACTION
         if len(modes) > 1 and k >= SCREEN_MIN_POINTS:
-            nbk, ndk = cc.find_neighbours(vd[:k], codes[:k], depth)
+            nbk, ndk = ns.find_neighbours(vd[:k], codes[:k], depth)
             modes = _screened({m: len(_encode_predictive(sigs[m][:k], nbk, ndk, m))
                                for m in modes})
         for mode in modes:
             body = _encode_predictive(sigs[mode], nb, nd, mode)
-            candidates.append(cc.write_header(cc.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
+            candidates.append(cs.write_header(cs.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
     else:
         if chroma_qp_offset is None:
             chroma_qp_offset = default_chroma_qp_offset(qp)
-        qp_c = min(qp + chroma_qp_offset, cc.MAX_QP) if qp + chroma_qp_offset > 0 else 1
-        pairs, level_start = cc.raht_pairs(codes, depth)
-        yuv = cc.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
-        modes = [cc.REF_NONE] if ref is None else [cc.REF_NONE, cc.REF_DIRECT]
-        ref_yuv = None if ref is None else cc.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
-        searches = {m: _SkipSearch(yuv if m == cc.REF_NONE else yuv - ref_yuv, codes, pairs,
-                                   level_start, cc.qp_step(qp), cc.qp_step(qp_c), qp, depth,
+        qp_c = min(qp + chroma_qp_offset, cs.MAX_QP) if qp + chroma_qp_offset > 0 else 1
+        pairs, level_start = raht.raht_pairs(codes, depth)
+        yuv = raht.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
+        modes = [cs.REF_NONE] if ref is None else [cs.REF_NONE, cs.REF_DIRECT]
+        ref_yuv = None if ref is None else raht.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
+        searches = {m: _SkipSearch(yuv if m == cs.REF_NONE else yuv - ref_yuv, codes, pairs,
+                                   level_start, raht.qp_step(qp), raht.qp_step(qp_c), qp, depth,
                                    skip_hint, skip_search)
                     for m in modes}
         if len(modes) > 1 and n >= SCREEN_MIN_POINTS:
             modes = _screened({m: searches[m].start() for m in modes})
         for mode in modes:
             sy, sc, body = searches[mode].run()
-            candidates.append(cc.write_header(cc.METHOD_RAHT_MIX, qp, qp_c, mode, n)
+            candidates.append(cs.write_header(cs.METHOD_RAHT_MIX, qp, qp_c, mode, n)
                               + bytes([sy, sc]) + body)
     return min(candidates, key=len)
 

@@ -6,6 +6,11 @@ import math
 
 from ..entropy.reference import RefDecoder, RefEncoder, RefMixer, RefModel
 from . import colour_common as cc
+from . import colour_syntax as cs
+from . import raht_mixing as mixing
+from . import neighbour_search as ns
+from . import predictive_common as pc
+from . import raht_common as raht
 
 
 def morton_code(x: int, y: int, z: int, depth: int) -> int:
@@ -25,7 +30,7 @@ def neighbours(coords: list[tuple[int, int, int]]) -> list[list[tuple[int, int]]
     """For each voxel (in decode order), [(index, d2), ...] of its nearest earlier voxels."""
     where = {}
     out = []
-    r = cc.SEARCH_RADIUS
+    r = ns.SEARCH_RADIUS
     for i, (x, y, z) in enumerate(coords):
         found = []
         for dx in range(-r, r + 1):
@@ -35,7 +40,7 @@ def neighbours(coords: list[tuple[int, int, int]]) -> list[list[tuple[int, int]]
                     if q is not None:
                         found.append((dx * dx + dy * dy + dz * dz, -q))
         found.sort()
-        out.append([(-mq, d2) for d2, mq in found[:cc.K_NEIGHBOURS]])
+        out.append([(-mq, d2) for d2, mq in found[:ns.K_NEIGHBOURS]])
         where[(x, y, z)] = i
     return out
 
@@ -43,7 +48,7 @@ def neighbours(coords: list[tuple[int, int, int]]) -> list[list[tuple[int, int]]
 def _predict(values, nbrs, ch, fallback):
     s = w = 0
     for q, d2 in nbrs:
-        wt = int(cc.WEIGHT_BY_D2[d2])
+        wt = int(pc.WEIGHT_BY_D2[d2])
         s += wt * values[q][ch]
         w += wt
     return fallback if w == 0 else (s + w // 2) // w
@@ -51,43 +56,43 @@ def _predict(values, nbrs, ch, fallback):
 
 def _context(absres, nbrs, cross, ch):
     if nbrs:
-        act = min((2 * sum(absres[q][ch] for q, _ in nbrs) // len(nbrs)).bit_length(), cc.N_ACT - 1)
+        act = min((2 * sum(absres[q][ch] for q, _ in nbrs) // len(nbrs)).bit_length(), pc.N_ACT - 1)
     else:
-        act = cc.N_ACT - 1
+        act = pc.N_ACT - 1
     if ch == 0:
         return act
-    return cc.N_CTX_Y + (ch - 1) * cc.N_CTX_C + act * cc.N_CROSS + min(cross.bit_length(),
-                                                                       cc.N_CROSS - 1)
+    return pc.N_CTX_Y + (ch - 1) * pc.N_CTX_C + act * pc.N_CROSS + min(cross.bit_length(),
+                                                                       pc.N_CROSS - 1)
 
 
 def _encode_residual(enc, model, ctx, ch, r):
-    enc.bit(model, cc.CTX_ZERO + ctx, int(r != 0))
+    enc.bit(model, pc.CTX_ZERO + ctx, int(r != 0))
     if r == 0:
         return
-    enc.bit(model, cc.CTX_SIGN + ch, int(r < 0))
+    enc.bit(model, pc.CTX_SIGN + ch, int(r < 0))
     m = abs(r) - 1
-    for b in range(cc.UNARY_BINS):
-        enc.bit(model, cc.CTX_MAG + ctx * cc.UNARY_BINS + b, int(m > b))
+    for b in range(pc.UNARY_BINS):
+        enc.bit(model, pc.CTX_MAG + ctx * pc.UNARY_BINS + b, int(m > b))
         if m <= b:
             return
-    enc.uint(model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - cc.UNARY_BINS)
+    enc.uint(model, pc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - pc.UNARY_BINS)
 
 
 def _decode_residual(dec, model, ctx, ch):
-    if not dec.bit(model, cc.CTX_ZERO + ctx):
+    if not dec.bit(model, pc.CTX_ZERO + ctx):
         return 0
-    neg = dec.bit(model, cc.CTX_SIGN + ch)
+    neg = dec.bit(model, pc.CTX_SIGN + ch)
     m = 0
-    while m < cc.UNARY_BINS and dec.bit(model, cc.CTX_MAG + ctx * cc.UNARY_BINS + m):
+    while m < pc.UNARY_BINS and dec.bit(model, pc.CTX_MAG + ctx * pc.UNARY_BINS + m):
         m += 1
-    if m == cc.UNARY_BINS:
-        m += dec.uint(model, cc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
+    if m == pc.UNARY_BINS:
+        m += dec.uint(model, pc.CTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
     return -(m + 1) if neg else m + 1
 
 
 def encode_predictive(values, nbrs, use_nb: bool, default) -> bytes:
     """Range-coded body of the predictive method for values [[Y, Co, Cg], ...] in decode order."""
-    enc, model = RefEncoder(), RefModel(cc.N_MODEL_DPCM)
+    enc, model = RefEncoder(), RefModel(pc.N_MODEL_DPCM)
     absres = []
     for i, v in enumerate(values):
         cross, row = 0, []
@@ -103,7 +108,7 @@ def encode_predictive(values, nbrs, use_nb: bool, default) -> bytes:
 
 
 def decode_predictive(data: bytes, nbrs, use_nb: bool, default) -> list[list[int]]:
-    dec, model = RefDecoder(data), RefModel(cc.N_MODEL_DPCM)
+    dec, model = RefDecoder(data), RefModel(pc.N_MODEL_DPCM)
     values, absres = [], []
     for i in range(len(nbrs)):
         cross, row, absrow = 0, [], []
@@ -152,8 +157,8 @@ def raht_forward(values, pairs):
 
 
 def _coef_step(step: int, w1: int, w2: int) -> int:
-    ratio = math.isqrt(((w1 + w2) << (2 * cc.RATIO_BITS)) // (w1 * w2))
-    return max(1, (step * ratio + (1 << (cc.RATIO_BITS - 1))) >> cc.RATIO_BITS)
+    ratio = math.isqrt(((w1 + w2) << (2 * raht.RATIO_BITS)) // (w1 * w2))
+    return max(1, (step * ratio + (1 << (raht.RATIO_BITS - 1))) >> raht.RATIO_BITS)
 
 
 def _level_predictions(codes, depth, b, level_pairs, nodes, mean, parent, absq):
@@ -183,12 +188,12 @@ def _level_predictions(codes, depth, b, level_pairs, nodes, mean, parent, absq):
             c = mean[s][ch]
             curv = 0
             if plus is not None and minus is not None:
-                hp = ((mean[plus][ch] - mean[minus][ch]) * cc.PRED_BOTH + 4) >> 3
+                hp = ((mean[plus][ch] - mean[minus][ch]) * raht.PRED_BOTH + 4) >> 3
                 curv = abs(mean[plus][ch] + mean[minus][ch] - 2 * c)
             elif plus is not None:
-                hp = ((mean[plus][ch] - c) * cc.PRED_ONE + 4) >> 3
+                hp = ((mean[plus][ch] - c) * raht.PRED_ONE + 4) >> 3
             elif minus is not None:
-                hp = ((c - mean[minus][ch]) * cc.PRED_ONE + 4) >> 3
+                hp = ((c - mean[minus][ch]) * raht.PRED_ONE + 4) >> 3
             else:
                 hp = 0
             row.append((hp, curv, min(max([q[ch] for q in made], default=0), 2)))
@@ -198,13 +203,13 @@ def _level_predictions(codes, depth, b, level_pairs, nodes, mean, parent, absq):
 
 def _coef_context(ch, w, pstate, hp, step, near):
     """(zero-flag, one-flag) model indices of a coefficient."""
-    wc = min(w.bit_length() - 1, cc.N_WCLASS - 1)
+    wc = min(w.bit_length() - 1, raht.N_WCLASS - 1)
     pr = 0 if 2 * abs(hp) < step else (1 if abs(hp) < 2 * step else 2)
     if near:
-        k = (ch * cc.N_WCLASS + wc) * cc.N_PRSTATE + pr
-        return cc.RCTX_NB_ZERO + k, cc.RCTX_NB_ONE + k
-    k = ((ch * cc.N_WCLASS + wc) * cc.N_PSTATE + pstate) * cc.N_PRSTATE + pr
-    return cc.RCTX_ZERO + k, cc.RCTX_ONE + k
+        k = (ch * raht.N_WCLASS + wc) * raht.N_PRSTATE + pr
+        return raht.RCTX_NB_ZERO + k, raht.RCTX_NB_ONE + k
+    k = ((ch * raht.N_WCLASS + wc) * raht.N_PSTATE + pstate) * raht.N_PRSTATE + pr
+    return raht.RCTX_ZERO + k, raht.RCTX_ONE + k
 
 
 def _edge_class(v, edges):
@@ -215,17 +220,17 @@ def _mix_inputs(ctx, ch, b, curv, nst, pstate, near, prev2, hp, step):
     """Method 3: the model rows of the zero flag (five) and of the one flag (four), and the zero
     flag's weight set (the one flag's is N_MIX_SETS more) (§6.5)."""
     c = int(ch > 0)
-    lb = c * cc.N_LEVEL + b
-    kc = _edge_class(8 * curv // step, cc.CURV_EDGES.tolist())
-    kh = _edge_class(8 * abs(hp) // step, cc.HPC_EDGES.tolist())
-    zero = [ctx[0], cc.RCTX_MIX_A + lb * cc.N_CURV + kc,
-            cc.RCTX_MIX_B + (lb * 3 + nst) * cc.N_PSTATE + pstate,
-            cc.RCTX_MIX_C + ((c * cc.N_PSTATE + pstate) * 2 + int(near)) * 2 + prev2,
-            cc.RCTX_MIX_D + lb * cc.N_HPC + kh]
-    one = [ctx[1], cc.RCTX_ONE_A + lb * cc.N_CURV + kc,
-           cc.RCTX_ONE_B + (lb * 3 + nst) * cc.N_PSTATE + pstate,
-           cc.RCTX_ONE_D + lb * cc.N_HPC + kh]
-    return zero, one, ch * cc.N_PSTATE + pstate
+    lb = c * mixing.N_LEVEL + b
+    kc = _edge_class(8 * curv // step, mixing.CURV_EDGES.tolist())
+    kh = _edge_class(8 * abs(hp) // step, mixing.HPC_EDGES.tolist())
+    zero = [ctx[0], mixing.RCTX_MIX_A + lb * mixing.N_CURV + kc,
+            mixing.RCTX_MIX_B + (lb * 3 + nst) * raht.N_PSTATE + pstate,
+            mixing.RCTX_MIX_C + ((c * raht.N_PSTATE + pstate) * 2 + int(near)) * 2 + prev2,
+            mixing.RCTX_MIX_D + lb * mixing.N_HPC + kh]
+    one = [ctx[1], mixing.RCTX_ONE_A + lb * mixing.N_CURV + kc,
+           mixing.RCTX_ONE_B + (lb * 3 + nst) * raht.N_PSTATE + pstate,
+           mixing.RCTX_ONE_D + lb * mixing.N_HPC + kh]
+    return zero, one, ch * raht.N_PSTATE + pstate
 
 
 def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, coef):
@@ -259,16 +264,16 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, co
                 pstate = 2 if pp is None else min(absq[pp][ch], 2)
                 near = nbstate and pstate == 0 and prev[ch] > 0
                 ctx = _coef_context(ch, w, pstate, hp, step, near)
-                mctx = (ch * cc.N_WCLASS + min(w.bit_length() - 1, cc.N_WCLASS - 1)) * cc.COEF_UNARY
-                sctx = cc.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
+                mctx = (ch * raht.N_WCLASS + min(w.bit_length() - 1, raht.N_WCLASS - 1)) * raht.COEF_UNARY
+                sctx = raht.RCTX_SIGN + 3 * ch + (0 if hp < 0 else 1 if hp == 0 else 2)
                 mixin = _mix_inputs(ctx, ch, b, curv, nst, pstate, near, int(prev2[ch] > 0),
                                     hp, step) if mixed else None
                 q = 0 if b < skip[ch] else coef(p, ch, hp, step, ctx, mctx, sctx, mixin)
                 absq.setdefault(p, [0, 0, 0])[ch] = abs(q)
                 hh = hp + q * step
                 m1 = mean[s][ch] - (w2 * hh + w // 2) // w
-                mean[s][ch] = min(max(m1, -cc.MEAN_LIMIT), cc.MEAN_LIMIT)
-                mean[mid][ch] = min(max(m1 + hh, -cc.MEAN_LIMIT), cc.MEAN_LIMIT)
+                mean[s][ch] = min(max(m1, -raht.MEAN_LIMIT), raht.MEAN_LIMIT)
+                mean[mid][ch] = min(max(m1 + hh, -raht.MEAN_LIMIT), raht.MEAN_LIMIT)
             parent[s] = parent[mid] = p
         splits = {s: mid for _, s, mid, _ in (pr for _, pr in level)}
         nodes = [x for s in nodes for x in ((s, splits[s]) if s in splits else (s,))]
@@ -281,14 +286,14 @@ class _Flags:
 
     def __init__(self, model: RefModel) -> None:
         self.model = model
-        self.mixer = RefMixer(2 * cc.N_MIX_SETS, cc.N_MIX_INPUTS)
+        self.mixer = RefMixer(2 * mixing.N_MIX_SETS, mixing.N_MIX_INPUTS)
 
     def p1(self, k: int, ctx, mixin) -> tuple[int, tuple | None]:
         if mixin is None:
             return self.model.p1(ctx[k]), None
-        rows, sel = mixin[k], mixin[2] + k * cc.N_MIX_SETS
+        rows, sel = mixin[k], mixin[2] + k * mixing.N_MIX_SETS
         s = [RefMixer.stretch(self.model.p1(r)) for r in rows] + [256]
-        s += [0] * (cc.N_MIX_INPUTS - len(s))          # the one flag's sets use 5 of 6 weights
+        s += [0] * (mixing.N_MIX_INPUTS - len(s))          # the one flag's sets use 5 of 6 weights
         p12 = self.mixer.mix(sel, s)
         return RefMixer.to_p16(p12), (rows, sel, s, p12)
 
@@ -304,19 +309,19 @@ class _Flags:
 
 def _encode_tail(enc, model, mctx, ch, a):
     m = a - 2
-    for b in range(cc.COEF_UNARY):
-        enc.bit(model, cc.RCTX_MAG + mctx + b, int(m > b))
+    for b in range(raht.COEF_UNARY):
+        enc.bit(model, raht.RCTX_MAG + mctx + b, int(m > b))
         if m <= b:
             return
-    enc.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - cc.COEF_UNARY)
+    enc.uint(model, raht.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX, m - raht.COEF_UNARY)
 
 
 def _decode_tail(dec, model, mctx, ch):
     m = 0
-    while m < cc.COEF_UNARY and dec.bit(model, cc.RCTX_MAG + mctx + m):
+    while m < raht.COEF_UNARY and dec.bit(model, raht.RCTX_MAG + mctx + m):
         m += 1
-    if m == cc.COEF_UNARY:
-        m += dec.uint(model, cc.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
+    if m == raht.COEF_UNARY:
+        m += dec.uint(model, raht.RCTX_EG + ch * cc.EG_PREFIX_CTX, cc.EG_PREFIX_CTX)
     return m + 2
 
 
@@ -337,26 +342,26 @@ def _coef_cost(model, pnz, pone, mctx, a):
     bits = _p_cost(pnz, 1) + 1.0 + _p_cost(pone, int(a > 1))
     if a > 1:
         m = a - 2
-        for b in range(cc.COEF_UNARY):
-            bits += _bit_cost(model, cc.RCTX_MAG + mctx + b, int(m > b))
+        for b in range(raht.COEF_UNARY):
+            bits += _bit_cost(model, raht.RCTX_MAG + mctx + b, int(m > b))
             if m <= b:
                 break
-        if m >= cc.COEF_UNARY:
-            bits += 2.0 * math.log2(m - cc.COEF_UNARY + 1.0) + 1.0
+        if m >= raht.COEF_UNARY:
+            bits += 2.0 * math.log2(m - raht.COEF_UNARY + 1.0) + 1.0
     return bits
 
 
 def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
-                method=cc.METHOD_RAHT) -> bytes:
+                method=cs.METHOD_RAHT) -> bytes:
     """Range-coded body of RAHT method 1, 2 or 3 for fixed-point values in decode order, with
     the encoder's rate-distortion choice of each level (round to nearest or up to two below);
     channel ch of the levels b < skip[ch] codes nothing."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
-    enc, model = RefEncoder(), RefModel(cc.N_MODEL_RAHT_MIX)
+    enc, model = RefEncoder(), RefModel(mixing.N_MODEL_RAHT_MIX)
     flags = _Flags(model)
     for ch in range(3):
-        enc.uint(model, cc.RCTX_DC + ch * 24, 24, 2 * dc[ch] if dc[ch] >= 0 else -2 * dc[ch] - 1)
+        enc.uint(model, raht.RCTX_DC + ch * 24, 24, 2 * dc[ch] if dc[ch] >= 0 else -2 * dc[ch] - 1)
 
     def coef(p, ch, hp, step, ctx, mctx, sctx, mixin):
         r = h[p][ch] - hp
@@ -375,19 +380,19 @@ def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
             if a > 1:
                 _encode_tail(enc, model, mctx, ch, a)
         return a if r >= 0 else -a
-    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cc.METHOD_RAHT,
-               method == cc.METHOD_RAHT_MIX, coef)
+    _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cs.METHOD_RAHT,
+               method == cs.METHOD_RAHT_MIX, coef)
     return enc.finish()
 
 
 def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
-                method=cc.METHOD_RAHT) -> list[list[int]]:
+                method=cs.METHOD_RAHT) -> list[list[int]]:
     """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
-    dec, model = RefDecoder(data), RefModel(cc.N_MODEL_RAHT_MIX)
+    dec, model = RefDecoder(data), RefModel(mixing.N_MODEL_RAHT_MIX)
     flags = _Flags(model)
     dc = []
     for ch in range(3):
-        u = dec.uint(model, cc.RCTX_DC + ch * 24, 24)
+        u = dec.uint(model, raht.RCTX_DC + ch * 24, 24)
         dc.append(u >> 1 if u % 2 == 0 else -((u + 1) >> 1))
     pairs = raht_pairs(codes, depth)
 
@@ -403,5 +408,5 @@ def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
         flags.learn(1, ctx, state, big)
         a = _decode_tail(dec, model, mctx, ch) if big else 1
         return -a if neg else a
-    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cc.METHOD_RAHT,
-                      method == cc.METHOD_RAHT_MIX, coef)
+    return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cs.METHOD_RAHT,
+                      method == cs.METHOD_RAHT_MIX, coef)
