@@ -13,8 +13,8 @@ from typing import BinaryIO, Callable
 import numpy as np
 
 from .attributes.carry import carry_colours
-from .attributes.colour_syntax import read_skip_levels
-from .attributes.colour_encoder import encode_colours
+from .attributes.colour_encoder import encode_colours, payload_method
+from .attributes.colour_syntax import METHOD_MIN_MINOR, read_skip_levels
 from .bitstream import ids
 from .bitstream.container import ChunkWriter
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
@@ -30,7 +30,7 @@ from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_k
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
-from .sequence_common import ReferencePredictor, point_budget, reference_reach
+from .sequence_common import ReferencePredictor, frame_layout, point_budget, reference_reach
 from .voxelize import Grid
 
 # Lossy colour: frames between searches for the skipped levels; the others reuse the last
@@ -84,6 +84,18 @@ class FrameReport:
 
 
 @dataclass
+class _Prediction:
+    """What a predicted frame is predicted as: its reference moved by the bone motion, then by
+    the blocks' offsets."""
+    ref_index: int
+    predictor: ReferencePredictor
+    motion: np.ndarray | None           # the MOTN transforms; None without a skeleton
+    blocks: bytes | None                # the BLKM payload; None without TOOL_BLOCK_MOTION
+    voxels: np.ndarray                  # Morton order
+    colours: np.ndarray | None
+
+
+@dataclass
 class _Key:
     index: int
     refs: dict[int, ReferencePredictor]  # frames of the GOP later frames may be predicted from
@@ -120,15 +132,8 @@ class SequenceEncoder:
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
                                   ids.SKELETON_STC20 if use_skeleton else ids.SKELETON_NONE)
         self._joints = skeleton_joints if use_skeleton else None
-        # lossy colour is coded with colour method 2, which needs version 1.1
-        lossy_colour = has_colour and options.colour_qp > 0
-        minor = (ids.MINOR_MOTION_STEPS
-                 if tools & (ids.TOOL_MOTION_STEPS | ids.TOOL_INTERLEAVED_REFERENCE)
-                 else ids.MINOR_CONTEXT_CARRY if tools & ids.TOOL_CONTEXT_CARRY
-                 else ids.MINOR_PREVIOUS_REFERENCE if tools & ids.TOOL_PREVIOUS_REFERENCE
-                 else ids.MINOR_BLOCK_MOTION if tools & ids.TOOL_BLOCK_MOTION
-                 else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
-        self._w = ChunkWriter(f, minor)
+        self._w = ChunkWriter(f, stream_minor(
+            tools, payload_method(options.colour_qp) if has_colour else None))
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
         if frame_names:
             meta = {"encoder": "pccodec", "frame_names": frame_names}
@@ -258,6 +263,7 @@ class SequenceEncoder:
             chunks, report = self._try_predicted(i, voxels, colours, npts)
         if chunks is None:
             chunks, report = self._code_key(i, voxels, colours, npts)
+        _check_layout(self.seq, report.frame_type, chunks)
         off = self._w.pos
         for ctype, payload in chunks:
             self._w.chunk(ctype, payload)
@@ -274,103 +280,135 @@ class SequenceEncoder:
         chunks = [(ids.CHUNK_FRAME_HEADER,
                    write_frame_header(FrameHeader(i, ids.FRAME_KEY, i, len(voxels), i))),
                   (ids.CHUNK_GEOMETRY, payload)]
+        cpay = None
         if colours is not None:
             colours = colours[order]
             cpay = self._colours(voxels, colours, None)
             chunks.append((ids.CHUNK_COLOUR, cpay))
-        joints = None
-        if self._joints is not None:
-            joints = quantise_key_skeleton(self._joints(i), seq.grid_bits)
-            chunks.append((ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints)))
+        joints, skeleton = self._frame_skeleton(i)
+        chunks += skeleton
         report = _report(i, ids.FRAME_KEY, len(voxels), npts, chunks)
         if seq.tools & ids.TOOL_PREDICTED_FRAMES:
             # Predict from what the decoder will have: lossy colour must be decoded colour.
             dec_colours = colours
             if colours is not None and self.opt.colour_qp:
                 from .attributes.colour_decoder import decode_colours
-                dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
+                dec_colours = decode_colours(voxels, cpay, seq.grid_bits)
             self._key = _Key(i, {i: self._reference(i, voxels, dec_colours, joints, gstate)},
                              report.shape_bytes / max(len(voxels), 1))
         return chunks, report
 
+    def _frame_skeleton(self, i: int) -> tuple[np.ndarray | None, list[tuple[bytes, bytes]]]:
+        """Frame i's own skeleton, quantised, and its SKEL chunk (none without a skeleton)."""
+        if self._joints is None:
+            return None, []
+        joints = quantise_key_skeleton(self._joints(i), self.seq.grid_bits)
+        return joints, [(ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints))]
+
     def _try_predicted(self, i, target, colours, npts):
         """Code frame i against its reference (the key frame, the frame before, or interleaved
-        the one before that); None when a key frame is the better choice."""
-        seq, key = self.seq, self._key
+        the one before that), in docs/design.md's pipeline order: prediction (motion, skinning,
+        blocks), tolerance, geometry, the GOP decision, colour. (None, None) when a key frame
+        is the better choice."""
+        key = self._key
+        pred = self._predict(key, i, target)
+        residual, missed = _prediction_stats(target, pred.voxels, self.seq.grid_bits)
+        if self.opt.tolerance:
+            target, colours = apply_tolerance(target, pred.voxels, self.opt.tolerance,
+                                               colours, self.opt.prune)
+        geometry, order, gstate = self._predicted_geometry(i, target, pred)
+        target = target[order]
+        chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
+            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), pred.ref_index)))]
+        if pred.motion is not None:
+            chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(pred.motion, key.prev_motion,
+                                                                      self._steps)))
+        if pred.blocks is not None:
+            chunks.append((ids.CHUNK_BLOCK_MOTION, pred.blocks))
+        chunks.append((ids.CHUNK_GEOMETRY, geometry))
+        # Chained, the frames after this one may be predicted from it: it carries its skeleton.
+        joints, skeleton = self._frame_skeleton(i) if self._chained else (None, [])
+        cost_ratio = self._cost_ratio(i, chunks + skeleton, len(target), npts)
+        if self.opt.gop_threshold < 1 and cost_ratio > self.opt.gop_threshold:
+            return None, None
+        if colours is not None:
+            payload, colours = self._predicted_colours(target, colours[order], pred)
+            chunks.append((ids.CHUNK_COLOUR, payload))
+        chunks += skeleton
+        if self._chained:
+            self._keep_reference(key, i, target, colours, joints, gstate)
+        report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
+        report.missed_fraction = missed
+        report.residual_voxels = residual
+        report.cost_ratio = cost_ratio
+        key.prev_motion = pred.motion
+        key.gop_len += 1
+        return chunks, report
+
+    def _predict(self, key: _Key, i: int, target: np.ndarray) -> _Prediction:
+        """Frame i's prediction: the bone motion from its skeleton, the reference skinned by it
+        exactly as the decoder does (ReferencePredictor), then moved by blocks."""
         ref_index = self._ref_of(i, key.index)
         predictor = key.refs[ref_index]
         motion = offsets = None
         if self._joints is not None:
             motion, offsets = self._motion(key, ref_index, i, target)
-        pred_voxels, pred_colours = predictor.predict(motion)
+        voxels, colours = predictor.predict(motion)
         blocks = None
-        if seq.tools & ids.TOOL_BLOCK_MOTION:
+        if self.seq.tools & ids.TOOL_BLOCK_MOTION:
             if offsets is None:
-                offsets = self._block_offsets(pred_voxels, target)
-            pred_voxels, pred_colours, blocks = _block_motion(pred_voxels, pred_colours, offsets,
-                                                              seq.grid_bits, self._block_log2)
-        # target and prediction are both unique voxels: |XOR| = |T| + |P| - 2 |T ∩ P|
-        residual = residual_count(pred_voxels, target_codes(target, seq.grid_bits))
-        common = (len(target) + len(pred_voxels) - residual) // 2
-        missed = 1.0 - common / len(target) if len(target) else 0.0
-        if self.opt.tolerance:
-            target, colours = apply_tolerance(target, pred_voxels, self.opt.tolerance,
-                                               colours, self.opt.prune)
-        chunks = [(ids.CHUNK_FRAME_HEADER, write_frame_header(
-            FrameHeader(i, ids.FRAME_PREDICTED, i, len(target), ref_index)))]
-        if motion is not None:
-            chunks.append((ids.CHUNK_BONE_MOTION, write_bone_motion(motion, key.prev_motion,
-                                                                      self._steps)))
-        if blocks is not None:
-            chunks.append((ids.CHUNK_BLOCK_MOTION, blocks))
-        gstate = predictor.start_state() if self._carry else None
-        payload, order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
-                                         state=gstate)
+                offsets = self._block_offsets(voxels, target)
+            voxels, colours, blocks = _block_motion(voxels, colours, offsets, self.seq.grid_bits,
+                                                    self._block_log2)
+        return _Prediction(ref_index, predictor, motion, blocks, voxels, colours)
+
+    def _predicted_geometry(self, i: int, target: np.ndarray, pred: _Prediction
+                            ) -> tuple[bytes, np.ndarray, GeometryState | None]:
+        """The GEOM payload of the target against the prediction, its Morton order and the
+        coder state it ends with (context carry: it starts from the reference's)."""
+        depth = self.seq.grid_bits
+        gstate = pred.predictor.start_state() if self._carry else None
+        payload, order = encode_geometry(target, depth, prediction=pred.voxels, state=gstate)
         if gstate is not None and len(target) < FRESH_TRIAL_POINTS:
             # A small frame (a coarse grid, few coded bits) may do better from a fresh state
             # than from one its reference's much larger payload tuned: keep the smaller.
             fresh = GeometryState()
-            alt, alt_order = encode_geometry(target, seq.grid_bits, prediction=pred_voxels,
-                                             state=fresh, fresh=True)
+            alt, alt_order = encode_geometry(target, depth, prediction=pred.voxels, state=fresh,
+                                             fresh=True)
             if len(alt) < len(payload):
                 payload, order, gstate = alt, alt_order, fresh
-        _check_budget(i, len(target), len(payload), len(pred_voxels))
-        target = target[order]
-        chunks.append((ids.CHUNK_GEOMETRY, payload))
-        # The residual measure for the GOP decision: this frame's bytes over what a key frame
-        # would cost (the key frame's bytes per point times this frame's points), colour left
-        # out: a predicted frame's colour falls back to intra coding when that is cheaper, so
-        # it never gains from a key frame, and lossless colour (90 % of loot's bits) would
-        # otherwise hide what the prediction saves. So it is decided before colour is coded.
-        joints = skel = None
-        if self._chained and self._joints is not None:
-            joints = quantise_key_skeleton(self._joints(i), seq.grid_bits)
-            skel = (ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints))
-        cost_ratio = (_report(i, ids.FRAME_PREDICTED, len(target), npts,
-                              chunks + ([skel] if skel else [])).total_bytes
-                      / max(key.shape_bytes_per_point * len(target), 1e-9))
-        if self.opt.gop_threshold < 1 and cost_ratio > self.opt.gop_threshold:
-            return None, None
-        if colours is not None:
-            colours = colours[order]
-            ref = carry_colours(target, pred_voxels, pred_colours)
-            chunks.append((ids.CHUNK_COLOUR, self._colours(target, colours, ref)))
-            if self._chained and self.opt.colour_qp:
-                from .attributes.colour_decoder import decode_colours
-                colours = decode_colours(target, chunks[-1][1], seq.grid_bits, reference=ref)
-        if skel:
-            chunks.append(skel)
-        if self._chained:               # the next frames may start from this one
-            key.refs[i] = self._reference(i, target, colours, joints, gstate)
-            for j in [j for j in key.refs if j <= i - self._reach]:
-                del key.refs[j]
-        report = _report(i, ids.FRAME_PREDICTED, len(target), npts, chunks)
-        report.missed_fraction = missed
-        report.residual_voxels = residual
-        report.cost_ratio = cost_ratio
-        key.prev_motion = motion
-        key.gop_len += 1
-        return chunks, report
+        _check_budget(i, len(target), len(payload), len(pred.voxels))
+        return payload, order, gstate
+
+    def _cost_ratio(self, i: int, chunks: list[tuple[bytes, bytes]], points: int,
+                    npts: int) -> float:
+        """The GOP decision's measure: this frame's bytes over what a key frame would cost (the
+        key frame's bytes per point times this frame's points), colour left out: a predicted
+        frame's colour falls back to intra coding when that is cheaper, so it never gains from
+        a key frame, and lossless colour (90 % of loot's bits) would otherwise hide what the
+        prediction saves. So it is decided before colour is coded."""
+        coded = _report(i, ids.FRAME_PREDICTED, points, npts, chunks).total_bytes
+        return coded / max(self._key.shape_bytes_per_point * points, 1e-9)
+
+    def _predicted_colours(self, target: np.ndarray, colours: np.ndarray, pred: _Prediction
+                           ) -> tuple[bytes, np.ndarray]:
+        """The COLR payload against the prediction's colours carried onto the target, and the
+        colours a frame predicted from this one starts from (decoded ones, when lossy)."""
+        ref = carry_colours(target, pred.voxels, pred.colours)
+        payload = self._colours(target, colours, ref)
+        if self._chained and self.opt.colour_qp:
+            from .attributes.colour_decoder import decode_colours
+            colours = decode_colours(target, payload, self.seq.grid_bits, reference=ref)
+        return payload, colours
+
+    def _keep_reference(self, key: _Key, i: int, voxels: np.ndarray,
+                        colours: np.ndarray | None, joints: np.ndarray | None,
+                        gstate: GeometryState | None) -> None:
+        """Chained: frame i becomes a reference of the frames after it, and the frames beyond
+        the reach of those stop being one."""
+        key.refs[i] = self._reference(i, voxels, colours, joints, gstate)
+        for j in [j for j in key.refs if j <= i - self._reach]:
+            del key.refs[j]
 
     def close(self) -> None:
         self.shutdown()
@@ -386,6 +424,36 @@ class SequenceEncoder:
             self._pool = None
         self._ahead.clear()
         self._refs.clear()
+
+
+def stream_minor(tools: int, colour_method: int | None) -> int:
+    """The oldest minor version (bitstream.md §2.1) that allows these tools and this colour
+    method (None: no colour), from the tables of the minor each first appeared in."""
+    needs = [m for tool, m in ids.TOOL_MIN_MINOR.items() if tools & tool]
+    if colour_method is not None:
+        needs.append(METHOD_MIN_MINOR[colour_method])
+    return max([ids.MINOR_BASE, *needs])
+
+
+def _prediction_stats(target: np.ndarray, pred: np.ndarray, depth: int) -> tuple[int, float]:
+    """|target XOR prediction| and the fraction of the target the prediction misses (before
+    any tolerance): the report's measures of the prediction."""
+    # target and prediction are both unique voxels: |XOR| = |T| + |P| - 2 |T ∩ P|
+    residual = residual_count(pred, target_codes(target, depth))
+    common = (len(target) + len(pred) - residual) // 2
+    return residual, (1.0 - common / len(target) if len(target) else 0.0)
+
+
+def _check_layout(seq: SequenceHeader, frame_type: int, chunks: list[tuple[bytes, bytes]]
+                  ) -> None:
+    """A frame's chunks are the ones frame_layout() says its decoder reads, in that order (the
+    decoder would reject the stream otherwise, so a mismatch is a bug here)."""
+    want = (ids.CHUNK_FRAME_HEADER,) + frame_layout(seq, frame_type)
+    got = tuple(ctype for ctype, _ in chunks)
+    if got != want:
+        raise RuntimeError(f"encoder bug: a {ids.FRAME_TYPE_NAMES[frame_type]} frame's chunks "
+                           f"{b' '.join(got).decode()} differ from its layout "
+                           f"{b' '.join(want).decode()}")
 
 
 def _report(i, ftype, points, npts, chunks) -> FrameReport:

@@ -407,6 +407,11 @@ def _check_colours(colours: np.ndarray, n: int, what: str) -> np.ndarray:
     return c
 
 
+def payload_method(qp: int) -> int:
+    """The colour method encode_colours writes at this qp (what the stream's version must allow)."""
+    return cs.METHOD_PREDICTIVE if qp == 0 else cs.METHOD_RAHT_MIX
+
+
 def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int = 0,
                    reference: np.ndarray | None = None,
                    chroma_qp_offset: int | None = None,
@@ -445,7 +450,7 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
                                for m in modes})
         for mode in modes:
             body = _encode_predictive(sigs[mode], nb, nd, mode)
-            candidates.append(cs.write_header(cs.METHOD_PREDICTIVE, 0, 0, mode, n) + body)
+            candidates.append(cs.write_header(payload_method(qp), 0, 0, mode, n) + body)
     else:
         if chroma_qp_offset is None:
             chroma_qp_offset = default_chroma_qp_offset(qp)
@@ -462,7 +467,7 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
             modes = _screened({m: searches[m].start() for m in modes})
         for mode in modes:
             sy, sc, body = searches[mode].run()
-            candidates.append(cs.write_header(cs.METHOD_RAHT_MIX, qp, qp_c, mode, n)
+            candidates.append(cs.write_header(payload_method(qp), qp, qp_c, mode, n)
                               + bytes([sy, sc]) + body)
     return min(candidates, key=len)
 
