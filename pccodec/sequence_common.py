@@ -10,27 +10,30 @@ import numpy as np
 from .bitstream import ids
 from .bitstream.syntax import SequenceHeader
 from .geometry.octree_common import GeometryState
-from .motion.predict import KeyFrameSkin, key_frame_skin, predict_frame
+from .motion.predict import ReferenceSkin, reference_skin, predict_frame
 
-# Which chunks follow a frame header, in this order (docs/bitstream.md, "Frame layout").
+# The component each chunk's bytes count towards in reports: "motion" is the side information
+# that moves the reference (its skeleton, bone motion, block offsets); the rest is "other".
+COMPONENTS = ("geometry", "colour", "motion", "other")
 COMPONENT_NAMES = {ids.CHUNK_GEOMETRY: "geometry", ids.CHUNK_COLOUR: "colour",
-                   ids.CHUNK_KEY_SKELETON: "skeleton", ids.CHUNK_BONE_MOTION: "skeleton",
-                   ids.CHUNK_BLOCK_MOTION: "skeleton"}
+                   ids.CHUNK_SKELETON: "motion", ids.CHUNK_BONE_MOTION: "motion",
+                   ids.CHUNK_BLOCK_MOTION: "motion"}
 
 
 def frame_layout(seq: SequenceHeader, frame_type: int) -> tuple[bytes, ...]:
-    """The component chunks a frame of this type carries, in stream order."""
+    """The component chunks that follow a frame header of this type, in stream order
+    (docs/bitstream.md, "Frame layout")."""
     skel = bool(seq.tools & ids.TOOL_SKELETON_MOTION)
     colour = seq.has_colour
     if frame_type == ids.FRAME_KEY:
         return ((ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
-                + ((ids.CHUNK_KEY_SKELETON,) if skel else ()))
+                + ((ids.CHUNK_SKELETON,) if skel else ()))
     blocks = bool(seq.tools & ids.TOOL_BLOCK_MOTION)
     # A frame that the next one may be predicted from carries its own skeleton, as a key does.
     own = skel and bool(seq.tools & ids.TOOL_PREVIOUS_REFERENCE)
     return (((ids.CHUNK_BONE_MOTION,) if skel else ()) + ((ids.CHUNK_BLOCK_MOTION,) if blocks else ())
             + (ids.CHUNK_GEOMETRY,) + ((ids.CHUNK_COLOUR,) if colour else ())
-            + ((ids.CHUNK_KEY_SKELETON,) if own else ()))
+            + ((ids.CHUNK_SKELETON,) if own else ()))
 
 
 @dataclass
@@ -87,14 +90,14 @@ class ReferencePredictor:
                  geometry_state: GeometryState | None = None) -> None:
         self.voxels, self.colours, self.joints_q, self.depth = voxels, colours, joints_q, depth
         self.geometry_state = geometry_state
-        self._skin: KeyFrameSkin | None = None
+        self._skin: ReferenceSkin | None = None
         self._skin_lock = threading.Lock()       # frame threads share a GOP's predictor
 
     @property
-    def skin(self) -> KeyFrameSkin:
+    def skin(self) -> ReferenceSkin:
         with self._skin_lock:
             if self._skin is None:
-                self._skin = key_frame_skin(self.voxels, self.joints_q, self.depth)
+                self._skin = reference_skin(self.voxels, self.joints_q, self.depth)
             return self._skin
 
     def start_state(self) -> GeometryState | None:

@@ -30,8 +30,8 @@ from .geometry.octree_common import GeometryState
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
-from .sequence_common import (COMPONENT_NAMES, DecodedFrame, ReferencePredictor, frame_layout,
-                              point_budget, reference_reach)
+from .sequence_common import (COMPONENT_NAMES, COMPONENTS, DecodedFrame, ReferencePredictor,
+                              frame_layout, point_budget, reference_reach)
 from .morton import morton_codes
 
 
@@ -142,7 +142,8 @@ class FrameChunks:
     header_chunk_size: int
 
     def component_bytes(self) -> dict[str, int]:
-        out = {"geometry": 0, "colour": 0, "skeleton": 0, "other": self.header_chunk_size}
+        out = dict.fromkeys(COMPONENTS, 0)
+        out["other"] = self.header_chunk_size
         for c in self.chunks.values():
             out[COMPONENT_NAMES.get(c.type, "other")] += c.size
         return out
@@ -320,8 +321,8 @@ class SpcReader:
         _check_budget(fh, len(g.payload), 0)
         full = self.max_depth is None or seq.tools & ids.TOOL_PREDICTED_FRAMES
         joints = None
-        if ids.CHUNK_KEY_SKELETON in fc.chunks:
-            joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
+        if ids.CHUNK_SKELETON in fc.chunks:
+            joints = read_key_skeleton(fc.chunks[ids.CHUNK_SKELETON].payload, seq.grid_bits)
 
         carry = seq.tools & ids.TOOL_CONTEXT_CARRY
 
@@ -367,17 +368,12 @@ class SpcReader:
             # Interleaved, a frame names one of the two before it: no later frame can name the
             # key frame, so its state (61 MiB with context carry) goes once its users are done.
             key.decoded = None
-        motion = None
-        if ids.CHUNK_BONE_MOTION in fc.chunks:
-            if key.motion_frame != fh.frame_index - 1:
-                raise CorruptStreamError("predicted frames of a GOP must be decoded in order")
-            motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion,
-                                      bool(seq.tools & ids.TOOL_MOTION_STEPS))
-            key.prev_motion = motion
-        key.motion_frame = fh.frame_index
+        if ids.CHUNK_BONE_MOTION in fc.chunks and key.motion_frame != fh.frame_index - 1:
+            raise CorruptStreamError("predicted frames of a GOP must be decoded in order")
+        motion = self._read_motion(fc)
         joints = None
-        if ids.CHUNK_KEY_SKELETON in fc.chunks:
-            joints = read_key_skeleton(fc.chunks[ids.CHUNK_KEY_SKELETON].payload, seq.grid_bits)
+        if ids.CHUNK_SKELETON in fc.chunks:
+            joints = read_key_skeleton(fc.chunks[ids.CHUNK_SKELETON].payload, seq.grid_bits)
 
         def decode_state() -> tuple[np.ndarray, np.ndarray | None, ReferencePredictor | None]:
             predictor = reference.get()[2]
@@ -576,17 +572,24 @@ class SpcReader:
     def _replay_motion(self, ref: int, i: int) -> None:
         """Bone motion is coded against the previous predicted frame of the GOP: decode the
         motion (only) of frames ref+1 .. i-1."""
-        key = self._key
-        key.prev_motion, key.motion_frame = None, ref
-        steps = bool(self.header.tools & ids.TOOL_MOTION_STEPS)
+        self._key.prev_motion, self._key.motion_frame = None, ref
         for j in range(ref + 1, i):
             fc = self.frame_chunks(j)
             if fc.header.frame_type != ids.FRAME_PREDICTED or fc.header.ref_index != ref:
                 raise CorruptStreamError("GOP structure is inconsistent", frame=j)
-            if ids.CHUNK_BONE_MOTION in fc.chunks:
-                key.prev_motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload,
-                                                   key.prev_motion, steps)
-            key.motion_frame = j
+            self._read_motion(fc)
+
+    def _read_motion(self, fc: FrameChunks) -> np.ndarray | None:
+        """The frame's bone motion (None without MOTN), read against the GOP's previous one: MOTN
+        is differential in stream order, so the GOP's motion state moves on to this frame."""
+        key = self._key
+        motion = None
+        if ids.CHUNK_BONE_MOTION in fc.chunks:
+            motion = read_bone_motion(fc.chunks[ids.CHUNK_BONE_MOTION].payload, key.prev_motion,
+                                      bool(self.header.tools & ids.TOOL_MOTION_STEPS))
+            key.prev_motion = motion
+        key.motion_frame = fc.header.frame_index
+        return motion
 
     def frame_info(self, i: int) -> dict:
         fc = self.frame_chunks(i)

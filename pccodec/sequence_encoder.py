@@ -25,12 +25,13 @@ from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
 from .motion.block_motion import apply_block_motion
 from .motion.block_search import BLOCK_LOG2, BLOCK_LOG2_LOSSLESS, RADIUS, search_block_offsets
-from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_key_skeleton,
+from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_skeleton,
                                        residual_count, target_codes)
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
-from .sequence_common import ReferencePredictor, frame_layout, point_budget, reference_reach
+from .sequence_common import (COMPONENT_NAMES, ReferencePredictor, frame_layout, point_budget,
+                              reference_reach)
 from .voxelize import Grid
 
 # Lossy colour: frames between searches for the skipped levels; the others reuse the last
@@ -195,7 +196,7 @@ class SequenceEncoder:
         if j not in self._refs:
             depth = self.seq.grid_bits
             v = voxels[morton_order(voxels, depth)]
-            self._refs[j] = ReferencePredictor(v, None, quantise_key_skeleton(self._joints(j),
+            self._refs[j] = ReferencePredictor(v, None, quantise_skeleton(self._joints(j),
                                                                               depth), depth)
         return self._refs[j]
 
@@ -302,8 +303,8 @@ class SequenceEncoder:
         """Frame i's own skeleton, quantised, and its SKEL chunk (none without a skeleton)."""
         if self._joints is None:
             return None, []
-        joints = quantise_key_skeleton(self._joints(i), self.seq.grid_bits)
-        return joints, [(ids.CHUNK_KEY_SKELETON, write_key_skeleton(joints))]
+        joints = quantise_skeleton(self._joints(i), self.seq.grid_bits)
+        return joints, [(ids.CHUNK_SKELETON, write_key_skeleton(joints))]
 
     def _try_predicted(self, i, target, colours, npts):
         """Code frame i against its reference (the key frame, the frame before, or interleaved
@@ -458,11 +459,8 @@ def _check_layout(seq: SequenceHeader, frame_type: int, chunks: list[tuple[bytes
 
 def _report(i, ftype, points, npts, chunks) -> FrameReport:
     r = FrameReport(i, ftype, points, npts)
-    names = {ids.CHUNK_FRAME_HEADER: "other", ids.CHUNK_GEOMETRY: "geometry",
-             ids.CHUNK_COLOUR: "colour", ids.CHUNK_KEY_SKELETON: "skeleton",
-             ids.CHUNK_BONE_MOTION: "skeleton", ids.CHUNK_BLOCK_MOTION: "skeleton"}
     for ctype, payload in chunks:
-        k = names[ctype]
+        k = COMPONENT_NAMES.get(ctype, "other")
         r.bytes[k] = r.bytes.get(k, 0) + len(payload) + ids.CHUNK_OVERHEAD
     return r
 

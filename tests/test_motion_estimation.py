@@ -4,7 +4,7 @@ import pytest
 
 from _motion_body import DEPTH, body_voxels, rotate_about, t_pose_joints
 from pccodec.motion import motion_estimation as me
-from pccodec.motion.predict import key_frame_skin, predict_frame
+from pccodec.motion.predict import reference_skin, predict_frame
 from pccodec.motion.skinning_common import identity_transforms
 
 
@@ -50,7 +50,7 @@ def test_quantised_transforms_round_trip():
 
 def test_rigid_motion_of_whole_body_leaves_tiny_residual(key):
     vox, joints = key
-    kq = me.quantise_key_skeleton(joints, DEPTH)
+    kq = me.quantise_skeleton(joints, DEPTH)
     centre = kq[0].astype(np.float64)
     move = np.array([6.3, -4.2, 5.6])
     rot_body = lambda p: rotate_about(rotate_about(p, centre, [0, 1, 0], 25), centre,
@@ -80,10 +80,10 @@ def test_bent_limbs_predicted_better_with_deformation(key):
     vox, joints = key
     tj = _bend(joints)
     target = body_voxels(tj)
-    skin = key_frame_skin(vox, me.quantise_key_skeleton(joints, DEPTH), DEPTH)
+    skin = reference_skin(vox, me.quantise_skeleton(joints, DEPTH), DEPTH)
     stats = {}
     t = me.estimate_motion(vox, joints, target, tj, DEPTH, refine=True, skin=skin, stats=stats)
-    kq = me.quantise_key_skeleton(joints, DEPTH)
+    kq = me.quantise_skeleton(joints, DEPTH)
     none = _residual(predict_frame(vox, None, kq, None, DEPTH)[0], target)
     refined = _residual(predict_frame(vox, None, kq, t, DEPTH, skin)[0], target)
     assert refined == stats["refined"] <= stats["initial"]

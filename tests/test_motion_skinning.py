@@ -7,7 +7,7 @@ from _motion_body import random_transforms
 from pccodec.errors import InputError
 from pccodec.motion import reference as ref
 from pccodec.motion import skinning_common as sc
-from pccodec.motion.predict import key_frame_skin, predict_frame
+from pccodec.motion.predict import reference_skin, predict_frame
 from pccodec.morton import morton_codes
 from pccodec.motion.voxelise import voxelise
 
@@ -123,7 +123,7 @@ def test_cached_skin_gives_same_prediction():
     vox = rng.integers(0, 1024, size=(5000, 3))
     joints = rng.integers(0, 1024, size=(20, 3))
     t = _random_transforms(rng, 0.05, 100)
-    skin = key_frame_skin(vox, joints, 10)
+    skin = reference_skin(vox, joints, 10)
     a = predict_frame(vox, None, joints, t, 10, skin)
     b = predict_frame(vox, None, joints, t, 10)
     assert np.array_equal(a[0], b[0]) and a[1] is None

@@ -46,7 +46,7 @@ def test_chained_stream_is_lossless_and_refers_to_the_frame_before(small_walk, c
         assert r.header.tools & ids.TOOL_CONTEXT_CARRY
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0, 0, 1, 2]
         # each predicted frame carries the skeleton the next one's motion refers to
-        assert all(ids.CHUNK_KEY_SKELETON in r.frame_chunks(i).chunks for i in range(4))
+        assert all(ids.CHUNK_SKELETON in r.frame_chunks(i).chunks for i in range(4))
         for f, p in zip(r, small_walk.ply_paths):
             src = read_ply(p)
             a, b = _sorted(src.positions, src.colours), _sorted(f.positions, f.colours)

@@ -25,13 +25,13 @@ def test_frame_chunks_are_checked_against_the_layout():
     seq = SequenceHeader(2, 30, 1, 8, (0.0, 0.0, 0.0), 1.0, ids.COLOUR_RGB8, tools,
                          ids.SKELETON_STC20)
     c = {t: b"" for t in (ids.CHUNK_FRAME_HEADER, ids.CHUNK_BONE_MOTION, ids.CHUNK_BLOCK_MOTION,
-                          ids.CHUNK_GEOMETRY, ids.CHUNK_COLOUR, ids.CHUNK_KEY_SKELETON)}
-    key = [ids.CHUNK_FRAME_HEADER, ids.CHUNK_GEOMETRY, ids.CHUNK_COLOUR, ids.CHUNK_KEY_SKELETON]
+                          ids.CHUNK_GEOMETRY, ids.CHUNK_COLOUR, ids.CHUNK_SKELETON)}
+    key = [ids.CHUNK_FRAME_HEADER, ids.CHUNK_GEOMETRY, ids.CHUNK_COLOUR, ids.CHUNK_SKELETON]
     _check_layout(seq, ids.FRAME_KEY, [(t, c[t]) for t in key])
     predicted = [ids.CHUNK_FRAME_HEADER, ids.CHUNK_BONE_MOTION, ids.CHUNK_BLOCK_MOTION,
                  ids.CHUNK_GEOMETRY, ids.CHUNK_COLOUR]
     _check_layout(seq, ids.FRAME_PREDICTED, [(t, c[t]) for t in predicted])
-    for bad in (predicted[:-1], predicted + [ids.CHUNK_KEY_SKELETON],
+    for bad in (predicted[:-1], predicted + [ids.CHUNK_SKELETON],
                 [predicted[0], predicted[2], predicted[1]] + predicted[3:]):
         with pytest.raises(RuntimeError, match="layout"):
             _check_layout(seq, ids.FRAME_PREDICTED, [(t, c[t]) for t in bad])

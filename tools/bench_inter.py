@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Predicted-frame benchmark: intra-only against predicted frames (lossless, --motion none,
 skeleton-driven, and at several tolerances), on loot frames and/or generated sequences, in one
-table: bits per input point by component (geometry, colour, skeleton side information), D1 PSNR,
+table: bits per input point by component (geometry, colour, motion side information), D1 PSNR,
 the residual |target XOR prediction| with and without skeletal deformation, GOP structure, and
 encode/decode frames/s (decode also with --threads frame threads: a GOP's predicted frames
 decode at once once its key frame is decoded) and the process's peak resident memory while
@@ -83,7 +83,7 @@ def run(name: str, files: list[Path], clouds, skeleton, opts: dict, colour: bool
     row = {"config": name, "frames": len(files), "bpp": 8 * s.bytes / n,
            "geom_bpp": 8 * comp.get("geometry", 0) / n,
            "colour_bpp": 8 * comp.get("colour", 0) / n if colour else None,
-           "skel_bpp": 8 * comp.get("skeleton", 0) / n,
+           "motion_bpp": 8 * comp.get("motion", 0) / n,
            "gop": "".join("K" if r.frame_type == 0 else "p" for r in s.reports),
            "residual": sum(r.residual_voxels or 0 for r in s.reports if r.frame_type == 1),
            "enc_fps": len(files) / s.seconds, "dec_fps": len(files) / dt,
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{label}")
         print_table(rs, [("config", "config", ""), ("bpp", "bpp", ".4f"),
                          ("vs_intra", "× intra", ".3f"), ("geom_bpp", "geom", ".4f"),
-                         ("colour_bpp", "colour", ".4f"), ("skel_bpp", "skeleton", ".4f"),
+                         ("colour_bpp", "colour", ".4f"), ("motion_bpp", "motion", ".4f"),
                          ("d1_psnr", "D1 dB", ".2f"), ("residual", "residual vox", ",d"),
                          ("residual_vs_none", "÷ none", ".3f"), ("enc_fps", "enc f/s", ".2f"),
                          ("dec_fps", "dec f/s", ".2f"),

@@ -45,7 +45,7 @@ from pccodec.datasets import loot_frame  # noqa: E402
 from pccodec.errors import PccodecError  # noqa: E402
 from pccodec.geometry.octree_encoder import encode_geometry  # noqa: E402
 from pccodec.motion.block_search import refine_by_blocks  # noqa: E402
-from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,  # noqa: E402
+from pccodec.motion.motion_estimation import (estimate_motion, quantise_skeleton,  # noqa: E402
                                               residual_count, target_codes)
 from pccodec.motion.motion_syntax import write_block_motion  # noqa: E402
 from pccodec.motion.predict import predict_frame  # noqa: E402
@@ -157,7 +157,7 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
     rows = []
     n = len(frames)
     if n > 1:   # load the numba kernels before anything is timed
-        kq = quantise_key_skeleton(joints[0], depth)
+        kq = quantise_skeleton(joints[0], depth)
         estimate_motion(frames[0][:3000], kq, frames[1][:3000], joints[1], depth)
         predict_frame(frames[0][:3000], None, kq, None, depth)
     bar = tqdm(range(n), desc=label, disable=not progress, file=sys.stderr)
@@ -166,7 +166,7 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
         tv = frames[f]
         if f % key_interval == 0:
             ref, weights_s = _weighted(ReferencePredictor(
-                tv, None, quantise_key_skeleton(joints[f], depth), depth))
+                tv, None, quantise_skeleton(joints[f], depth), depth))
             ref_index = key = f
             continue
         skin = ref.skin
@@ -196,7 +196,7 @@ def study(label: str, frames: list[np.ndarray], joints: np.ndarray, depth: int,
                      "block_bits": bits})
         if reference == "previous":
             (ref, weights_s), ref_index = _weighted(ReferencePredictor(
-                tv, None, quantise_key_skeleton(joints[f], depth), depth)), f
+                tv, None, quantise_skeleton(joints[f], depth), depth)), f
     tot = {k: int(sum(r[k] for r in rows))
            for k in ("none", "none_blocks", "initial", "refined", "blocks")}
     block_tot = {name: [sum(r["block_bits"][name][k] for r in rows) for k in (0, 1)]

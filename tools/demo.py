@@ -67,10 +67,10 @@ def main(argv: list[str] | None = None) -> int:
         comp = s.component_bytes()
         gop = "".join("K" if r.frame_type == 0 else "p" for r in s.reports)
         rows.append((name, s.bytes, s.bits_per_point, 8 * comp.get("geometry", 0) / points,
-                     8 * comp.get("colour", 0) / points, 8 * comp.get("skeleton", 0) / points,
+                     8 * comp.get("colour", 0) / points, 8 * comp.get("motion", 0) / points,
                      len(files) / s.seconds, len(files) / dt, gop,
                      "yes" if exact else "no (lossy)"))
-    print(f"\n{'mode':<24}{'bytes':>10}{'bpp':>8}{'geom':>8}{'colour':>8}{'skel':>7}"
+    print(f"\n{'mode':<24}{'bytes':>10}{'bpp':>8}{'geom':>8}{'colour':>8}{'motion':>7}"
           f"{'enc f/s':>9}{'dec f/s':>9}  {'GOPs':<14}{'lossless'}")
     for r in rows:
         print(f"{r[0]:<24}{r[1]:>10,}{r[2]:>8.3f}{r[3]:>8.3f}{r[4]:>8.3f}{r[5]:>7.3f}"

@@ -32,7 +32,9 @@ examples:
   tools/rd_plot.py --frames out/rd_frames.csv --select "setting~tolerance=1" -o out/frame_bits.png
 """
 
-COMPONENTS = ("geometry", "colour", "skeleton", "other")
+COMPONENTS = ("geometry", "colour", "motion", "other")
+# Tables written before "motion" was named so call it "skeleton" (docs/results/*/rd_frames.csv).
+OLD_NAMES = {"motion": "skeleton"}
 LABELS = {"bpp": "bits per input point", "non_colour_bpp": "bits per input point (all but colour)",
           "d1_psnr": "D1 PSNR (dB, point-to-point)",
           "d2_psnr": "D2 PSNR (dB, point-to-plane)", "y_psnr": "Y PSNR (dB, BT.709)"}
@@ -104,7 +106,7 @@ def plot_frame_bits(rows: list[dict], path: str | Path, *, title: str | None = N
     plt = _pyplot()
     fig, axes = plt.subplots(len(groups), 1, figsize=(8.5, 2.4 * len(groups) + 0.7),
                              squeeze=False)
-    colours = {"geometry": "tab:blue", "colour": "tab:orange", "skeleton": "tab:green",
+    colours = {"geometry": "tab:blue", "colour": "tab:orange", "motion": "tab:green",
                "other": "tab:gray"}
     for ax, g in zip(axes[:, 0], groups):
         part = sorted((r for r in rows if str(r.get(group)) == g), key=lambda r: r["frame"])
@@ -112,7 +114,8 @@ def plot_frame_bits(rows: list[dict], path: str | Path, *, title: str | None = N
         keys = [is_key(r) for r in part]
         bottom = [0.0] * len(part)
         for comp in COMPONENTS:
-            kbits = [8.0 * float(r.get(f"{comp}_bytes") or 0) / 1000.0 for r in part]
+            old = f"{OLD_NAMES.get(comp)}_bytes"
+            kbits = [8.0 * float(r.get(f"{comp}_bytes") or r.get(old) or 0) / 1000.0 for r in part]
             if any(kbits):
                 ax.bar(frames, kbits, bottom=bottom, color=colours[comp], label=comp, width=0.8,
                        edgecolor=["black" if k else "none" for k in keys], linewidth=1.0)

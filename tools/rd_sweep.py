@@ -77,7 +77,7 @@ examples:
 Timings are wall-clock on whatever else the machine is doing: read them as rough.
 """
 
-COMPONENTS = ("geometry", "colour", "skeleton", "other")
+COMPONENTS = ("geometry", "colour", "motion", "other")
 QUALITY = ("d1_psnr", "d2_psnr", "y_psnr", "u_psnr", "v_psnr")
 TABLE_COLUMNS = ("curve", "codec", "setting", "frames", "input_points", "bytes", "bpp",
                  "non_colour_bpp", *(f"{c}_bpp" for c in COMPONENTS), *QUALITY, "d1_mse",
@@ -483,7 +483,7 @@ def markdown(path: Path, command: str, label: str, rows: list[dict], bd: list[di
     lines = [f"## Rate–distortion sweep: {label}", "", "Produced by:", "", "```",
              command, "```", ""]
     lines += [f"- {n}" for n in notes] + ([""] if notes else [])
-    lines += ["| curve | setting | frames | bpp | geometry | colour | skeleton | other | "
+    lines += ["| curve | setting | frames | bpp | geometry | colour | motion | other | "
               "D1 dB | D2 dB | Y dB | enc fps | dec fps |", "|" + "---|" * 13]
     for r in rows:
         lines.append("| " + " | ".join([

@@ -22,7 +22,7 @@ CHUNK_SEQUENCE_HEADER = b"SHDR"
 CHUNK_FRAME_HEADER = b"FHDR"
 CHUNK_GEOMETRY = b"GEOM"
 CHUNK_COLOUR = b"COLR"
-CHUNK_KEY_SKELETON = b"SKEL"
+CHUNK_SKELETON = b"SKEL"           # a frame's own skeleton: key frames, chained predicted frames
 CHUNK_BONE_MOTION = b"MOTN"
 CHUNK_BLOCK_MOTION = b"BLKM"         # predicted frames of TOOL_BLOCK_MOTION streams
 CHUNK_FRAME_INDEX = b"FIDX"
@@ -30,7 +30,7 @@ CHUNK_END = b"SEND"
 CHUNK_METADATA = b"meta"           # ancillary: UTF-8 JSON, informative only
 
 KNOWN_CHUNKS = frozenset({CHUNK_SEQUENCE_HEADER, CHUNK_FRAME_HEADER, CHUNK_GEOMETRY,
-                          CHUNK_COLOUR, CHUNK_KEY_SKELETON, CHUNK_BONE_MOTION, CHUNK_BLOCK_MOTION,
+                          CHUNK_COLOUR, CHUNK_SKELETON, CHUNK_BONE_MOTION, CHUNK_BLOCK_MOTION,
                           CHUNK_FRAME_INDEX, CHUNK_END, CHUNK_METADATA})
 CHUNK_OVERHEAD = 12                # type(4) length(4) crc(4)
 END_CHUNK_SIZE = CHUNK_OVERHEAD + 8

@@ -11,8 +11,9 @@ from .common import formatter, print_json, run
 DESCRIPTION = """\
 Show a .spc stream's header and, per frame: index, type (key/predicted), the frame it is
 predicted from (its key frame, or the frame before with --reference previous), points, bytes
-per component (geometry, colour, skeleton side information, other) and how the colour is coded
-(method, luma/chroma qp, "+ref" when coded against the colours carried from the reference). Nothing is decoded, so it is fast on any size of stream.
+per component (geometry, colour, motion: the skeleton, bone and block motion that move the
+reference, other) and how the colour is coded (method, luma/chroma qp, "+ref" when coded against
+the colours carried from the reference). Nothing is decoded, so it is fast on any size of stream.
 """
 
 TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
@@ -55,10 +56,10 @@ def body(a: argparse.Namespace) -> int:
           f"origin {tuple(h.origin)}, colour {head['colour']}, tools: {', '.join(tools) or '-'}")
     print(f"GOP structure: {gop}")
     print(f"{'frame':>5} {'type':>9} {'ref':>4} {'points':>9} {'bytes':>9} {'geometry':>9} "
-          f"{'colour':>9} {'skeleton':>8} {'other':>6}  colour coding")
+          f"{'colour':>9} {'motion':>8} {'other':>6}  colour coding")
     for f in frames:
         print(f"{f['index']:>5} {f['type']:>9} {f['ref']:>4} {f['points']:>9,} {f['bytes']:>9,} "
-              f"{f['geometry_bytes']:>9,} {f['colour_bytes']:>9,} {f['skeleton_bytes']:>8,} "
+              f"{f['geometry_bytes']:>9,} {f['colour_bytes']:>9,} {f['motion_bytes']:>8,} "
               f"{f['other_bytes']:>6,}  {f['colour_coding'] or '-'}")
     bpp = 8 * total / max(points, 1)
     print(f"total {total:,} bytes in frames, {points:,} points, {bpp:.4f} bits per decoded point")

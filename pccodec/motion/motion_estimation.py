@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from .predict import KeyFrameSkin, key_frame_skin, predict_frame
+from .predict import ReferenceSkin, reference_skin, predict_frame
 from .skeleton_model import NUM_BONES, NUM_JOINTS, PARENTS
 from .skinning_common import (QUAT_BITS, QUAT_ONE, ROT_BITS, TRANS_BITS, TRANS_MAX, WEIGHT_BITS,
                               WEIGHT_ONE, _bone_affines_kernel, bone_affines, check_voxels,
@@ -49,8 +49,9 @@ SEARCH_MIN_WEIGHT = WEIGHT_ONE // 16  # voxels a bone moves less than this are l
 SEARCH_MARGIN = 4                     # target voxels this far around the bone's cells are looked up
 
 
-def quantise_key_skeleton(joints_float: np.ndarray, depth: int) -> np.ndarray:
-    """Key-frame joints (20×3, voxel units) rounded onto the 2^depth grid (int64)."""
+def quantise_skeleton(joints_float: np.ndarray, depth: int) -> np.ndarray:
+    """A frame's joints (20×3, voxel units) rounded onto the 2^depth grid (int64), as SKEL
+    carries them."""
     j = np.asarray(joints_float, dtype=np.float64)
     if j.shape != (NUM_JOINTS, 3) or not np.all(np.isfinite(j)):
         raise InputError(f"a skeleton must be {NUM_JOINTS}×3 finite numbers, found {j.shape}")
@@ -186,10 +187,10 @@ def _dequantise(transforms_q: np.ndarray, joints_q: np.ndarray) -> tuple[np.ndar
     return rots, shifts
 
 
-def initial_motion(key_joints_q: np.ndarray, target_joints: np.ndarray
+def initial_motion(ref_joints_q: np.ndarray, target_joints: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Per bone, rotation matrix and shift (x -> R x + s) from the two skeletons."""
-    kj = np.asarray(key_joints_q, dtype=np.float64)
+    kj = np.asarray(ref_joints_q, dtype=np.float64)
     tj = np.asarray(target_joints, dtype=np.float64)
     rots = np.zeros((NUM_BONES, 3, 3))
     idx = list(ROOT_FIT_JOINTS)
@@ -202,7 +203,7 @@ def initial_motion(key_joints_q: np.ndarray, target_joints: np.ndarray
         p = PARENTS[b]
         parent_rot = rots[p]
         rots[b] = _axis_angle_matrix(parent_rot @ (kj[b] - kj[p]), tj[b] - tj[p]) @ parent_rot
-    piv = _pivots(np.asarray(key_joints_q))
+    piv = _pivots(np.asarray(ref_joints_q))
     tpiv = tj[[0] + list(PARENTS[1:])]
     shifts = np.stack([tpiv[b] - rots[b] @ piv[b] for b in range(NUM_BONES)])
     return rots, shifts
@@ -280,7 +281,7 @@ def _icp_bone(src: np.ndarray, wts: np.ndarray, tree: cKDTree, target: np.ndarra
     return out + [(rot, shift)] * (len(ICP_SNAPSHOTS) - len(out))
 
 
-def _icp_all(kv: np.ndarray, skin: KeyFrameSkin, rots: np.ndarray, shifts: np.ndarray,
+def _icp_all(kv: np.ndarray, skin: ReferenceSkin, rots: np.ndarray, shifts: np.ndarray,
              tv: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Per bone, the ICP fits of the key voxels it dominates (a subsample): arrays of
     len(ICP_SNAPSHOTS) rotation sets and shift sets, the skeleton's guess where a bone
@@ -315,7 +316,7 @@ def _small_rotation(axis: int, angle: float) -> np.ndarray:
     return r
 
 
-def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.ndarray,
+def _search_bones(kv: np.ndarray, skin: ReferenceSkin, kj: np.ndarray, rots: np.ndarray,
                   shifts: np.ndarray, icp_r: np.ndarray, icp_s: np.ndarray, tv: np.ndarray,
                   depth: int, rng: np.random.Generator, steps: tuple[int, int] | None
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -397,20 +398,20 @@ def _search_bones(kv: np.ndarray, skin: KeyFrameSkin, kj: np.ndarray, rots: np.n
     return rots, shifts
 
 
-def estimate_motion(key_voxels: np.ndarray, key_joints: np.ndarray, target_voxels: np.ndarray,
+def estimate_motion(ref_voxels: np.ndarray, ref_joints: np.ndarray, target_voxels: np.ndarray,
                     target_joints: np.ndarray, depth: int, refine: bool = True,
-                    skin: KeyFrameSkin | None = None, seed: int = 0,
+                    skin: ReferenceSkin | None = None, seed: int = 0,
                     stats: dict | None = None, steps: tuple[int, int] | None = None
                     ) -> np.ndarray:
-    """Quantised bone transforms (NUM_BONES×7) predicting `target_voxels` from the key frame.
+    """Quantised bone transforms (NUM_BONES×7) predicting `target_voxels` from the reference.
 
-    `key_joints` may be float (it is quantised with quantise_key_skeleton, as the stream
-    carries it); `skin` is the key frame's KeyFrameSkin when the caller already has it.
+    `ref_joints` may be float (it is quantised with quantise_skeleton, as the stream
+    carries it); `skin` is the reference's ReferenceSkin when the caller already has it.
     `stats`, when given, receives the residual voxel counts of the initial and refined motion.
     `steps`: the (rot_shift, trans_shift) lattice of a TOOL_MOTION_STEPS stream (motion_steps),
     None for the full precision of earlier streams."""
-    kv = check_voxels(key_voxels, depth)
-    kj = quantise_key_skeleton(key_joints, depth)
+    kv = check_voxels(ref_voxels, depth)
+    kj = quantise_skeleton(ref_joints, depth)
     tj = np.asarray(target_joints, dtype=np.float64)
     if tj.shape != (NUM_JOINTS, 3) or not np.all(np.isfinite(tj)):
         raise InputError(f"target skeleton must be {NUM_JOINTS}×3 finite numbers")
@@ -419,7 +420,7 @@ def estimate_motion(key_voxels: np.ndarray, key_joints: np.ndarray, target_voxel
     if not refine:
         return first_q
     if skin is None:
-        skin = key_frame_skin(kv, kj, depth)
+        skin = reference_skin(kv, kj, depth)
     tv = check_voxels(target_voxels, depth)
     codes_t = target_codes(tv, depth)
     first = residual_count(predict_frame(kv, None, kj, first_q, depth, skin)[0], codes_t)
