@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import builtins
+import numbers
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -47,10 +48,16 @@ def _as_cloud(f: FrameLike) -> PointCloud:
     if isinstance(f, PointCloud):
         return f
     if isinstance(f, tuple):
+        if len(f) != 2:
+            raise InputError(f"a frame given as a tuple is (positions, colours), not {len(f)} "
+                             "items")
         pos, col = f
     else:
         pos, col = f, None
-    pos = np.asarray(pos, dtype=np.float64)
+    try:
+        pos = np.asarray(pos, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("positions must be an N×3 array of numbers") from None
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise InputError(f"positions must be N×3, got shape {pos.shape}")
     if not np.all(np.isfinite(pos)):
@@ -71,13 +78,30 @@ def _frame_names(frames: list) -> list[str] | None:
 
 def _fps_rational(fps: float | Fraction | tuple[int, int]) -> tuple[int, int]:
     if isinstance(fps, tuple):
+        if len(fps) != 2 or not all(isinstance(x, numbers.Integral) for x in fps):
+            raise InputError("fps as a tuple must be two integers (numerator, denominator)")
         num, den = fps
     else:
-        fr = Fraction(str(fps)).limit_denominator(1_000_000)
+        try:
+            fr = Fraction(str(fps)).limit_denominator(1_000_000)
+        except ValueError:
+            raise InputError(f"--fps must be a positive number, got {fps!r}") from None
         num, den = fr.numerator, fr.denominator
     if num <= 0 or den <= 0 or num >= 1 << 32 or den >= 1 << 32:
         raise InputError("--fps must be a positive number")
     return int(num), int(den)
+
+
+def _check_numbers(integers: dict[str, object], reals: dict[str, object],
+                   optional: tuple[str, ...] = ()) -> None:
+    """InputError unless each value is a number (an integer for `integers`; those named in
+    `optional` may be None), so that a string or an object in an option is reported as such
+    and not as a failed comparison."""
+    for kinds, what, named in ((numbers.Integral, "an integer", integers),
+                               (numbers.Real, "a number", reals)):
+        for name, v in named.items():
+            if not isinstance(v, kinds) and not (v is None and name in optional):
+                raise InputError(f"{name} must be {what}, got {v!r}")
 
 
 def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float | None = None,
@@ -124,6 +148,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     from .voxelize import choose_grid, merge_duplicates
 
     t0 = time.perf_counter()
+    _check_numbers({"bits": bits, "colour_qp": colour_qp, "block_size": block_size},
+                   {"voxel_size": voxel_size, "tolerance": tolerance, "prune": prune,
+                    "gop_threshold": gop_threshold, "max_gop": max_gop, "threads": threads},
+                   optional=("bits", "colour_qp", "block_size", "voxel_size"))
     if colour not in ("lossless", "lossy"):
         raise InputError("colour must be 'lossless' or 'lossy'")
     if motion not in ("skeleton", "none"):
@@ -147,7 +175,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         raise InputError("block_size must be 8, 16 or 32 voxels")
     if not 1 <= threads <= 64:
         raise InputError("threads must be 1..64")
-    frames = list(frames)
+    try:
+        frames = list(frames)
+    except TypeError:
+        raise InputError("frames must be a sequence of PLY paths, clouds or arrays") from None
     if not frames:
         raise InputError("no frames to encode")
     clouds = []
@@ -225,8 +256,11 @@ def _skeleton_joints(skeleton, clouds, grid, notes, names):
         notes.extend(str(w) for w in warns)
     elif isinstance(skeleton, SkeletonSequence):
         seq = skeleton
-    else:
+    elif isinstance(skeleton, (str, Path)):
         seq = read_skeleton_json(skeleton)
+    else:
+        raise InputError(f"skeleton must be a JSON path or a SkeletonSequence, not "
+                         f"{type(skeleton).__name__}")
     pos = seq.positions
     listed = seq.extra.get("frames")
     if names is not None and isinstance(listed, list) and len(listed) == len(seq) \

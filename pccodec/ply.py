@@ -94,6 +94,9 @@ def read_ply(path: str | Path) -> PointCloud:
         raise PlyError(f"{path}: the first PLY element must be 'vertex'")
     _, count, props = elements[0]
     names = [p[1] for p in props]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise PlyError(f"{path}: PLY property {repeated[0]!r} is declared more than once")
     for axis in "xyz":
         if axis not in names:
             raise PlyError(f"{path}: PLY has no '{axis}' property")

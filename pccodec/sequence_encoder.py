@@ -255,7 +255,7 @@ class SequenceEncoder:
         """Code one frame of unique voxels (and colours when the stream has colour)."""
         i = self._n
         if i >= self.seq.frame_count:
-            raise ValueError("more frames than the sequence header announced")
+            raise InputError("more frames than the sequence header announced")
         if not self.seq.has_colour:
             colours = None
         npts = len(voxels) if input_points is None else input_points
@@ -414,7 +414,7 @@ class SequenceEncoder:
     def close(self) -> None:
         self.shutdown()
         if self._n != self.seq.frame_count:
-            raise ValueError(f"{self._n} frames coded, {self.seq.frame_count} announced")
+            raise InputError(f"{self._n} frames coded, {self.seq.frame_count} announced")
         idx_off = self._w.chunk(ids.CHUNK_FRAME_INDEX, write_frame_index(self._index))
         self._w.chunk(ids.CHUNK_END, write_end(idx_off))
 

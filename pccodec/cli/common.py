@@ -12,7 +12,11 @@ from ..errors import PccodecError
 
 def run(prog: str, body: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser,
         argv: list[str] | None) -> int:
-    """Parse, run, and turn a PccodecError into `prog: error: message` and exit status 1."""
+    """Parse, run, and turn a PccodecError into `prog: error: message` and exit status 1 (a bad
+    option into one such line and status 2)."""
+    # A bad option is an input error like any other: one line, not argparse's usage block.
+    parser.error = lambda message: parser.exit(2, f"{prog}: error: {message} "
+                                                  f"(see {prog} --help)\n")
     args = parser.parse_args(argv)
     try:
         return body(args)
