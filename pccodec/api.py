@@ -194,7 +194,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     joints_fn = None
     if not intra_only and motion == "skeleton" and len(clouds) > 1:
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
-    opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
+    opts = EncoderOptions(colour_qp=qp, intra_only=intra_only,
                           motion=motion, tolerance=float(tolerance), prune=int(prune),
                           block_motion=block_motion is None or bool(block_motion),
                           block_log2=None if block_size is None else block_size.bit_length() - 1,

@@ -46,7 +46,6 @@ FRESH_TRIAL_POINTS = 1 << 17
 @dataclass
 class EncoderOptions:
     colour_qp: int = 0                  # 0 = lossless colour
-    geometry_only: bool = False
     intra_only: bool = False
     motion: str = "skeleton"            # "skeleton" | "none"
     tolerance: float = 0.0              # lossy predicted geometry: voxels kept within T
