@@ -431,25 +431,27 @@ def _colour_payload(voxels: np.ndarray, colours: np.ndarray, depth: int, method:
                     ref_mode: int, reference: np.ndarray | None, qp: int = 0) -> bytes:
     """A COLR payload of `method` and `ref_mode` (method 1: no skipped levels) through the
     encoder's coders, for voxels in Morton order."""
-    from pccodec.attributes import colour_common as cc
+    from pccodec.attributes import colour_common as cc, colour_syntax as cs
+    from pccodec.attributes import neighbour_search as ns, predictive_common as pc
+    from pccodec.attributes import raht_common as rc
     from pccodec.attributes import colour_encoder as ce
     order, codes = cc.decode_order(voxels, depth)
     n = len(voxels)
-    if method == cc.METHOD_PREDICTIVE:
-        sig = cc.rgb_to_ycocg(cc.in_decode_order(colours, order)).astype(np.int64)
-        if ref_mode != cc.REF_NONE:
-            sig -= cc.rgb_to_ycocg(cc.in_decode_order(reference, order))
-        nb, nd = cc.find_neighbours(cc.in_decode_order(voxels, order), codes, depth)
-        return (cc.write_header(method, 0, 0, ref_mode, n)
+    if method == cs.METHOD_PREDICTIVE:
+        sig = pc.rgb_to_ycocg(cc.in_decode_order(colours, order)).astype(np.int64)
+        if ref_mode != cs.REF_NONE:
+            sig -= pc.rgb_to_ycocg(cc.in_decode_order(reference, order))
+        nb, nd = ns.find_neighbours(cc.in_decode_order(voxels, order), codes, depth)
+        return (cs.write_header(method, 0, 0, ref_mode, n)
                 + ce._encode_predictive(np.ascontiguousarray(sig), nb, nd, ref_mode))
-    qp_c = min(qp + ce.default_chroma_qp_offset(qp), cc.MAX_QP)
-    sig = cc.rgb_to_yuv_fixed(cc.in_decode_order(colours, order))
-    if ref_mode != cc.REF_NONE:
-        sig = sig - cc.rgb_to_yuv_fixed(cc.in_decode_order(reference, order))
-    pairs, level_start = cc.raht_pairs(codes, depth)
-    body, _ = ce._encode_raht(sig, codes, pairs, level_start, cc.qp_step(qp), cc.qp_step(qp_c),
-                              cc.skip_array(0, 0), method)
-    return cc.write_header(method, qp, qp_c, ref_mode, n) + body
+    qp_c = min(qp + ce.default_chroma_qp_offset(qp), cs.MAX_QP)
+    sig = rc.rgb_to_yuv_fixed(cc.in_decode_order(colours, order))
+    if ref_mode != cs.REF_NONE:
+        sig = sig - rc.rgb_to_yuv_fixed(cc.in_decode_order(reference, order))
+    pairs, level_start = rc.raht_pairs(codes, depth)
+    body, _ = ce._encode_raht(sig, codes, pairs, level_start, rc.qp_step(qp), rc.qp_step(qp_c),
+                              cs.skip_array(0, 0), method)
+    return cs.write_header(method, qp, qp_c, ref_mode, n) + body
 
 
 def _set_colour(stream: bytes, nth: int, payload: bytes) -> bytes:
@@ -475,25 +477,25 @@ def _geom_trailing_bytes(stream: bytes) -> bytes:
 def _predicted_ref_dpcm(stream: bytes) -> bytes:
     """Frame 1's colour re-coded in method 0 with ref_mode 2 (the residual against the carried
     colours, predicted from the neighbours'): lossless, so the same frames."""
-    from pccodec.attributes import colour_common as cc
+    from pccodec.attributes import colour_syntax as cs
     frames, refs = _decoded(stream), _colour_references(stream)
     f = frames[1]
     return _set_colour(stream, 1, _colour_payload(f.voxels, f.colours, f.level,
-                                                  cc.METHOD_PREDICTIVE, cc.REF_DPCM, refs[1]))
+                                                  cs.METHOD_PREDICTIVE, cs.REF_DPCM, refs[1]))
 
 
 def _predicted_raht_ref(stream: bytes, qp: int = 34) -> bytes:
     """Key frame 0 re-coded in colour method 1 (RAHT without skipped levels, version 1.0),
     then frame 1 in method 1 with ref_mode 1 against the colours carried from the re-coded key
     frame; labelled 1.0. The source colours are the frames the encoder's stream decodes to."""
-    from pccodec.attributes import colour_common as cc
+    from pccodec.attributes import colour_syntax as cs
     frames = _decoded(stream)
     f0, f1 = frames[0], frames[1]
-    s1 = _set_colour(stream, 0, _colour_payload(f0.voxels, f0.colours, f0.level, cc.METHOD_RAHT,
-                                                cc.REF_NONE, None, qp))
+    s1 = _set_colour(stream, 0, _colour_payload(f0.voxels, f0.colours, f0.level, cs.METHOD_RAHT,
+                                                cs.REF_NONE, None, qp))
     ref = _colour_references(s1)[1]
-    s2 = _set_colour(s1, 1, _colour_payload(f1.voxels, f1.colours, f1.level, cc.METHOD_RAHT,
-                                            cc.REF_DIRECT, ref, qp))
+    s2 = _set_colour(s1, 1, _colour_payload(f1.voxels, f1.colours, f1.level, cs.METHOD_RAHT,
+                                            cs.REF_DIRECT, ref, qp))
     return _relabel_minor(s2, 0)
 
 
