@@ -9,8 +9,9 @@ import pytest
 from pccodec.cli.spc_metrics import main as spc_metrics
 from pccodec.datasets import loot_frame, shared_dir
 from pccodec.errors import InputError
-from pccodec.metrics import (compute_metrics, estimate_normals, geometry_psnr, merge_duplicates,
+from pccodec.metrics import (compute_metrics, estimate_normals, geometry_psnr, prepare_cloud,
                              rgb_to_ycbcr_bt709, transfer_normals)
+from pccodec.metrics.neighbours import Neighbours
 from pccodec.ply import read_ply, write_ply
 
 PEAK = 1023.0
@@ -28,11 +29,16 @@ def test_known_shift_gives_d_squared(d):
     a = _grid(8, 8, 8) + 100.0
     b = a + [d, 0.0, 0.0]
     m = compute_metrics(a, b, point_to_plane=False)
-    # Half a spacing or less: every point's nearest neighbour is its own shifted copy.
-    assert m.a_to_b.d1_mse == pytest.approx(d * d, rel=1e-12)
-    assert m.b_to_a.d1_mse == pytest.approx(d * d, rel=1e-12)
-    assert m.d1_psnr == pytest.approx(10 * math.log10(3 * PEAK ** 2 / d ** 2), abs=1e-9)
-    assert m.hausdorff == pytest.approx(d, rel=1e-12)
+    # Half a spacing or less: every point's nearest neighbour is its own shifted copy. pc_error
+    # reads coordinates as float32, so the shift is d as float32 makes it at 100..107.
+    shift = (b.astype(np.float32) - a.astype(np.float32)).astype(np.float64)[:, 0]
+    assert m.a_to_b.d1_mse == pytest.approx(float(np.mean(shift ** 2)), rel=1e-12)
+    assert m.b_to_a.d1_mse == pytest.approx(float(np.mean(shift ** 2)), rel=1e-12)
+    assert m.d1_mse == pytest.approx(d * d, rel=1e-4)
+    assert m.d1_psnr == pytest.approx(10 * math.log10(3 * PEAK ** 2 / d ** 2), abs=1e-4)
+    # pc_error's Hausdorff is the largest squared distance; ours in input units beside it.
+    assert m.hausdorff == float(np.max(shift ** 2))
+    assert m.hausdorff_distance == pytest.approx(d, rel=1e-4)
 
 
 def test_dyadic_shift_is_exact():
@@ -47,10 +53,11 @@ def test_plane_shift_along_normal_and_in_plane():
     h, s = 0.4, 0.3
     b = a + [s, 0.0, h]
     m = compute_metrics(a, b)
-    assert m.d1_mse == pytest.approx(s * s + h * h, rel=1e-12)
-    # Point-to-plane ignores the in-plane part: exactly h² in both directions.
-    assert m.a_to_b.d2_mse == pytest.approx(h * h, rel=1e-9)
-    assert m.b_to_a.d2_mse == pytest.approx(h * h, rel=1e-9)
+    # (tolerances: pc_error's float32 coordinates hold 0.3 and 0.4 to about 1e-8)
+    assert m.d1_mse == pytest.approx(s * s + h * h, rel=1e-6)
+    # Point-to-plane ignores the in-plane part: h² in both directions.
+    assert m.a_to_b.d2_mse == pytest.approx(h * h, rel=1e-6)
+    assert m.b_to_a.d2_mse == pytest.approx(h * h, rel=1e-6)
     assert m.d2_psnr == pytest.approx(10 * math.log10(3 * PEAK ** 2 / h ** 2), abs=1e-6)
     assert m.normals.startswith("estimated")
 
@@ -59,11 +66,13 @@ def test_given_normals_are_used():
     a = _grid(10, 10, 1)
     b = a + [0.0, 0.0, 0.3]
     tilted = np.tile([0.0, 0.6, 0.8], (len(a), 1))      # deliberately not the true normal
-    m = compute_metrics(a, b, normals_a=tilted * 5.0)    # any length: normalised
-    assert m.normals == "given"
-    assert m.b_to_a.d2_mse == pytest.approx((0.3 * 0.8) ** 2, rel=1e-12)
-    with pytest.raises(InputError, match="zero length"):
-        compute_metrics(a, b, normals_a=np.zeros_like(a))
+    m = compute_metrics(a, b, normals_a=tilted)
+    assert m.normals == "given" and m.warnings == []
+    assert m.b_to_a.d2_mse == pytest.approx((0.3 * 0.8) ** 2, rel=1e-6)
+    # pc_error uses normals as they are: five times as long, 25 times the error, and a warning.
+    m5 = compute_metrics(a, b, normals_a=tilted * 5.0)
+    assert m5.b_to_a.d2_mse == pytest.approx((0.3 * 0.8 * 5) ** 2, rel=1e-6)
+    assert len(m5.warnings) == 1 and "not unit length" in m5.warnings[0]
 
 
 def test_identical_clouds_are_infinite_psnr():
@@ -112,10 +121,11 @@ def test_uniform_colour_offset(delta):
     ca = rng.integers(20, 200, size=(len(a), 3), dtype=np.uint8)
     cb = ca + np.uint8(delta)
     m = compute_metrics(a, a.copy(), colours_a=ca, colours_b=cb, point_to_plane=False)
-    # A grey offset moves Y by exactly delta (the weights sum to 1) and chroma not at all.
-    assert m.colour_mse("y") == pytest.approx(delta ** 2, rel=1e-12)
-    assert m.colour_psnr("y") == pytest.approx(10 * math.log10(255 ** 2 / delta ** 2), abs=1e-9)
-    assert m.colour_psnr("u") == math.inf and m.colour_psnr("v") == math.inf
+    # A grey offset moves Y by delta (the weights sum to 1) and chroma not at all; pc_error's
+    # float32 Y in 0..1 leaves rounding of a few 1e-7 relative.
+    assert m.colour_mse("y") == pytest.approx(delta ** 2, rel=1e-5)
+    assert m.colour_psnr("y") == pytest.approx(10 * math.log10(255 ** 2 / delta ** 2), abs=1e-4)
+    assert m.colour_psnr("u") > 100 and m.colour_psnr("v") > 100
 
 
 def test_colour_needs_colours_on_both():
@@ -126,23 +136,37 @@ def test_colour_needs_colours_on_both():
         compute_metrics(a, a, colours_a=np.full((27, 3), 300), colours_b=np.zeros((27, 3)))
 
 
-# --- duplicates (dropdups=2) -------------------------------------------------------------------
+# --- duplicates (pc_error's --dropdups) --------------------------------------------------------
 
-def test_merge_duplicates_averages_colours():
-    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0]], float)
-    col = np.array([[10, 20, 30], [0, 0, 0], [20, 40, 60], [30, 0, 0], [100, 100, 100]])
-    m = merge_duplicates(pos, col)
-    assert m.duplicates == 3
-    got = {tuple(p): tuple(c) for p, c in zip(m.positions.tolist(), m.colours.tolist())}
-    assert got == {(0, 0, 0): (20, 20, 30), (1, 0, 0): (50, 50, 50)}
+_DUP_POS = np.array([[1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]], float)
+_DUP_COL = np.array([[0, 0, 1], [10, 20, 30], [100, 100, 100], [20, 40, 60], [30, 0, 1]])
 
 
-def test_merge_duplicates_of_float_positions_and_none():
+def test_dropdups_2_averages_colours_truncated():
+    m = prepare_cloud(_DUP_POS, _DUP_COL, dropdups=2)
+    assert m.duplicates == 3 and m.positions.tolist() == [[0, 0, 0], [1, 0, 0]]
+    # (10+20+30)/3, (20+40+0)/3, (30+60+1)/3 = 30.33 -> 30; (0+100)/2, (1+100)/2 = 50.5 -> 50
+    assert m.colours.tolist() == [[20, 20, 30], [50, 50, 50]]
+    assert m.weights.tolist() == [1, 1]
+    assert prepare_cloud(_DUP_POS, _DUP_COL, dropdups=2, neighbors_proc=2).weights.tolist() \
+        == [3, 2]
+
+
+def test_dropdups_1_keeps_the_first_and_0_keeps_all():
+    one = prepare_cloud(_DUP_POS, _DUP_COL, dropdups=1)
+    assert one.colours.tolist() == [[10, 20, 30], [0, 0, 1]]       # first in file order
+    zero = prepare_cloud(_DUP_POS, _DUP_COL, dropdups=0)
+    assert zero.duplicates == 3 and len(zero.positions) == 5
+    assert zero.colours.tolist() == [[10, 20, 30], [20, 40, 60], [30, 0, 1], [0, 0, 1],
+                                     [100, 100, 100]]            # sorted, stable
+
+
+def test_prepare_float_positions_and_none():
     pos = np.array([[0.5, 0.25, 0.0], [0.5, 0.25, 0.0], [0.5, 0.25, 1e-9]])
-    m = merge_duplicates(pos)
+    m = prepare_cloud(pos)
     assert m.duplicates == 1 and m.colours is None and len(m.positions) == 2
-    same = merge_duplicates(pos[:1])
-    assert same.duplicates == 0
+    # pc_error reads positions as float32: values closer than that merge too
+    assert prepare_cloud(np.array([[1.0, 0, 0], [1.0 + 1e-9, 0, 0]])).duplicates == 1
 
 
 def test_duplicates_in_decoded_cloud_are_averaged_before_comparing():
@@ -176,12 +200,21 @@ def test_estimated_normals_of_plane_and_sphere():
     assert np.median(np.abs(np.einsum("ij,ij->i", ns, u))) > 0.999
 
 
+def _nbrs(rows, exact):
+    ptr = np.cumsum([0] + [len(r) for r in rows])
+    return Neighbours(ptr, np.array([j for r in rows for j in r]), np.array(exact),
+                      np.zeros(len(rows)))
+
+
 def test_transfer_normals_averages_contributions():
     na = np.array([[0, 0, 1.0], [0, 1.0, 0], [1.0, 0, 0]])
-    nearest_in_b = np.array([0, 0, 1])     # A0, A1 -> B0; A2 -> B1; nobody -> B2
-    nearest_in_a = np.array([0, 2, 1])     # B2's own nearest in A is A1
-    nb = transfer_normals(na, nearest_in_b, nearest_in_a)
-    assert nb.tolist() == [[0, 0.5, 0.5], [1, 0, 0], [0, 1, 0]]
+    # A0, A1 -> B0; A2 at exactly the same distance from B1 and B2 (a tie: both get its normal),
+    # and also near B3 by a hair more (a chain tie, not exact: B3 gets nothing from A2).
+    a_to_b = _nbrs([[0], [0], [1, 2, 3]], [1, 1, 2])
+    # Nobody chose B3: it takes the mean of the normals of A at exactly its nearest distance.
+    b_to_a = _nbrs([[0], [2], [2], [0, 1, 2]], [1, 1, 1, 2])
+    nb = transfer_normals(na, a_to_b, b_to_a)
+    assert nb.tolist() == [[0, 0.5, 0.5], [1, 0, 0], [1, 0, 0], [0, 0.5, 0.5]]
 
 
 def test_estimated_normals_agree_with_open3d():
@@ -223,13 +256,13 @@ def _loot():
     return read_ply(p)
 
 
-def _ycc_rounded(rgb):
-    """BT.709 full range, 8-bit: written out here, not taken from the module."""
+def _yuv_float(rgb):
+    """pc_error's BT.709 in 0..1 (float32), written out here, not taken from the module."""
     r, g, b = (np.asarray(rgb, float)[:, i] for i in range(3))
-    y = 0.2126 * r + 0.7152 * g + 0.0722 * b
-    u = -0.1146 * r - 0.3854 * g + 0.5 * b + 128
-    v = 0.5 * r - 0.4542 * g - 0.0458 * b + 128
-    return np.clip(np.floor(np.stack([y, u, v], 1) + 0.5), 0, 255)
+    y = (0.2126 * r + 0.7152 * g + 0.0722 * b) / 255
+    u = (-0.1146 * r - 0.3854 * g + 0.5 * b) / 255 + 0.5
+    v = (0.5 * r - 0.4542 * g - 0.0458 * b) / 255 + 0.5
+    return np.stack([y, u, v], 1).astype(np.float32)
 
 
 def test_loot_frame_quantised_by_two():
@@ -242,15 +275,17 @@ def test_loot_frame_quantised_by_two():
     m = compute_metrics(a, b, colours_a=pc.colours, colours_b=pc.colours, point_to_plane=False)
     assert m.a_to_b.d1_mse == 0.75 and m.b_to_a.d1_mse == 0.75
     assert m.d1_psnr == pytest.approx(10 * math.log10(3 * PEAK ** 2 / 0.75), abs=1e-9)
-    # A→B colour: each point against the mean colour of its cell, computed here independently.
+    # A→B colour: each point against its cell's merged colour (dropdups=2: the integer mean,
+    # truncated), computed here independently.
     key = (cell[:, 0] * 1024 + cell[:, 1]) * 1024 + cell[:, 2]        # cells are < 512
     _, inv, counts = np.unique(key.astype(np.int64), return_inverse=True, return_counts=True)
     assert m.points_b == len(counts)
-    mean = np.stack([np.bincount(inv, weights=pc.colours[:, c].astype(float)) for c in range(3)],
-                    1) / counts[:, None]
-    err = _ycc_rounded(pc.colours) - _ycc_rounded(mean)[inv]
-    assert m.a_to_b.y_mse == pytest.approx(float((err[:, 0] ** 2).mean()), rel=1e-12)
-    assert m.a_to_b.v_mse == pytest.approx(float((err[:, 2] ** 2).mean()), rel=1e-12)
+    total = np.stack([np.bincount(inv, weights=pc.colours[:, c].astype(float)) for c in range(3)],
+                     1)
+    mean = np.floor(total / counts[:, None])
+    err = (_yuv_float(pc.colours) - _yuv_float(mean)[inv]) * 255.0
+    assert m.a_to_b.y_mse == pytest.approx(float((err[:, 0] ** 2).mean()), rel=1e-6)
+    assert m.a_to_b.v_mse == pytest.approx(float((err[:, 2] ** 2).mean()), rel=1e-6)
 
 
 def test_loot_frame_with_noise_and_point_to_plane():
@@ -260,11 +295,12 @@ def test_loot_frame_with_noise_and_point_to_plane():
     noise = np.random.default_rng(7).uniform(-0.2, 0.2, size=a.shape)
     # |noise| ≤ 0.35 < half the distance to any other noisy point: pairs stay matched.
     m = compute_metrics(a, a + noise)
-    assert m.d1_mse == pytest.approx(float((noise ** 2).sum(1).mean()), rel=1e-12)
+    # (tolerances: pc_error's float32 coordinates and normals)
+    assert m.d1_mse == pytest.approx(float((noise ** 2).sum(1).mean()), rel=1e-5)
     n = estimate_normals(a)
     expect = float((np.einsum("ij,ij->i", noise, n) ** 2).mean())
-    assert m.b_to_a.d2_mse == pytest.approx(expect, rel=1e-9)
-    assert m.a_to_b.d2_mse == pytest.approx(expect, rel=1e-9)   # one-to-one: same normals
+    assert m.b_to_a.d2_mse == pytest.approx(expect, rel=1e-5)
+    assert m.a_to_b.d2_mse == pytest.approx(expect, rel=1e-5)   # one-to-one: same normals
 
 
 def _anchor(setting):
@@ -310,9 +346,10 @@ def test_cli_json_and_text(tmp_path, capsys):
     for key in ("d1_mse", "d1_psnr", "d2_mse", "d2_psnr", "y_psnr", "u_psnr", "v_psnr",
                 "hausdorff"):
         assert key in out
-    assert out["d1_mse"] == 0.0625 and out["hausdorff"] == 0.25
-    assert out["y_psnr"] == pytest.approx(10 * math.log10(255 ** 2 / 4), abs=1e-9)
-    assert out["u_psnr"] is None            # infinite: strict JSON has no inf
+    assert out["d1_mse"] == 0.0625 and out["hausdorff"] == 0.0625       # pc_error's: squared
+    assert out["hausdorff_distance"] == 0.25
+    assert out["y_psnr"] == pytest.approx(10 * math.log10(255 ** 2 / 4), abs=1e-4)
+    assert out["u_psnr"] is None or out["u_psnr"] > 100      # None: infinite (strict JSON)
     assert spc_metrics([str(tmp_path / "a.ply"), str(tmp_path / "b.ply"), "--hausdorff"]) == 0
     text = capsys.readouterr().out
     assert "D1 PSNR" in text and "Hausdorff" in text and "Y PSNR" not in text

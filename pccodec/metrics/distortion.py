@@ -1,38 +1,43 @@
-"""Point-cloud distortion the way MPEG's pc_error computes it (D1, D2, colour PSNR, Hausdorff).
+"""Point-cloud distortion exactly as MPEG's pc_error computes it (D1, D2, colour, Hausdorff).
 
 A is the reference (the original), B the cloud under test (the decoded one). Each direction X→Y
-takes every point of X, finds its nearest point in Y and averages an error over the points of X;
-the symmetric ("final") value is the worse direction. docs/metrics.md has the definitions.
+takes every point of X, finds its equidistant nearest neighbours in Y (neighbours.py) and
+averages an error over the points of X; the symmetric ("final") value is the worse direction.
+The defaults are pc_error's: `--dropdups=2 --neighborsProc=1 --averageNormals=1 --mseSpace=1`.
+docs/metrics.md has the definitions and the check against pc_error itself.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from .colour import rgb_to_ycbcr_bt709
-from .duplicates import merge_duplicates
+from .colour import rgb_to_yuv_pc_error
+from .duplicates import DROPDUPS_MODES, Prepared, prepare_cloud
+from .neighbours import Neighbours, equidistant_neighbours, squared_distances
 from .normals import NORMAL_NEIGHBOURS, estimate_normals, transfer_normals
 
 DEFAULT_PEAK = 1023.0        # pc_error --resolution for 10-bit content (the anchors' setting)
 COLOUR_PEAK = 255.0
+NEIGHBORS_PROC_MODES = (1, 2)   # pc_error's 1 (average) and 2 (average weighted by duplicates)
+_UNIT_TOLERANCE = 1e-3
 
 
 @dataclass
 class Direction:
-    """Errors of one direction X→Y, averaged over the points of X (after merging duplicates)."""
+    """Errors of one direction X→Y, averaged over the points of X (as pc_error keeps them)."""
 
     points: int
     d1_mse: float
     d2_mse: float | None
-    y_mse: float | None
+    y_mse: float | None      # colour MSEs on the 0..255 scale: pc_error's value (0..1) × 255²
     u_mse: float | None
     v_mse: float | None
-    d1_max: float            # largest squared nearest-neighbour distance (Hausdorff squared)
-    d2_max: float | None     # largest point-to-plane squared error
+    d1_max: float            # largest squared nearest distance: pc_error's Hausdorff (p2point)
+    d2_max: float | None     # largest point-to-plane error: pc_error's Hausdorff (p2plane)
 
 
 @dataclass
@@ -47,6 +52,9 @@ class Metrics:
     duplicates_a: int
     duplicates_b: int
     normals: str             # "given", "estimated (PCA, 12 nearest)" or "none"
+    dropdups: int = 2
+    neighbors_proc: int = 1
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def d1_mse(self) -> float:
@@ -75,8 +83,18 @@ class Metrics:
 
     @property
     def hausdorff(self) -> float:
-        """Symmetric Hausdorff distance (Euclidean, input units)."""
-        return math.sqrt(max(self.a_to_b.d1_max, self.b_to_a.d1_max))
+        """pc_error's symmetric Hausdorff (p2point): the largest *squared* nearest distance."""
+        return max(self.a_to_b.d1_max, self.b_to_a.d1_max)
+
+    @property
+    def hausdorff_distance(self) -> float:
+        """The Hausdorff distance itself (input units): the square root of `hausdorff`."""
+        return math.sqrt(self.hausdorff)
+
+    @property
+    def hausdorff_d2(self) -> float | None:
+        """pc_error's symmetric Hausdorff (p2plane): the largest point-to-plane error."""
+        return _worse(self.a_to_b.d2_max, self.b_to_a.d2_max)
 
     def as_dict(self) -> dict:
         """Symmetric values at the top level, each direction under `a_to_b` / `b_to_a`."""
@@ -85,11 +103,16 @@ class Metrics:
         for ch in "yuv":
             out[f"{ch}_mse"] = self.colour_mse(ch)
             out[f"{ch}_psnr"] = self.colour_psnr(ch)
+        h2 = self.hausdorff_d2
         out.update(hausdorff=self.hausdorff,
-                   hausdorff_psnr=geometry_psnr(self.hausdorff ** 2, self.peak),
+                   hausdorff_psnr=geometry_psnr(self.hausdorff, self.peak),
+                   hausdorff_distance=self.hausdorff_distance,
+                   hausdorff_d2=h2,
+                   hausdorff_d2_psnr=None if h2 is None else geometry_psnr(h2, self.peak),
                    peak=self.peak, points_a=self.points_a, points_b=self.points_b,
                    duplicates_a=self.duplicates_a, duplicates_b=self.duplicates_b,
-                   normals=self.normals)
+                   normals=self.normals, dropdups=self.dropdups,
+                   neighbors_proc=self.neighbors_proc, warnings=list(self.warnings))
         for name, d in (("a_to_b", self.a_to_b), ("b_to_a", self.b_to_a)):
             sub = asdict(d)
             sub["d1_psnr"] = geometry_psnr(d.d1_mse, self.peak)
@@ -128,89 +151,112 @@ def _check_cloud(name: str, positions, colours, normals) -> None:
                              f"got shape {a.shape}")
         if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
             raise InputError(f"{name}: {what} must be finite numbers")
+    if np.abs(pos).max() >= np.finfo(np.float32).max:
+        raise InputError(f"{name}: positions do not fit float32 (pc_error reads them as float)")
     if colours is not None:
         c = np.asarray(colours)
-        if c.min() < 0 or c.max() > 255:
-            raise InputError(f"{name}: colours must be 8-bit values 0..255, "
+        if c.min() < 0 or c.max() > 255 or not np.array_equal(c, np.round(c)):
+            raise InputError(f"{name}: colours must be 8-bit integers 0..255, "
                              f"found {c.min()}..{c.max()}")
 
 
-def _unit(normals: np.ndarray, name: str) -> np.ndarray:
-    length = np.linalg.norm(normals, axis=1)
-    if np.any(length == 0):
-        raise InputError(f"{name}: {int((length == 0).sum())} normals have zero length")
-    return normals / length[:, None]
+def auto_peak(positions: np.ndarray, tree: cKDTree, workers: int = -1) -> float:
+    """pc_error's peak without --resolution: the largest distance from a point to its nearest
+    other point (points with a duplicate, at distance ≤ 1e-5, are left out)."""
+    if positions.shape[0] < 2:
+        raise InputError("the peak cannot be derived from a cloud of one point; give one")
+    _, idx = tree.query(positions, k=2, workers=workers)
+    d = squared_distances(positions[:, None, :], positions[idx]).max(axis=1)
+    d = d[d > 1e-10]
+    if d.shape[0] == 0:
+        raise InputError("the peak cannot be derived: every point has a duplicate; give one")
+    return math.sqrt(float(d.max()))
 
 
-def _nearest(x: np.ndarray, tree_y: cKDTree, workers: int) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the nearest point of Y for every point of X, and the error vectors x − y."""
-    _, idx = tree_y.query(x, k=1, workers=workers)
-    return idx, x - tree_y.data[idx]
-
-
-def _direction(x_idx: np.ndarray, err: np.ndarray, normals_y: np.ndarray | None,
-               ycc_x: np.ndarray | None, ycc_y: np.ndarray | None) -> Direction:
-    # Squared distances from the coordinates, not the tree's rounded Euclidean distance:
-    # exact for grid data, so a shift by d gives exactly d².
-    d1 = np.einsum("nc,nc->n", err, err)
-    d2 = None
+def _direction(x: Prepared, y: Prepared, nb: Neighbours, normals_y: np.ndarray | None,
+               colour: bool) -> Direction:
+    n = x.positions.shape[0]
+    counts = nb.counts
+    rows = np.repeat(np.arange(n), counts)
+    starts = nb.ptr[:-1]
+    d2 = d2_max = None
     if normals_y is not None:
-        proj = np.einsum("nc,nc->n", err, normals_y[x_idx])
-        d2 = proj * proj
-    colour = None
-    if ycc_x is not None:
-        diff = ycc_x - ycc_y[x_idx]
-        colour = np.einsum("nc,nc->c", diff, diff) / diff.shape[0]
-    return Direction(
-        points=int(err.shape[0]), d1_mse=float(d1.mean()),
-        d2_mse=None if d2 is None else float(d2.mean()),
-        y_mse=None if colour is None else float(colour[0]),
-        u_mse=None if colour is None else float(colour[1]),
-        v_mse=None if colour is None else float(colour[2]),
-        d1_max=float(d1.max()), d2_max=None if d2 is None else float(d2.max()))
+        # Each equidistant neighbour's own error along its own normal, in float32 as pc_error
+        # (pow(float, 2.f)), then the mean over the neighbours in float64.
+        diff = x.positions[rows].astype(np.float32) - y.positions[nb.idx].astype(np.float32)
+        nrm = normals_y[nb.idx]
+        dot = diff[:, 0] * nrm[:, 0] + diff[:, 1] * nrm[:, 1] + diff[:, 2] * nrm[:, 2]
+        per_point = np.add.reduceat((dot * dot).astype(np.float64), starts) / counts
+        d2, d2_max = float(per_point.sum() / n), float(per_point.max())
+    mse = [None, None, None]
+    if colour:
+        w = y.weights[nb.idx]
+        total = np.add.reduceat(y.colours[nb.idx].astype(np.int64) * w[:, None], starts, axis=0)
+        weight = np.add.reduceat(w, starts)
+        mean = np.floor(total / weight[:, None] + 0.5)          # C round(): half away from zero
+        diff = rgb_to_yuv_pc_error(x.colours) - rgb_to_yuv_pc_error(mean)
+        sse = np.sum((diff * diff).astype(np.float64), axis=0)
+        mse = [float(v) / n * COLOUR_PEAK * COLOUR_PEAK for v in sse]
+    return Direction(points=n, d1_mse=float(nb.d2.sum() / n), d2_mse=d2,
+                     y_mse=mse[0], u_mse=mse[1], v_mse=mse[2],
+                     d1_max=float(nb.d2.max()), d2_max=d2_max)
 
 
 def compute_metrics(positions_a: np.ndarray, positions_b: np.ndarray, *,
                     colours_a: np.ndarray | None = None, colours_b: np.ndarray | None = None,
-                    normals_a: np.ndarray | None = None, peak: float = DEFAULT_PEAK,
+                    normals_a: np.ndarray | None = None, peak: float | None = DEFAULT_PEAK,
                     point_to_plane: bool = True, colour: bool | None = None,
+                    dropdups: int = 2, neighbors_proc: int = 1,
                     workers: int = -1) -> Metrics:
     """D1, D2, colour and Hausdorff between reference A and test cloud B, as pc_error does.
 
-    `normals_a` are the reference's normals (estimated by PCA over 12 neighbours when None and
-    `point_to_plane` is set). Colour metrics are computed when both clouds have colours and
-    `colour` is None, always when True (both must then have colours), never when False.
-    Duplicate positions are merged first, averaging their colours (pc_error's dropdups=2).
+    `normals_a` are the reference's normals, used as given (pc_error does not rescale them);
+    when None and `point_to_plane` is set they are estimated by PCA over 12 neighbours. Colour
+    metrics are computed when both clouds have colours and `colour` is None, always when True
+    (both must then have colours), never when False. `peak` None is pc_error's peak without
+    `--resolution` (the largest nearest-neighbour distance in A). `dropdups` and
+    `neighbors_proc` are pc_error's `--dropdups` (0, 1, 2) and `--neighborsProc` (1, 2).
     """
     _check_cloud("cloud A", positions_a, colours_a, normals_a)
     _check_cloud("cloud B", positions_b, colours_b, None)
-    if not math.isfinite(peak) or peak <= 0:
+    if peak is not None and (not math.isfinite(peak) or peak <= 0):
         raise InputError(f"peak must be a positive number, got {peak}")
+    if dropdups not in DROPDUPS_MODES:
+        raise InputError(f"dropdups must be one of {DROPDUPS_MODES}, got {dropdups}")
+    if neighbors_proc not in NEIGHBORS_PROC_MODES:
+        raise InputError(f"neighbors_proc must be one of {NEIGHBORS_PROC_MODES}, "
+                         f"got {neighbors_proc}")
     have_colour = colours_a is not None and colours_b is not None
     if colour and not have_colour:
         raise InputError("colour metrics need colours on both clouds")
     use_colour = have_colour if colour is None else bool(colour)
+    warnings: list[str] = []
 
-    a = merge_duplicates(positions_a, colours_a if use_colour else None, normals_a)
-    b = merge_duplicates(positions_b, colours_b if use_colour else None)
-    tree_a, tree_b = cKDTree(a.positions), cKDTree(b.positions)
-    in_b, err_ab = _nearest(a.positions, tree_b, workers)
-    in_a, err_ba = _nearest(b.positions, tree_a, workers)
-
-    normals_b = normals_used = None
-    label = "none"
+    normals_in, label = normals_a, "none"
     if point_to_plane:
-        if a.normals is not None:
-            normals_used, label = _unit(a.normals, "cloud A normals"), "given"
-        else:
-            normals_used = estimate_normals(a.positions, tree=tree_a, workers=workers)
+        label = "given"
+        if normals_a is None:
+            normals_in = estimate_normals(positions_a, workers=workers)
             label = f"estimated (PCA, {NORMAL_NEIGHBOURS} nearest)"
-        normals_b = transfer_normals(normals_used, in_b, in_a)
-
-    ycc_a = rgb_to_ycbcr_bt709(a.colours) if use_colour else None
-    ycc_b = rgb_to_ycbcr_bt709(b.colours) if use_colour else None
+        else:
+            length = np.linalg.norm(np.asarray(normals_a, dtype=np.float64), axis=1)
+            off = int((np.abs(length - 1.0) > _UNIT_TOLERANCE).sum())
+            if off:
+                warnings.append(f"{off} normals of A are not unit length; used as given, as "
+                                "pc_error does (D2 scales with their squared length)")
+    a = prepare_cloud(positions_a, colours_a if use_colour else None,
+                      normals_in if point_to_plane else None, dropdups, neighbors_proc)
+    b = prepare_cloud(positions_b, colours_b if use_colour else None, None, dropdups,
+                      neighbors_proc)
+    tree_a, tree_b = cKDTree(a.positions), cKDTree(b.positions)
+    used_peak = auto_peak(a.positions, tree_a, workers) if peak is None \
+        else float(np.float32(peak))
+    ab = equidistant_neighbours(a.positions, b.positions, tree_b, workers)
+    ba = equidistant_neighbours(b.positions, a.positions, tree_a, workers)
+    normals_b = None if a.normals is None else transfer_normals(a.normals, ab, ba)
     return Metrics(
-        a_to_b=_direction(in_b, err_ab, normals_b, ycc_a, ycc_b),
-        b_to_a=_direction(in_a, err_ba, normals_used, ycc_b, ycc_a),
-        peak=float(peak), points_a=a.positions.shape[0], points_b=b.positions.shape[0],
-        duplicates_a=a.duplicates, duplicates_b=b.duplicates, normals=label)
+        a_to_b=_direction(a, b, ab, normals_b, use_colour),
+        b_to_a=_direction(b, a, ba, a.normals, use_colour),
+        peak=used_peak, points_a=a.positions.shape[0], points_b=b.positions.shape[0],
+        duplicates_a=a.duplicates, duplicates_b=b.duplicates, normals=label,
+        dropdups=dropdups, neighbors_proc=neighbors_proc, warnings=warnings)

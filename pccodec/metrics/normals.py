@@ -6,13 +6,14 @@ anchors' reference normals were made with. PCA gives no orientation; for results
 on the LAPACK build, each normal is signed so that its largest component is positive.
 
 Transfer: pc_error needs normals on the decoded cloud B for the A→B direction and derives them from
-the original's: a point of B gets the mean of the normals of the points of A whose nearest point
-it is; a point of B that no point of A chose takes the normal of its own nearest point in A.
+the original's (`transfer_normals`, its scaleNormals with the default `--averageNormals=1`).
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from .neighbours import Neighbours
 
 NORMAL_NEIGHBOURS = 12
 _CHUNK = 1 << 17
@@ -45,20 +46,36 @@ def estimate_normals(positions: np.ndarray, k: int = NORMAL_NEIGHBOURS,
     return out
 
 
-def transfer_normals(normals_a: np.ndarray, nearest_in_b: np.ndarray,
-                     nearest_in_a: np.ndarray) -> np.ndarray:
-    """Normals for cloud B from A's normals, pc_error's derivation for the reconstructed cloud.
+def transfer_normals(normals_a: np.ndarray, a_to_b: Neighbours, b_to_a: Neighbours
+                     ) -> np.ndarray:
+    """Normals for cloud B from A's, pc_error's scaleNormals with `--averageNormals=1`.
 
-    `nearest_in_b[i]` is the nearest point of B to A[i]; `nearest_in_a[j]` the nearest of A to B[j].
-    As in pc_error the contributions are averaged as they are, neither re-oriented nor rescaled to
-    unit length, so differently signed normals partly cancel; this only matters when the A→B
-    direction is the worse one.
+    Every point of A adds its normal to each point of B at exactly its nearest distance; a point of
+    B gets the mean of what it received, or, if it received nothing, the mean of the normals of
+    the points of A at exactly its own nearest distance. As in pc_error the sums are float32, in
+    A's order, and neither re-oriented nor rescaled (differently signed normals partly cancel).
     """
-    nb = nearest_in_a.shape[0]
-    out = normals_a[nearest_in_a].copy()
-    count = np.bincount(nearest_in_b, minlength=nb)
+    na = np.asarray(normals_a, dtype=np.float32)
+    nb = b_to_a.ptr.shape[0] - 1
+    rows = np.repeat(np.arange(na.shape[0]), a_to_b.counts)
+    first = _leading(a_to_b)
+    out = np.zeros((nb, 3), dtype=np.float32)
+    np.add.at(out, a_to_b.idx[first], na[rows[first]])
+    count = np.bincount(a_to_b.idx[first], minlength=nb)
     chosen = count > 0
-    for c in range(3):
-        total = np.bincount(nearest_in_b, weights=normals_a[:, c], minlength=nb)
-        out[chosen, c] = total[chosen] / count[chosen]
+    out[chosen] /= count[chosen].astype(np.float32)[:, None]
+    rest = np.flatnonzero(~chosen)
+    if rest.shape[0]:
+        sel = _leading(b_to_a)
+        rows_b = np.repeat(np.arange(nb), b_to_a.counts)[sel]
+        use = ~chosen[rows_b]
+        acc = np.zeros((nb, 3), dtype=np.float32)
+        np.add.at(acc, rows_b[use], na[b_to_a.idx[sel][use]])
+        out[rest] = acc[rest] / b_to_a.exact[rest].astype(np.float32)[:, None]
     return out
+
+
+def _leading(nb: Neighbours) -> np.ndarray:
+    """Mask of the CSR entries at exactly the nearest distance (the first `exact` of each row)."""
+    pos = np.arange(nb.idx.shape[0]) - np.repeat(nb.ptr[:-1], nb.counts)
+    return pos < np.repeat(nb.exact, nb.counts)
