@@ -281,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
                                max_db=db, max_rel_mse=rel, ok=ok, ours_wall_s=wall,
                                ours_cpu_s=cpu, pc_error_wall_s=pc_wall)
                     rows.append(row)
-                    if not args.quiet and not args.json:
+                    if not args.quiet:
                         print(f"{frame} {name} dd={dropdups} np={neighbors}: max {db:.5f} dB, "
                               f"rel {rel:.2e} {'ok' if ok else 'MISMATCH'}", file=sys.stderr)
     if args.json:
