@@ -24,6 +24,7 @@ DEFAULT_PEAK = 1023.0        # pc_error --resolution for 10-bit content (the anc
 COLOUR_PEAK = 255.0
 NEIGHBORS_PROC_MODES = (1, 2)   # pc_error's 1 (average) and 2 (average weighted by duplicates)
 _UNIT_TOLERANCE = 1e-3
+_ROWS = 1 << 17
 
 
 @dataclass
@@ -176,30 +177,39 @@ def auto_peak(positions: np.ndarray, tree: cKDTree, workers: int = -1) -> float:
 def _direction(x: Prepared, y: Prepared, nb: Neighbours, normals_y: np.ndarray | None,
                colour: bool) -> Direction:
     n = x.positions.shape[0]
-    counts = nb.counts
-    rows = np.repeat(np.arange(n), counts)
-    starts = nb.ptr[:-1]
-    d2 = d2_max = None
-    if normals_y is not None:
-        # Each equidistant neighbour's own error along its own normal, in float32 as pc_error
-        # (pow(float, 2.f)), then the mean over the neighbours in float64.
-        diff = x.positions[rows].astype(np.float32) - y.positions[nb.idx].astype(np.float32)
-        nrm = normals_y[nb.idx]
-        dot = diff[:, 0] * nrm[:, 0] + diff[:, 1] * nrm[:, 1] + diff[:, 2] * nrm[:, 2]
-        per_point = np.add.reduceat((dot * dot).astype(np.float64), starts) / counts
-        d2, d2_max = float(per_point.sum() / n), float(per_point.max())
-    mse = [None, None, None]
-    if colour:
-        w = y.weights[nb.idx]
-        total = np.add.reduceat(y.colours[nb.idx].astype(np.int64) * w[:, None], starts, axis=0)
-        weight = np.add.reduceat(w, starts)
-        mean = np.floor(total / weight[:, None] + 0.5)          # C round(): half away from zero
-        diff = rgb_to_yuv_pc_error(x.colours) - rgb_to_yuv_pc_error(mean)
-        sse = np.sum((diff * diff).astype(np.float64), axis=0)
-        mse = [float(v) / n * COLOUR_PEAK * COLOUR_PEAK for v in sse]
-    return Direction(points=n, d1_mse=float(nb.d2.sum() / n), d2_mse=d2,
+    x32, y32 = x.positions.astype(np.float32), y.positions.astype(np.float32)
+    yuv_x = rgb_to_yuv_pc_error(x.colours) if colour else None
+    d2_sum = d2_max = 0.0
+    sse = np.zeros(3)
+    for s in range(0, n, _ROWS):       # row chunks bound the per-neighbour temporaries
+        e = min(n, s + _ROWS)
+        lo, hi = nb.ptr[s], nb.ptr[e]
+        counts = nb.counts[s:e]
+        starts = nb.ptr[s:e] - lo
+        rows = np.repeat(np.arange(s, e), counts)
+        idx = nb.idx[lo:hi]
+        if normals_y is not None:
+            # Each equidistant neighbour's own error along its own normal, in float32 like
+            # pc_error (pow(float, 2.f)), then the mean over the neighbours in float64.
+            diff = x32[rows] - y32[idx]
+            nrm = normals_y[idx]
+            dot = diff[:, 0] * nrm[:, 0] + diff[:, 1] * nrm[:, 1] + diff[:, 2] * nrm[:, 2]
+            per_point = np.add.reduceat((dot * dot).astype(np.float64), starts) / counts
+            d2_sum += float(per_point.sum())
+            d2_max = max(d2_max, float(per_point.max()))
+        if colour:
+            w = y.weights[idx]
+            total = np.add.reduceat(y.colours[idx] * w[:, None], starts, axis=0)
+            weight = np.add.reduceat(w, starts)
+            mean = np.floor(total / weight[:, None] + 0.5)      # C round(): half away from 0
+            diff_c = yuv_x[s:e] - rgb_to_yuv_pc_error(mean)
+            sse += np.sum((diff_c * diff_c).astype(np.float64), axis=0)
+    has_d2 = normals_y is not None
+    mse = [float(v) / n * COLOUR_PEAK * COLOUR_PEAK if colour else None for v in sse]
+    return Direction(points=n, d1_mse=float(nb.d2.sum() / n),
+                     d2_mse=d2_sum / n if has_d2 else None,
                      y_mse=mse[0], u_mse=mse[1], v_mse=mse[2],
-                     d1_max=float(nb.d2.max()), d2_max=d2_max)
+                     d1_max=float(nb.d2.max()), d2_max=d2_max if has_d2 else None)
 
 
 def compute_metrics(positions_a: np.ndarray, positions_b: np.ndarray, *,
