@@ -327,9 +327,11 @@ def test_agrees_with_pc_error_on_draco_anchor():
     dec = draco.decode(buf)
     m = compute_metrics(pc.positions, np.asarray(dec.points, np.float64),
                         colours_a=pc.colours, colours_b=np.asarray(dec.colors))
-    assert m.d1_psnr == pytest.approx(float(row["d1_psnr"]), abs=0.05)
+    # D1 and Y do not depend on normals: pc_error's figures to its printed 4 decimals. D2 does,
+    # and the anchors' normals are not in the shared data (ours are estimated): 0.05 dB.
+    assert m.d1_psnr == pytest.approx(float(row["d1_psnr"]), abs=1e-4)
+    assert m.colour_psnr("y") == pytest.approx(float(row["y_psnr"]), abs=1e-4)
     assert m.d2_psnr == pytest.approx(float(row["d2_psnr"]), abs=0.05)
-    assert m.colour_psnr("y") == pytest.approx(float(row["y_psnr"]), abs=0.1)
 
 
 # --- spc-metrics -------------------------------------------------------------------------------
