@@ -25,7 +25,8 @@ FIRST_ASK = 10              # findMetric's first query
 STEP = 5                    # num_results_incr
 SIMILAR = 1e-8              # pc_error's similarPointThreshold on squared distances
 _CHUNK = 1 << 16
-_GROUPS = 256               # at most this many distance bounds (queries) per direction
+_THREADED = 4096
+_GROUPS = 64                # at most this many distance bounds (queries) per direction
 
 
 @dataclass
@@ -69,7 +70,18 @@ def equidistant_neighbours(x: np.ndarray, y: np.ndarray, tree_y: cKDTree,
     open_rows = _resolve(x, y, tree_y, np.arange(n), _first_bound(x, tree_y, workers), workers,
                          batches, counts, exact, d0)
     if open_rows.shape[0]:
-        dist, _ = tree_y.query(x[open_rows], k=1, workers=workers)
+        # Their two nearest: where the second is clearly farther, the first is all there is.
+        k = min(2, y.shape[0])
+        dist, cand = tree_y.query(x[open_rows], k=k, workers=workers)
+        dist, cand = dist.reshape(-1, k), cand.reshape(-1, k)
+        d = squared_distances(x[open_rows][:, None, :], y[cand])
+        swap = (d[:, -1] < d[:, 0]) | ((d[:, -1] == d[:, 0]) & (cand[:, -1] < cand[:, 0]))
+        d[swap], cand[swap], dist[swap] = d[swap, ::-1], cand[swap, ::-1], dist[swap, ::-1]
+        single = np.abs(d[:, -1] - d[:, 0]) >= SIMILAR if k == 2 else np.ones(len(d), bool)
+        rows = open_rows[single]
+        counts[rows], exact[rows], d0[rows] = 1, 1, d[single, 0]
+        batches.append((rows, np.ones(rows.shape[0], dtype=np.int64), cand[single, 0]))
+        open_rows, dist = open_rows[~single], dist[~single, 0]
         for g in _bound_groups(dist):
             left = _resolve(x, y, tree_y, open_rows[g], _bound(float(dist[g].max())), workers,
                             batches, counts, exact, d0)
@@ -100,6 +112,8 @@ def _first_bound(x: np.ndarray, tree_y: cKDTree, workers: int) -> float:
 def _bound_groups(dist: np.ndarray) -> list[np.ndarray]:
     """Positions in `dist` grouped by similar value (ascending), so each query gets a tight
     bound."""
+    if dist.shape[0] == 0:
+        return []
     uniq, inverse = np.unique(dist, return_inverse=True)
     if uniq.shape[0] > _GROUPS:    # off-grid data: quantile bins instead of exact values
         edges = np.quantile(dist, np.linspace(0, 1, _GROUPS + 1)[1:-1])
@@ -140,7 +154,8 @@ def _ties(x: np.ndarray, y: np.ndarray, tree_y: cKDTree, bound: float, k: int, w
     """Per point: equidistant and exactly-equidistant counts, nearest squared distance (inf if
     none within `bound`) and the candidates sorted, from a query for k within `bound`."""
     k = min(k, y.shape[0])
-    _, cand = tree_y.query(x, k=k, distance_upper_bound=bound, workers=workers)
+    threads = workers if x.shape[0] >= _THREADED else 1     # threads cost more on small parts
+    _, cand = tree_y.query(x, k=k, distance_upper_bound=bound, workers=threads)
     cand = np.ascontiguousarray(cand.reshape(x.shape[0], k), dtype=np.int64)
     counts, exact, near = tie_rows(x, y, cand)
     return counts, exact, near, cand
