@@ -52,9 +52,9 @@ The test clouds are made here from it:
   colour noise S      Gaussian noise of S levels on R, G, B
   draco qp Q          a DracoPy round trip (compression level 7, quantisation Q bits)
   spc ...             our own lossy decode (pccodec.encode: voxel size, tolerance, lossy colour)
-Frames: shared loot frames (--loot, unpacked to a temporary folder) and a generated frame
-(pccodec.synth through tools/make_sequence.py, in a temporary folder; --no-synthetic to skip). Each pair runs with
-pc_error's defaults (--dropdups=2 --neighborsProc=1); --variants adds neighborsProc 2 and
+Frames: shared loot frames (--loot, unpacked into pccodec's cache folder, outside the repo) and a
+generated frame (pccodec.synth through tools/make_sequence.py, in a temporary folder;
+--no-synthetic to skip). Each pair runs with pc_error's defaults (--dropdups=2 --neighborsProc=1); --variants adds neighborsProc 2 and
 dropdups 0 and 1 on the pairs with duplicates. pc_error is built by tools/build_pc_error.sh.
 Exit status 1 if a figure is out of tolerance.
 """
@@ -88,6 +88,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--table", type=Path, nargs="+", metavar="JSON",
+                   help="print the table of earlier --json outputs instead of running anything")
     return p
 
 
@@ -110,7 +112,8 @@ def write_cloud(path: Path, pos: np.ndarray, col: np.ndarray | None,
         for i, c in enumerate(("red", "green", "blue")):
             rec[c] = col[:, i]
     props = "".join(f"property {'float' if t.startswith('<f') else 'uchar'} {n}\n" for n, t in dt)
-    head = f"ply\nformat binary_little_endian 1.0\nelement vertex {pos.shape[0]}\n{props}end_header\n"
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {pos.shape[0]}\n{props}"
+            "end_header\n")
     with open(path, "wb") as f:
         f.write(head.encode("ascii"))
         f.write(rec.tobytes())
@@ -247,6 +250,10 @@ def frames(args, tmp: Path):
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.table:
+        rows = [r for path in args.table for r in json.loads(path.read_text())["rows"]]
+        print_table(rows, args.markdown)
+        return 0 if all(r["ok"] for r in rows) else 1
     if not args.pc_error.exists():
         print(f"{NAME}: no pc_error at {args.pc_error}; build it with tools/build_pc_error.sh",
               file=sys.stderr)
@@ -295,9 +302,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _f(v, digits=4) -> str:
-    if v is None:
+    if v is None:           # also an infinite PSNR read back from JSON
         return "-"
     return "inf" if math.isinf(v) else f"{v:.{digits}f}"
+
+
+def _psnr(figures: dict, key: str) -> str:
+    v = figures.get(key + "_psnr")
+    if v is None and figures.get(key + "_mse") == 0:
+        return "inf"                # JSON keeps no inf: a zero MSE is an infinite PSNR
+    return _f(v)
 
 
 def print_table(rows: list[dict], markdown: bool) -> None:
@@ -308,7 +322,7 @@ def print_table(rows: list[dict], markdown: bool) -> None:
     for r in rows:
         o, p = r["ours"], r["pc_error"]
         cells = [r["frame"], r["pair"], f"{r['dropdups']}/{r['neighbors_proc']}"]
-        cells += [f"{_f(o[k + '_psnr'])} / {_f(p[k + '_psnr'])}" for k in FIGURES]
+        cells += [f"{_psnr(o, k)} / {_psnr(p, k)}" for k in FIGURES]
         cells += [f"{_f(o['h_mse'], 2)} / {_f(p['h_mse'], 2)}", f"{r['max_db']:.5f}",
                   f"{r['max_rel_mse']:.1e}",
                   f"{r['ours_cpu_s']:.2f}/{r['ours_wall_s']:.2f}", f"{r['pc_error_wall_s']:.1f}"]
