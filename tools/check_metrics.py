@@ -54,8 +54,9 @@ The test clouds are made here from it:
   spc ...             our own lossy decode (pccodec.encode: voxel size, tolerance, lossy colour)
 Frames: shared loot frames (--loot, unpacked into pccodec's cache folder, outside the repo) and a
 generated frame (pccodec.synth through tools/make_sequence.py, in a temporary folder;
---no-synthetic to skip). Each pair runs with pc_error's defaults (--dropdups=2 --neighborsProc=1); --variants adds neighborsProc 2 and
-dropdups 0 and 1 on the pairs with duplicates. pc_error is built by tools/build_pc_error.sh.
+--no-synthetic to skip). Each pair runs with pc_error's defaults (--dropdups=2
+--neighborsProc=1); --variants adds neighborsProc 2 and dropdups 0 and 1 on the pairs with
+duplicates. pc_error is built by tools/build_pc_error.sh.
 Exit status 1 if a figure is out of tolerance.
 """
 
