@@ -60,7 +60,9 @@ def equidistant_neighbours(x: np.ndarray, y: np.ndarray, tree_y: cKDTree,
 
     Bounded k-d tree queries are much cheaper than open ones, so a first pass asks every point
     for its 10 nearest within a radius most points' nearest neighbour lies in (from a sample);
-    the points it leaves open get their nearest distance first, then a query bounded by it.
+    of the points it leaves open, those whose second nearest is clearly farther than the first
+    are settled by an open query for two, the others by a query bounded by their own nearest
+    distance.
     """
     n = x.shape[0]
     batches: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
