@@ -27,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n"
                "  tools/make_sequence.py --bvh assets/cmu-mocap/131_01.bvh --frames 60 -o out/\n"
                "  tools/make_sequence.py --glb assets/cesiumman/CesiumMan.glb --frames 60 -o cm/\n"
-               "  tools/make_sequence.py --frames 8 --bits 9 --fixed-sampling -o small/")
+               "  tools/make_sequence.py --frames 8 --bits 9 --fixed-sampling -o small/\n"
+               "  tools/make_sequence.py --frames 12 --rotate 7 --roll 180 -o turned/")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--bvh", type=Path, metavar="FILE",
                      help="BVH clip (CMU joint names) that drives the MakeHuman body "
@@ -57,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Gaussian position noise, standard deviation in mm (default 0)")
     ap.add_argument("--height", type=float, default=1.75, metavar="METRES",
                     help="MakeHuman body height (default 1.75; glTF characters keep their size)")
+    ap.add_argument("--rotate", type=int, default=None, metavar="SEED",
+                    help="turn the whole sequence by a random rotation drawn from SEED (a "
+                         "capture in any orientation; skeleton.json follows)")
+    ap.add_argument("--roll", type=float, default=0.0, metavar="DEGREES",
+                    help="roll the body about its facing axis by 0..DEGREES over the sequence "
+                         "(90: standing to lying down; 360: a cartwheel-like roll); default 0")
     ap.add_argument("--png", type=Path, default=None, metavar="PATH",
                     help="where to write the preview picture (default OUT/preview.png)")
     ap.add_argument("--no-png", action="store_true", help="do not render a preview picture")
@@ -82,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
             frames=args.frames, fps=args.fps, start=args.start, bits=args.bits,
             density=args.density, seed=args.seed, fixed_sampling=args.fixed_sampling,
             noise_mm=args.noise, height_m=args.height,
-            png=False if args.no_png else (args.png or True), progress=lambda _: bar.update())
+            png=False if args.no_png else (args.png or True), rotate_seed=args.rotate,
+            roll_deg=args.roll, progress=lambda _: bar.update())
     except PccodecError as e:
         bar.close()
         print(f"{NAME}: error: {e}", file=sys.stderr)

@@ -84,6 +84,27 @@ def pose_gltf(glb: str | Path, times: np.ndarray, start_s: float = 0.0) -> Posed
                           joints, ch.colours, start_s)
 
 
+def turned(char: PosedCharacter, frames: int, rotate_seed: int | None, roll_deg: float
+           ) -> tuple[PosedCharacter, np.ndarray]:
+    """`char` rolled about z by 0..roll_deg over the frames (about its joints' centre), then
+    turned by the random rotation of `rotate_seed`; also where the world's +y went."""
+    from scipy.spatial.transform import Rotation
+
+    turn = (Rotation.random(random_state=rotate_seed).as_matrix() if rotate_seed is not None
+            else np.eye(3))
+    angles = np.radians(roll_deg) * np.arange(frames) / max(frames - 1, 1)
+    rots = [turn @ Rotation.from_euler("z", a).as_matrix() for a in angles]
+    centres = char.joints.mean(axis=1)
+
+    def move(f: int, p: np.ndarray) -> np.ndarray:
+        return (p - centres[f]) @ rots[f].T + centres[f]
+
+    joints = np.stack([move(f, char.joints[f]) for f in range(frames)])
+    out = PosedCharacter(char.name, char.faces, char.rest_vertices,
+                         lambda f: move(f, char.vertices(f)), joints, char.colour, char.start_s)
+    return out, turn @ np.array([0.0, 1.0, 0.0])
+
+
 def fit_grid(lo: np.ndarray, hi: np.ndarray, bits: int, margin_m: float
              ) -> tuple[float, np.ndarray]:
     """Voxels per metre and offset that place the box lo..hi (metres), centred, in the grid."""
@@ -107,7 +128,8 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
                   frames: int = 60, fps: float = 30.0, start: float | None = None,
                   bits: int = 10, density: float = 3.0, seed: int = 0,
                   fixed_sampling: bool = False, noise_mm: float = 0.0, height_m: float = 1.75,
-                  png: str | Path | bool = True,
+                  png: str | Path | bool = True, rotate_seed: int | None = None,
+                  roll_deg: float = 0.0,
                   progress: Callable[[int], None] | None = None) -> SequenceFiles:
     """Write a ground-truth sequence into `out_dir` and return the paths written.
 
@@ -118,7 +140,11 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
     and looks closed; see docs/ground-truth-sequences.md). noise_mm: Gaussian position
     noise (σ, mm). fixed_sampling: one surface sampling for all frames (points move with the
     skin) instead of new random samples every frame. png: True for `out_dir/preview.png`,
-    a path, or False. progress: called once per frame written.
+    a path, or False. rotate_seed: turn the whole sequence by a random rotation drawn from
+    this seed (a capture in any orientation). roll_deg: also roll the body about its facing
+    axis (z) by up to this angle over the sequence, about its centre, growing linearly from 0
+    at the first frame (a body lying down, turning upside down). progress: called once per
+    frame written.
     """
     if source not in ("makehuman", "gltf"):
         raise InputError(f"source must be 'makehuman' or 'gltf', not {source!r}")
@@ -136,6 +162,10 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
         raise InputError(f"seed must be 0..2^63-1, got {seed}")
     if start is not None and start < 0:
         raise InputError(f"start must be >= 0 s, got {start}")
+    if not -3600 <= roll_deg <= 3600:
+        raise InputError(f"roll must be -3600..3600 degrees, got {roll_deg}")
+    if rotate_seed is not None and not 0 <= rotate_seed < 2**32:
+        raise InputError(f"rotation seed must be 0..2^32-1, got {rotate_seed}")
     out = Path(out_dir)
     length_s = (frames - 1) / fps
     if source == "makehuman":
@@ -150,6 +180,9 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
         start = 0.0 if start is None else start
         times = start + np.arange(frames) / fps
         char = pose_gltf(glb if glb is not None else DEFAULT_GLB, times, start)
+    up = np.array([0.0, 1.0, 0.0])
+    if rotate_seed is not None or roll_deg:
+        char, up = turned(char, frames, rotate_seed, roll_deg)
 
     noise_m = noise_mm / 1000.0
     # First pass: the bounding box of the whole sequence, so all frames share one grid.
@@ -198,7 +231,9 @@ def make_sequence(source: str = "makehuman", *, out_dir: str | Path,
     skel_path = out / "skeleton.json"
     extra = {
         "source": char.name, "frames": [p.name for p in paths], "fps": fps,
-        "start_s": round(float(char.start_s), 6), "bits": bits, "up_axis": "+y",
+        "start_s": round(float(char.start_s), 6), "bits": bits,
+        "up_axis": "+y" if up[1] == 1.0 else [round(float(v), 6) for v in up],
+        "rotate_seed": rotate_seed, "roll_deg": roll_deg,
         "seed": seed, "density": density, "fixed_sampling": fixed_sampling,
         "noise_mm": noise_mm, "generator": "tools/make_sequence.py (pccodec.synth)",
         # Standing (rest-pose) height, so that errors can be scaled to a 1.75 m body.
