@@ -3,8 +3,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pccodec.skeleton.initial import (Params, _cut_tip, _elbow_leaf, _head_loop, _limb_chain,
-                                      _neck_base, _torso_check, _toward_surface, _Tree,
-                                      merge_split)
+                                      _neck_base, _torso_check, _toward_surface, _Tree)
 from pccodec.skeleton.segmentation import PatchGraph
 
 TD = 0.01 + 0.02 * np.arange(25)     # ring depths below the top of the head
@@ -59,19 +58,6 @@ def test_shallow_joint_stays():
     q = _cylinder(0.03)
     j = np.array([0.0, 0.2, 0.01])
     assert np.array_equal(_toward_surface(q, cKDTree(q), j, 0.026), j)
-
-
-def test_merge_split_reaches_the_count_and_keeps_the_attachment():
-    # Uneven chain along x: merging takes the short edges first, the attachment stays put.
-    x = np.array([0.0, 0.01, 0.02, 0.1, 0.2, 0.21, 0.4])
-    chain = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
-    out = merge_split(chain, 4)
-    assert out.shape == (4, 3)
-    assert np.array_equal(out[-1], chain[-1])
-    assert np.all(np.diff(out[:, 0]) > 0)          # order along the limb is kept
-    # Too few nodes: the longest edge is split until the count matches.
-    two = np.array([[0.0, 0, 0], [0.3, 0, 0]])
-    assert np.allclose(merge_split(two, 4)[:, 0], [0.0, 0.075, 0.15, 0.3])
 
 
 def test_cut_tip_is_a_wrist_only_when_the_ring_is_big_and_the_arm_short():

@@ -19,7 +19,7 @@ Steps, after the STC paper's section 3.2, adapted to a level-set segmentation:
    component. Where a limb touches the torso its chain ends early; the chain's straight end
    (a forearm, a shin) is then extended to the standard length, or an elbow is put at arm's
    length behind and below the shoulder-wrist line. The paper's own rule (merge the shortest
-   edge, split the longest) is `Params.completion = "merge_split"`.
+   edge, split the longest) was measured worse and removed (docs/skeleton-extraction.md).
 7. Inside the body: joints of thick parts (trunk, head, hips, knees) deeper than a few
    centimetres below the surface are moved toward it (onto_body).
 
@@ -83,9 +83,6 @@ class Params:
     max_depth: float = 0.026
     frame_depth: float = 0.021
     shoulder_spread: float = 1.15  # the shoulder parts' centroids lie inside the joints
-    # Limb completion: "proportions" (resample each chain at standard lengths) or
-    # "merge_split" (the paper's rule; measured in docs/skeleton-extraction.md).
-    completion: str = "proportions"
     # Facing: the feet's, unless the torso's differs by more than torso_turn degrees (below).
     torso_elongation: float = 1.5
     torso_turn: float = 30.0
@@ -265,24 +262,6 @@ def onto_body(q: np.ndarray, kd: cKDTree, joints: np.ndarray, forward: np.ndarra
         else:
             out[J[name]] = _toward_surface(q, kd, j, max_depth)
     return out
-
-
-def merge_split(nodes: np.ndarray, count: int) -> np.ndarray:
-    """The paper's completion of one component: merge the shortest edge of the chain `nodes`
-    (K×3, from the limb's tip to where it hangs) into its midpoint, or split the longest
-    edge at its midpoint, until the chain has `count` nodes. The last node (the attachment:
-    a shoulder, a hip) never moves."""
-    pts = [np.asarray(v, dtype=np.float64) for v in nodes]
-    while len(pts) != count:
-        edge = np.array([np.linalg.norm(pts[k + 1] - pts[k]) for k in range(len(pts) - 1)])
-        if len(pts) > count:
-            k = int(np.argmin(edge))
-            mid = pts[k + 1] if k + 1 == len(pts) - 1 else (pts[k] + pts[k + 1]) / 2
-            pts[k:k + 2] = [mid]
-        else:
-            k = int(np.argmax(edge))
-            pts.insert(k + 1, (pts[k] + pts[k + 1]) / 2)
-    return np.stack(pts)
 
 
 def template(forward: np.ndarray) -> np.ndarray:
@@ -680,8 +659,6 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         s_knee = s_ank + shin
         # The rings' centroids cut a bent knee's corner on the inside, behind the joint.
         knee = _chain_at(fp, fs, s_knee) + fwd * p.knee_forward
-        if p.completion == "merge_split":
-            foot, ankle, knee, _ = merge_split(np.vstack([fp, hip]), 4)
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
         out[J[side + "Ankle"]], out[J[side + "Foot"]] = ankle, foot
         found.add(side + "Leg")
@@ -751,8 +728,6 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
             if elbow is None:
                 elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
                                   shoulder - fwd - np.array([0.0, 1.0, 0.0]))
-        if p.completion == "merge_split":
-            hand, wrist, elbow, _ = merge_split(np.vstack([hp, shoulder]), 4)
         # An arm whose hand lies on the body has no leaf of its own; the branch found instead
         # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
         reach = np.linalg.norm(wrist - shoulder)
