@@ -54,6 +54,19 @@ def check_points(points: np.ndarray, what: str = "frame") -> np.ndarray:
     return p
 
 
+def principal_axes(clouds: list[np.ndarray], per_cloud: int = 20000) -> np.ndarray:
+    """Principal axes (rows, largest spread first) of the clouds pooled, each centred on its
+    own centroid so that travel between frames does not count as spread."""
+    subs = []
+    for c in clouds:
+        c = np.asarray(c, dtype=np.float64)
+        s = c[:: max(1, len(c) // per_cloud)]
+        subs.append(s - s.mean(axis=0))
+    pooled = np.concatenate(subs)
+    w, vec = np.linalg.eigh(pooled.T @ pooled)
+    return vec[:, ::-1].T
+
+
 def up_vector(points: np.ndarray, up_axis: str | None) -> np.ndarray:
     """Unit up vector in input coordinates.
 
