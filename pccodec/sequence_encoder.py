@@ -27,6 +27,7 @@ from .motion.block_motion import apply_block_motion
 from .motion.block_search import BLOCK_LOG2, BLOCK_LOG2_LOSSLESS, RADIUS, search_block_offsets
 from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_key_skeleton,
                                        residual_count, target_codes)
+from .motion.skinning_common import identity_transforms
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
@@ -216,6 +217,7 @@ class SequenceEncoder:
         the coding thread they are searched once the prediction is made anyway)."""
         motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
                                  self.seq.grid_bits, skin=ref.skin, steps=self._steps)
+        motion = _no_worse_than_still(ref, motion, voxels, self.seq.grid_bits, self._steps)
         if not ahead or not self.seq.tools & ids.TOOL_BLOCK_MOTION:
             return motion, None
         return motion, self._block_offsets(ref.predict(motion)[0], voxels)
@@ -397,6 +399,24 @@ def _report(i, ftype, points, npts, chunks) -> FrameReport:
         k = names[ctype]
         r.bytes[k] = r.bytes.get(k, 0) + len(payload) + ids.CHUNK_OVERHEAD
     return r
+
+
+def _no_worse_than_still(ref: ReferencePredictor, motion: np.ndarray, target: np.ndarray,
+                         depth: int, steps: tuple[int, int] | None) -> np.ndarray:
+    """`motion` (searched from the frame's skeleton) unless the reference predicts the frame
+    better undeformed: a bad skeleton (an extracted one that failed) must not cost bits.
+    Then the better of no deformation and the motion searched from it (the reference's own
+    skeleton taken for the frame's)."""
+    codes = target_codes(target, depth)
+    still = identity_transforms()
+    best, best_count = motion, residual_count(ref.predict(motion)[0], codes)
+    still_count = residual_count(ref.predict(still)[0], codes)
+    if still_count >= best_count:
+        return motion
+    best, best_count = still, still_count
+    alt = estimate_motion(ref.voxels, ref.joints_q, target, ref.joints_q, depth, skin=ref.skin,
+                          steps=steps)
+    return alt if residual_count(ref.predict(alt)[0], codes) < best_count else best
 
 
 def _block_motion(pred, colours, offsets, depth, block_log2):
