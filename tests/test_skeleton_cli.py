@@ -32,6 +32,9 @@ def test_directory_to_json_and_png(tmp_path, capsys):
     assert 700 < seq.positions[0, 9, 1] - 100 < 900
     assert summary["frames"] == 3 and (tmp_path / "png" / "skeleton_strip_000.png").stat().st_size
     assert summary["png"]
+    # The self-check, per frame: a walking body reads well in every frame.
+    assert len(summary["self_check"]) == 3 and summary["poor_frames"] == []
+    assert summary["unusable_frames"] == [] and summary["up"] == [0.0, 1.0, 0.0]
 
 
 def test_printf_pattern_and_no_adjust(tmp_path):

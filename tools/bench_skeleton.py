@@ -19,6 +19,7 @@ spread of bone lengths over the frames ((max - min) / median, <= 10 %).
 
 examples:
   .venv/bin/python tools/bench_skeleton.py --seq /tmp/mh --seq /tmp/cm
+  .venv/bin/python tools/bench_skeleton.py --group tuned=/tmp/a,/tmp/b --group held_out=/tmp/c
   .venv/bin/python tools/bench_skeleton.py --loot 1:31 --png /tmp/loot_png
   .venv/bin/python tools/bench_skeleton.py --units-sweep --seq /tmp/mh
 """
@@ -71,8 +72,28 @@ def depth_floor(fx: FrameExtractor, clouds: list[np.ndarray], gt: np.ndarray,
             "rule_per_joint_cm": dict(zip(JOINT_NAMES, np.round(moved.mean(0), 2).tolist()))}
 
 
+def codec_figure(files: list[Path], gt, tolerance: float = 2.0) -> dict:
+    """Predicted frames' bytes (geometry only, --tolerance 2) with the true skeleton, with the
+    extracted one (what spc-encode does without --skeleton) and with no skeletal motion."""
+    import tempfile
+
+    from pccodec import api
+    from pccodec.bitstream import ids
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, kw in (("ground_truth", {"skeleton": gt}), ("extracted", {}),
+                         ("no_motion", {"motion": "none"})):
+            s = api.encode([str(f) for f in files], Path(tmp) / f"{name}.spc",
+                           geometry_only=True, tolerance=tolerance, **kw)
+            out[name] = sum(r.total_bytes for r in s.reports
+                            if r.frame_type == ids.FRAME_PREDICTED)
+    out["extracted_over_ground_truth"] = out["extracted"] / max(out["ground_truth"], 1)
+    return out
+
+
 def run_generated(path: Path, up: str | None, quiet: bool, params: Params,
-                  floor: bool = False) -> dict:
+                  floor: bool = False, codec: bool = False) -> dict:
     gt = read_skeleton_json(path / "skeleton.json")
     files = resolve_input(str(path))
     clouds = [read_ply(f).positions for f in files]
@@ -94,7 +115,18 @@ def run_generated(path: Path, up: str | None, quiet: bool, params: Params,
                        "jitter_cm": metrics.jitter(x) * cm,
                        "lr_swaps": metrics.lr_swaps(x, gt.positions),
                        "per_joint_cm": dict(zip(JOINT_NAMES, np.round(err.mean(0), 2).tolist()))}
-    extra = {"depth_floor": depth_floor(st.extractor, clouds, gt.positions, cm)} if floor else {}
+    err = metrics.joint_error(st.adjusted, gt.positions).mean(axis=1) * cm * NOMINAL_HEIGHT_M \
+        / height
+    worst = [int(t) for t in np.argsort(-err)[:3]]
+    check = {}
+    check["worst_frames"] = [{"frame": t, "error_cm_at_1_75m": round(float(err[t]), 2),
+                             "self_check": round(st.scores[t], 3)} for t in worst]
+    check["self_check"] = [round(v, 3) for v in st.scores]
+    check["up"] = [round(float(v), 4) for v in st.up]
+    extra = {**check, **({"depth_floor": depth_floor(st.extractor, clouds, gt.positions, cm)}
+                         if floor else {})}
+    if codec:
+        extra["codec"] = codec_figure(files, gt)
     return {**extra, "sequence": str(path), "frames": len(clouds), "points_per_frame":
             int(np.mean([len(c) for c in clouds])), "seconds_per_frame": spf,
             "cpu_seconds_per_frame": cpf, "body_height_m": height,
@@ -169,9 +201,18 @@ def _print_generated(r: dict) -> None:
           f"1.75 m body")
     print(f"  {'stage':9s} {'error cm':>9s} {'at 1.75 m':>10s} {'worst joint':>12s} "
           f"{'jitter cm':>10s} {'L/R swaps':>10s}")
-    for stage, s in r["stages"].items():
+    for stage in ("initial", "matched", "adjusted"):
+        s = r["stages"][stage]
         print(f"  {stage:9s} {s['error_cm']:9.2f} {s['error_cm_at_1_75m']:10.2f} "
               f"{s['max_joint_error_cm']:12.2f} {s['jitter_cm']:10.2f} {s['lr_swaps']:10d}")
+    print("  worst frames (adjusted, at 1.75 m; self-check score): " + ", ".join(
+        f"{w['frame']} {w['error_cm_at_1_75m']:.1f} cm ({w['self_check']:.2f})"
+        for w in r["worst_frames"]) + f"; up found {r['up']}")
+    if "codec" in r:
+        c = r["codec"]
+        print(f"  predicted frames, --tolerance 2, geometry: ground-truth skeleton "
+              f"{c['ground_truth']:,} B, extracted {c['extracted']:,} B "
+              f"(x{c['extracted_over_ground_truth']:.3f}), no motion {c['no_motion']:,} B")
     pj = r["stages"]["adjusted"]["per_joint_cm"]
     print("  adjusted per joint (cm): " + ", ".join(f"{k} {v:.1f}" for k, v in pj.items()))
     if "depth_floor" in r:
@@ -210,7 +251,15 @@ def main(argv: list[str] | None = None) -> int:
                                  epilog="\n\n".join(__doc__.split("\n\n")[4:]))
     ap.add_argument("--seq", type=Path, action="append", default=[], metavar="DIR",
                     help="a generated sequence directory (repeatable)")
-    ap.add_argument("--up", default="y", help="up axis of the generated sequences (default y)")
+    ap.add_argument("--up", default=None, help="up axis of the generated sequences, as "
+                    "spc-skeleton --up (default: found, as spc-skeleton and spc-encode do)")
+    ap.add_argument("--codec", action="store_true",
+                    help="also encode each generated sequence (geometry, --tolerance 2) with "
+                         "its true skeleton, the extracted one and no motion: predicted "
+                         "frames' bytes (slow: three encodes per sequence)")
+    ap.add_argument("--group", action="append", default=[], metavar="NAME=DIR,DIR...",
+                    help="also report the mean over these sequences as group NAME "
+                         "(e.g. tuned=..., held_out=...); their DIRs are added to --seq")
     ap.add_argument("--loot", metavar="A:B", help="loot frames A..B-1 (1-based), e.g. 1:31")
     ap.add_argument("--png", type=Path, metavar="DIR", help="draw the loot skeletons here")
     ap.add_argument("--depth-floor", action="store_true",
@@ -218,21 +267,36 @@ def main(argv: list[str] | None = None) -> int:
                          "surface forces against the ground truth (generated sequences)")
     ap.add_argument("--units-sweep", action="store_true",
                     help="also run the adjustment-units experiment (synthetic, no data needed)")
-    ap.add_argument("--completion", choices=("proportions", "merge_split"),
-                    default="proportions", help="limb completion rule (default proportions)")
     ap.add_argument("--json", action="store_true", help="print all results as JSON")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
-    if not a.seq and not a.loot and not a.units_sweep:
+    if not a.seq and not a.group and not a.loot and not a.units_sweep:
         ap.error("give --seq DIR, --loot A:B and/or --units-sweep")
-    res: dict = {"generated": [], "loot": None, "units_sweep": None}
-    params = Params(completion=a.completion)
+    res: dict = {"generated": [], "groups": {}, "loot": None, "units_sweep": None}
+    groups = {}
+    for g in a.group:
+        name, _, dirs = g.partition("=")
+        groups[name] = [Path(d) for d in dirs.split(",") if d]
+        a.seq += [d for d in groups[name] if d not in a.seq]
+    params = Params()
     try:
         for s in a.seq:
             res["generated"].append(run_generated(s, a.up, a.quiet or a.json, params,
-                                                  a.depth_floor))
+                                                  a.depth_floor, a.codec))
             if not a.json:
                 _print_generated(res["generated"][-1])
+        for name, dirs in groups.items():
+            rows = [r for r in res["generated"] if Path(r["sequence"]) in dirs]
+            e = [r["stages"]["adjusted"]["error_cm_at_1_75m"] for r in rows]
+            g = {"sequences": len(rows), "mean_error_cm_at_1_75m": float(np.mean(e)),
+                 "worst_sequence_error_cm_at_1_75m": float(np.max(e)),
+                 "lr_swaps": sum(r["stages"]["adjusted"]["lr_swaps"] for r in rows)}
+            if all("codec" in r for r in rows):
+                g["worst_extracted_over_ground_truth"] = max(
+                    r["codec"]["extracted_over_ground_truth"] for r in rows)
+            res["groups"][name] = g
+            if not a.json:
+                print(f"\ngroup {name}: {g}")
         if a.loot:
             lo, hi = (int(v) for v in a.loot.split(":"))
             res["loot"] = run_loot(list(range(lo, hi)), a.quiet or a.json, a.png, params)

@@ -38,7 +38,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--first", type=int, help="first frame number (pattern) or position")
     p.add_argument("--count", type=int, help="number of frames")
     p.add_argument("--up", metavar="AXIS", help="the body's up axis: x, y or z, optionally "
-                   "signed (-z); default: detected (longest extent of the first frame)")
+                   "signed (-z); default: chosen among hypotheses (the principal axes of all frames, "
+                   "both signs) by how well the skeletons explain the points")
     p.add_argument("--units-per-metre", type=float, metavar="U",
                    help="input units per metre, stored in the file (default: from the body's "
                         "height, assumed 1.75 m)")
@@ -52,8 +53,10 @@ def parser() -> argparse.ArgumentParser:
 
 
 def body(a: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..skeleton import extract_skeletons
-    from ..skeleton.preprocess import up_vector
+    from ..skeleton.selfcheck import POOR, UNUSABLE
 
     files = resolve_input(a.input, a.first, a.count)
     prog = Progress(a.quiet or a.json)
@@ -78,16 +81,20 @@ def body(a: argparse.Namespace) -> int:
         out = Path(a.png)
         out.mkdir(parents=True, exist_ok=True)
         from ..skeleton.render import save_strip
-        up = up_vector(clouds[0], a.up)
+        up = np.asarray(seq.extra["up"])
         for k in range(0, len(clouds), 10):
             path = out / f"skeleton_strip_{k // 10:03d}.png"
             idx = list(range(k, min(k + 10, len(clouds))))
             save_strip(path, [clouds[i] for i in idx], seq.positions[idx], up,
                        [files[i].name for i in idx])
             pngs.append(str(path))
+    scores = seq.extra["self_check"]
     if a.json:
         print_json({"frames": len(seq), "output": a.output, "units_per_metre":
-                    seq.units_per_metre, "warnings": warns, "png": pngs})
+                    seq.units_per_metre, "up": seq.extra["up"], "self_check": scores,
+                    "poor_frames": [i for i, v in enumerate(scores) if v < POOR],
+                    "unusable_frames": [i for i, v in enumerate(scores) if v < UNUSABLE],
+                    "warnings": warns, "png": pngs})
     elif not a.quiet:
         for w in warns:
             print(f"spc-skeleton: warning: {w}")
