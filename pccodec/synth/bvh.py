@@ -156,8 +156,23 @@ def read_bvh(path: str | Path) -> BvhClip:
         raise InputError(f"{path}: non-numeric value in BVH motion") from None
     if not np.all(np.isfinite(motion)):
         raise InputError(f"{path}: BVH motion contains NaN or infinity")
+    if "LeftUpLeg" in names:
+        names = [_CMU_ALIASES.get(n, n) if not n.endswith("_End") else
+                 _CMU_ALIASES.get(n[:-4], n[:-4]) + "_End" for n in names]
     return BvhClip(tuple(names), tuple(parents), np.asarray(offsets, dtype=np.float64),
                    tuple(channels), motion, frame_time)
+
+
+# The other naming of the CMU conversions (LeftUpLeg, Spine1, LeftForeArm, ...) mapped onto the
+# one the retargeting uses (that of 131_01.bvh); same skeleton, same joint order.
+_CMU_ALIASES = {
+    **{f"{side}{a}": f"{side}{b}" for side in ("Left", "Right") for a, b in (
+        ("UpLeg", "Hip"), ("Leg", "Knee"), ("Foot", "Ankle"), ("ToeBase", "Toe"),
+        ("Shoulder", "Collar"), ("Arm", "Shoulder"), ("ForeArm", "Elbow"), ("Hand", "Wrist"))},
+    "LeftFingerBase": "lhand", "RightFingerBase": "rhand", "LeftHandIndex1": "LFingers",
+    "RightHandIndex1": "RFingers", "LowerBack": "lowerback", "Spine": "Chest",
+    "Spine1": "Chest2", "Neck": "lowerneck", "Neck1": "Neck",
+}
 
 
 def _root_translation(clip: BvhClip, frame_idx: np.ndarray) -> np.ndarray:
