@@ -533,6 +533,28 @@ def _sides(nodes: list[int], centroid: np.ndarray, centre: np.ndarray, left: np.
     return [(n, "L" if v > 0 else "R") for n, v in zip(nodes, lat)]
 
 
+@dataclass
+class _Body:
+    """What the readers of one frame's body parts share: its points and patches, the trunk
+    (head .. Waist patches) with the neck's depth, the facing, and the joints, warnings and
+    limbs found so far."""
+
+    q: np.ndarray
+    p: Params
+    pg: seg.PatchGraph
+    tree: _Tree
+    trunk: list[int]
+    d_sh: float
+    fwd: np.ndarray
+    out: np.ndarray
+    warns: list[str]
+    found: set[str] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.trunk_set = set(self.trunk)
+        self.left = np.cross([0.0, 1.0, 0.0], self.fwd)
+
+
 def initial_skeleton(q: np.ndarray, p: Params | None = None,
                      forward_hint: np.ndarray | None = None,
                      leg_length: float | None = None) -> FrameSkeleton:
@@ -548,6 +570,27 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     dist = seg.geodesic(g, root)
     pg = seg.level_set_patches(q, g, dist, p.level_width, root)
     tree = _Tree(pg)
+    feet, hands, waist_node = _extremities(pg, tree, p, warns)
+    trunk = tree.path(waist_node)[::-1]          # head .. waist
+    d_sh = _neck_depth(q, pg, trunk, p, warns)
+    fwd, own = _frame_facing(q, pg, tree, feet, trunk, d_sh, waist_node, forward_hint, p,
+                             warns)
+    b = _Body(q, p, pg, tree, trunk, d_sh, fwd, template(fwd), warns)
+    chains, looped = _head_and_shoulders(b, hands, dist)
+    d_crotch = float(pg.dist[waist_node])
+    pelvis = _spine(b, d_crotch)
+    measured = _legs(b, feet, pelvis, d_crotch, leg_length)
+    kd = cKDTree(q)
+    _arms(b, hands, chains, looped, kd)
+    _hang_unseen_arms(b)
+    return FrameSkeleton(onto_body(q, kd, b.out, fwd, p.frame_depth), fwd, warns, b.found,
+                         measured, own)
+
+
+def _extremities(pg: seg.PatchGraph, tree: _Tree, p: Params, warns: list[str]
+                 ) -> tuple[list[int], list[int], int]:
+    """The feet and hands (the most persistent leaves; the two lowest are feet) and the
+    Waist node, where the feet's paths meet."""
     ext = tree.extremities(4, p.min_persistence)
     if len(ext) < 4:
         warns.append(f"found {len(ext)} of 4 limbs (a limb missing or touching the body); "
@@ -567,11 +610,13 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
                  and np.isfinite(tree.d[n])]
         waist_node = below[int(np.argmin(np.abs(pg.centroid[below, 0])))] if below else pg.root
         warns.append("the two legs were not both found: the Waist is placed by proportion")
-    trunk = tree.path(waist_node)[::-1]          # head .. waist
-    trunk_set = set(trunk)
-    tc = pg.centroid[trunk]
-    td = pg.dist[trunk]
+    return feet, hands, waist_node
 
+
+def _neck_depth(q: np.ndarray, pg: seg.PatchGraph, trunk: list[int], p: Params,
+                warns: list[str]) -> float:
+    """Geodesic depth of the neck's base on the trunk's chain of rings."""
+    td = pg.dist[trunk]
     # Neck: below the head's widest ring, the trunk first widens past 1.3 × its narrowest
     # radius at the base of the neck; interpolated so the level-set width does not quantise it.
     radius = np.array([np.mean(np.linalg.norm(q[pg.labels == n] - pg.centroid[n], axis=1))
@@ -588,6 +633,16 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     if d_sh is None:
         d_sh = 0.2
         warns.append("no neck found on the trunk: head and shoulders placed by proportion")
+    return d_sh
+
+
+def _frame_facing(q: np.ndarray, pg: seg.PatchGraph, tree: _Tree, feet: list[int],
+                  trunk: list[int], d_sh: float, waist_node: int,
+                  forward_hint: np.ndarray | None, p: Params, warns: list[str]
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The facing used for left and right (the feet's, held to the hint, checked against the
+    torso) and the feet's own without the hint."""
+    trunk_set = set(trunk)
     # Facing direction from the feet (toes point forward), for left/right.
     votes = [v for v in (_foot_direction(q, tree, f, trunk_set, p) for f in feet)
              if v is not None]
@@ -598,10 +653,16 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     if fwd is None:
         fwd = np.array([0.0, 0.0, 1.0])
         warns.append("no foot direction and no previous frame: facing +z assumed")
-    left = np.cross([0.0, 1.0, 0.0], fwd)
+    return fwd, own
 
-    out = template(fwd)
-    found: set[str] = set()
+
+def _head_and_shoulders(b: _Body, hands: list[int], dist: np.ndarray
+                        ) -> tuple[dict, dict]:
+    """Head, CShoulder and the L/R shoulders; also each hand's chain, and the loops of the
+    hands that touch the head."""
+    q, p, pg, tree, d_sh, out, left = b.q, b.p, b.pg, b.tree, b.d_sh, b.out, b.left
+    tc, td = pg.centroid[b.trunk], pg.dist[b.trunk]
+    trunk_set = b.trunk_set
     out[J["Head"]] = _chain_at(tc, td, p.head_frac * d_sh)
     out[J["CShoulder"]] = _chain_at(tc, td, d_sh + p.cshoulder_below_neck)
 
@@ -626,10 +687,15 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         out[J["RShoulder"]] = cs + p.shoulder_spread * (sp[order[:third]].mean(axis=0) - cs)
         out[J["LShoulder"]] = cs + p.shoulder_spread * (sp[order[-third:]].mean(axis=0) - cs)
     else:
-        warns.append("shoulder band too small: shoulders placed by proportion")
+        b.warns.append("shoulder band too small: shoulders placed by proportion")
+    return chains, looped
 
-    # Waist and Spine on the trunk above the crotch.
-    d_crotch = float(pg.dist[waist_node])
+
+def _spine(b: _Body, d_crotch: float) -> np.ndarray:
+    """Waist and Spine on the trunk above the crotch; the pelvis centre the hips are level
+    with."""
+    p, out, fwd, d_sh = b.p, b.out, b.fwd, b.d_sh
+    tc, td = b.pg.centroid[b.trunk], b.pg.dist[b.trunk]
     out[J["Waist"]] = _chain_at(tc, td, d_crotch - p.waist_above_crotch)
     d_cs = d_sh + p.cshoulder_below_neck
     d_w = d_crotch - p.waist_above_crotch
@@ -639,6 +705,15 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
     for name in ("Head", "CShoulder", "Spine", "Waist"):
         out[J[name]] -= fwd * p.trunk_back
 
+    return pelvis
+
+
+def _legs(b: _Body, feet: list[int], pelvis: np.ndarray, d_crotch: float,
+          leg_length: float | None) -> float | None:
+    """Hips, knees, ankles and feet of the legs found; the longer leg's geodesic when both
+    are (None otherwise)."""
+    q, p, pg, tree, out, fwd, left = b.q, b.p, b.pg, b.tree, b.out, b.fwd, b.left
+    trunk_set = b.trunk_set
     # Legs: with two, the one further to the body's left is the left leg. The longer leg's
     # geodesic (a foot lifted or turned shortens the other) sets the shin's length.
     measured = max(float(pg.dist[f]) - d_crotch for f in feet) if len(feet) == 2 else None
@@ -661,92 +736,101 @@ def initial_skeleton(q: np.ndarray, p: Params | None = None,
         knee = _chain_at(fp, fs, s_knee) + fwd * p.knee_forward
         out[J[side + "Hip"]], out[J[side + "Knee"]] = hip, knee
         out[J[side + "Ankle"]], out[J[side + "Foot"]] = ankle, foot
-        found.add(side + "Leg")
-    # Arms.
-    kd = cKDTree(q)
-    # An arm is left or right by where it joins the trunk, not by where its hand is: hands
-    # cross the midline (arms folded, a hand on the other shoulder; the dance steps of
-    # 131_01 from 3.5 s: 10.95 -> 6.16 cm).
-    joins = pg.centroid.copy()
+        b.found.add(side + "Leg")
+    return measured
+
+
+def _arms(b: _Body, hands: list[int], chains: dict, looped: dict, kd: cKDTree) -> None:
+    """Elbows, wrists and hands of the arms found; an arm is left or right by where it joins
+    the trunk, not by where its hand is: hands cross the midline (arms folded, a hand on the
+    other shoulder; the dance steps of 131_01 from 3.5 s: 10.95 -> 6.16 cm)."""
+    joins = b.pg.centroid.copy()
     for h, (hp, _, _) in chains.items():
         joins[h] = looped[h][-1] if h in looped else hp[-1]
+    for h, side in _sides(hands, joins, b.out[J["CShoulder"]], b.left):
+        _arm(b, h, side, chains, looped, kd)
+
+
+def _arm(b: _Body, h: int, side: str, chains: dict, looped: dict, kd: cKDTree) -> None:
+    """One arm, from the hand `h`'s chain (or its loop round the head)."""
+    p, pg, tree, out, fwd, d_sh = b.p, b.pg, b.tree, b.out, b.fwd, b.d_sh
     full_arm = p.upper_arm + p.forearm + p.wrist_from_tip
-    for h, side in _sides(hands, joins, out[J["CShoulder"]], left):
-        hp, hs, _ = chains[h]
-        path = tree.path(h)[: len(hp)]
-        n_ok = _clean_chain(pg.size[path])
-        hp, hs = hp[:n_ok], hs[:n_ok]
-        shoulder = out[J[side + "Shoulder"]]
-        s_elb = p.wrist_from_tip + p.forearm
-        loop = None
-        if h in looped:
-            # From the hand to the shoulder, measured from the fingertips: the fingers lying
-            # on the head are in the head's patches, the arm's own patches start at the knuckles.
-            loop = np.vstack([looped[h], shoulder])
-            arc = _arc(loop)
-            if 0.6 * full_arm <= arc[-1] <= 1.6 * full_arm:
-                hp, hs = loop, arc + p.hand_from_tip
-            else:
-                loop = None
-        if loop is None and _cut_tip(pg.size[path[:n_ok]],
-                                     hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
-            # The hand lies on the body (a hand on the buttock, on the thigh), and the
-            # geodesic reached it from there: the chain is the arm up from the wrist. The
-            # hand carries on the forearm's line.
-            hs = _arc(hp) + p.wrist_from_tip
-            wrist = hp[0]
-            elbow = _chain_at(hp, hs, s_elb)
-            v = wrist - elbow
-            hand = wrist + v / max(float(np.linalg.norm(v)), 1e-12) * (
-                p.wrist_from_tip - p.hand_from_tip)
+    hp, hs, _ = chains[h]
+    path = tree.path(h)[: len(hp)]
+    n_ok = _clean_chain(pg.size[path])
+    hp, hs = hp[:n_ok], hs[:n_ok]
+    shoulder = out[J[side + "Shoulder"]]
+    s_elb = p.wrist_from_tip + p.forearm
+    loop = None
+    if h in looped:
+        # From the hand to the shoulder, measured from the fingertips: the fingers lying
+        # on the head are in the head's patches, the arm's own patches start at the knuckles.
+        loop = np.vstack([looped[h], shoulder])
+        arc = _arc(loop)
+        if 0.6 * full_arm <= arc[-1] <= 1.6 * full_arm:
+            hp, hs = loop, arc + p.hand_from_tip
         else:
-            wrist = _chain_at(hp, hs, p.wrist_from_tip)
-            # The hand is rigid: its direction from the chain, its length fixed (the chain
-            # bends differently through a thumb or through the fingers).
-            v = _chain_at(hp, hs, p.hand_from_tip) - wrist
-            nv = float(np.linalg.norm(v))
-            hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
-            elbow = _chain_at(hp, hs, s_elb)
-            if loop is not None:
-                # A bent arm's rings cut the elbow's corner, and arc lengths along them run
-                # short: the elbow is the corner itself, the centroid between wrist and
-                # shoulder farthest from the line between them.
-                rel = hp - shoulder
-                u = wrist - shoulder
-                u = u / max(float(np.linalg.norm(u)), 1e-12)
-                off = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
-                elbow = hp[int(np.argmax(np.where(hs > p.wrist_from_tip, off, -1.0)))].copy()
-        if hs[-1] < s_elb:
-            # The forearm ran into the body before the elbow. A bent elbow held off the body
-            # sticks out as a leaf of its own (the tree reaches it down the upper arm, the
-            # hand through the body): the elbow is that leaf. Otherwise put it at arm's
-            # length from shoulder and wrist, behind and below the line between them (an
-            # elbow bends only one way, and an arm bent against the body hangs).
-            k_wrist = int(np.searchsorted(hs, p.wrist_from_tip))
-            elbow = _elbow_leaf(tree, path[:n_ok], k_wrist, shoulder, wrist,
-                                d_sh + p.shoulder_band, p)
-            if elbow is None:
-                elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
-                                  shoulder - fwd - np.array([0.0, 1.0, 0.0]))
-        # An arm whose hand lies on the body has no leaf of its own; the branch found instead
-        # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
-        reach = np.linalg.norm(wrist - shoulder)
-        off_hand = float(np.max(kd.query(np.stack([hand, wrist]))[0]))
-        off_elbow = float(kd.query(elbow)[0])
-        if max(off_hand, off_elbow) > p.max_off_surface or \
-                reach > 1.15 * (p.upper_arm + p.forearm):
-            warns.append(f"{side} arm not found clearly (on the body?): tracked from the "
-                         "frames that show it")
-            continue
-        out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
-        found.add(side + "Arm")
-    # An arm not seen lies on the body. Until the frames around it say where (tracking), it
-    # hangs straight down from its shoulder at the model's bone lengths: the template's arm,
-    # a fixed standing pose, is 0.06-0.1 longer and ignores where the shoulder is.
-    hang = np.cumsum([p.upper_arm, p.forearm, p.wrist_from_tip - p.hand_from_tip])
+            loop = None
+    if loop is None and _cut_tip(pg.size[path[:n_ok]],
+                                 hs[-1] + np.linalg.norm(hp[-1] - shoulder), p):
+        # The hand lies on the body (a hand on the buttock, on the thigh), and the
+        # geodesic reached it from there: the chain is the arm up from the wrist. The
+        # hand carries on the forearm's line.
+        hs = _arc(hp) + p.wrist_from_tip
+        wrist = hp[0]
+        elbow = _chain_at(hp, hs, s_elb)
+        v = wrist - elbow
+        hand = wrist + v / max(float(np.linalg.norm(v)), 1e-12) * (
+            p.wrist_from_tip - p.hand_from_tip)
+    else:
+        wrist = _chain_at(hp, hs, p.wrist_from_tip)
+        # The hand is rigid: its direction from the chain, its length fixed (the chain
+        # bends differently through a thumb or through the fingers).
+        v = _chain_at(hp, hs, p.hand_from_tip) - wrist
+        nv = float(np.linalg.norm(v))
+        hand = wrist + v / nv * (p.wrist_from_tip - p.hand_from_tip) if nv > 1e-9 else wrist
+        elbow = _chain_at(hp, hs, s_elb)
+        if loop is not None:
+            # A bent arm's rings cut the elbow's corner, and arc lengths along them run
+            # short: the elbow is the corner itself, the centroid between wrist and
+            # shoulder farthest from the line between them.
+            rel = hp - shoulder
+            u = wrist - shoulder
+            u = u / max(float(np.linalg.norm(u)), 1e-12)
+            off = np.linalg.norm(rel - np.outer(rel @ u, u), axis=1)
+            elbow = hp[int(np.argmax(np.where(hs > p.wrist_from_tip, off, -1.0)))].copy()
+    if hs[-1] < s_elb:
+        # The forearm ran into the body before the elbow. A bent elbow held off the body
+        # sticks out as a leaf of its own (the tree reaches it down the upper arm, the
+        # hand through the body): the elbow is that leaf. Otherwise put it at arm's
+        # length from shoulder and wrist, behind and below the line between them (an
+        # elbow bends only one way, and an arm bent against the body hangs).
+        k_wrist = int(np.searchsorted(hs, p.wrist_from_tip))
+        elbow = _elbow_leaf(tree, path[:n_ok], k_wrist, shoulder, wrist,
+                            d_sh + p.shoulder_band, p)
+        if elbow is None:
+            elbow = _two_bone(shoulder, wrist, p.upper_arm, p.forearm,
+                              shoulder - fwd - np.array([0.0, 1.0, 0.0]))
+    # An arm whose hand lies on the body has no leaf of its own; the branch found instead
+    # (an elbow, a fold) gives joints off the body or a wrist out of reach of the shoulder.
+    reach = np.linalg.norm(wrist - shoulder)
+    off_hand = float(np.max(kd.query(np.stack([hand, wrist]))[0]))
+    off_elbow = float(kd.query(elbow)[0])
+    if max(off_hand, off_elbow) > p.max_off_surface or \
+            reach > 1.15 * (p.upper_arm + p.forearm):
+        b.warns.append(f"{side} arm not found clearly (on the body?): tracked from the "
+                       "frames that show it")
+        return
+    out[J[side + "Hand"]], out[J[side + "Wrist"]], out[J[side + "Elbow"]] = hand, wrist, elbow
+    b.found.add(side + "Arm")
+
+
+def _hang_unseen_arms(b: _Body) -> None:
+    """An arm not seen lies on the body. Until the frames around it say where (tracking), it
+    hangs straight down from its shoulder at the model's bone lengths: the template's arm,
+    a fixed standing pose, is 0.06-0.1 longer and ignores where the shoulder is."""
+    hang = np.cumsum([b.p.upper_arm, b.p.forearm, b.p.wrist_from_tip - b.p.hand_from_tip])
     for side in ("L", "R"):
-        if side + "Arm" not in found:
+        if side + "Arm" not in b.found:
             for name, r in zip(("Elbow", "Wrist", "Hand"), hang):
-                out[J[side + name]] = out[J[side + "Shoulder"]] - np.array([0.0, r, 0.0])
-    return FrameSkeleton(onto_body(q, kd, out, fwd, p.frame_depth), fwd, warns, found,
-                         measured, own)
+                b.out[J[side + name]] = b.out[J[side + "Shoulder"]] - np.array([0.0, r, 0.0])
