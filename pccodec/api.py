@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import builtins
+import math
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -28,6 +29,8 @@ class EncodeSummary:
     bytes: int = 0
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
+    settings: dict = field(default_factory=dict)        # the preset and tool settings used
+    rate_control: dict | None = None                     # targets, choices, where it landed
 
     @property
     def bits_per_point(self) -> float:
@@ -80,71 +83,65 @@ def _fps_rational(fps: float | Fraction | tuple[int, int]) -> tuple[int, int]:
     return int(num), int(den)
 
 
-def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float | None = None,
-           bits: int | None = None, fps: float | tuple[int, int] = 30,
-           colour: str = "lossless", colour_qp: int | None = None,
-           geometry_only: bool = False, intra_only: bool = False, motion: str = "skeleton",
-           skeleton: object = None, tolerance: float = 0, prune: int = 4,
-           block_motion: bool | None = None, block_size: int | None = None,
-           reference: str = "key", context_carry: bool = True, motion_steps: bool = True,
-           gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
-           progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
+def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None = None,
+           voxel_size: float | None = None, bits: int | None = None,
+           fps: float | tuple[int, int] = 30, colour: str | None = None,
+           colour_qp: int | None = None, geometry_only: bool = False, intra_only: bool = False,
+           skeleton: object = None, tolerance: float | None = None,
+           target_bitrate: float | None = None, target_d1: float | None = None,
+           target_y: float | None = None, peak: float | None = None, threads: int = 1,
+           progress: Callable[..., None] | None = None, **tools: object) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
+    preset: a name of pccodec.presets.PRESETS (default "balanced"): the coding-tool settings.
+    Any of the preset's options (`motion`, `reference`, `block_motion`, `block_size`,
+    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`) given as a keyword
+    overrides it; what each does: `spc-encode --help`; figures: docs/encoder-presets.md.
+    colour: "lossless" or "lossy"; None: lossless unless `colour_qp` > 0 or a target moves it.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
-    tolerance: lossy predicted geometry, in voxels (Euclidean, at most 8): predicted voxels
-    that close to the target are kept; prune: missed specks of at most this many voxels are
-    dropped too (0: every target voxel ends within `tolerance` of the decoded frame).
-    block_motion: predicted frames also move blocks of the prediction by searched offsets
-    (bitstream 1.3). None (default): on; with a tolerance it saves a third of the bits,
-    lossless 1–2 % (docs/motion-prediction.md). False writes streams a 1.0 decoder reads.
-    block_size: the blocks' edge in voxels, 8, 16 or 32; None (default): 32 lossless, 16 with
-    a tolerance.
-    reference: "key" predicts every frame of a GOP from its key frame (frames decode in
-    parallel); "previous" predicts each from the frame before (bitstream 1.4), which is nearer
-    in time: fewer bits, but a GOP's frames decode one after another; "interleaved" predicts
-    each from the frame two before it (bitstream 1.6): two chains, even and odd frames, which
-    decode two frames at once, for 3-4 % more bits than "previous".
-    context_carry: a predicted frame's geometry coder starts from what its reference frame's
-    payload learnt instead of from scratch (bitstream 1.5): lossless, 7–10 % fewer geometry
-    bits in predicted frames (docs/geometry-coding.md). False (and motion_steps False) writes
-    1.4 or older streams.
-    motion_steps: bone motion is sent on steps fitted to the grid (finer than a quarter voxel
-    of movement) with each quaternion's w derived (bitstream 1.6): about half the side
-    information, which matters on coarse grids (docs/motion-prediction.md). False writes 1.5
-    or older streams.
+    tolerance: lossy predicted geometry, in voxels (Euclidean, at most 8).
+    target_bitrate (Mbit/s at `fps`), target_d1, target_y (dB): the encoder chooses the voxel
+    size, tolerance and colour qp to land on them (pccodec/rate_control.py); `peak` is D1's
+    (default 1023, docs/metrics.md).
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
-    progress: called as progress(stage, done, total).
+    progress: called as progress(stage, done, total, status), status a short text (frames/s,
+    the running bitrate, the distance to a target).
     """
     from .geometry.tolerance import MAX_TOLERANCE
+    from .presets import resolve
+    from .rate_control import RateController, Targets
     from .sequence_encoder import EncoderOptions, SequenceEncoder
     from .voxelize import choose_grid, merge_duplicates
 
     t0 = time.perf_counter()
-    if colour not in ("lossless", "lossy"):
+    targets = Targets(target_bitrate, target_d1, target_y,
+                      **({} if peak is None else {"peak": float(peak)}))
+    _check_targets(targets)
+    if colour not in (None, "lossless", "lossy"):
         raise InputError("colour must be 'lossless' or 'lossy'")
-    if motion not in ("skeleton", "none"):
-        raise InputError("motion must be 'skeleton' or 'none'")
-    if reference not in ("key", "previous", "interleaved"):
-        raise InputError("reference must be 'key', 'previous' or 'interleaved'")
-    if reference != "key" and tolerance:
-        # Each decoded frame keeps only what lies within T of its target, so a frame predicted
-        # from it starts thinner, and the loss compounds along the GOP (docs/motion-prediction.md).
-        raise InputError(f"--reference {reference} is for lossless geometry: with --tolerance "
-                         "each frame would be predicted from one that already lost voxels")
-    qp = colour_qp if colour_qp is not None else (0 if colour == "lossless" else 16)
-    if not 0 <= qp <= 63:
+    if colour == "lossless" and colour_qp:
+        raise InputError("--colour lossless codes colour exactly: drop --colour-qp "
+                         f"{colour_qp} or use --colour lossy")
+    if colour_qp is not None and not 0 <= colour_qp <= 63:
         raise InputError("--colour-qp must be 0..63")
-    if colour == "lossy" and qp == 0:
+    if colour == "lossy" and colour_qp == 0:
         raise InputError("lossy colour needs --colour-qp > 0")
-    if not 0 <= tolerance <= MAX_TOLERANCE or prune < 0 or max_gop < 1 or not gop_threshold >= 0:
-        raise InputError(f"tolerance in [0, {MAX_TOLERANCE:g}], prune >= 0, max_gop >= 1 and "
-                         "gop_threshold >= 0 are required")
-    if block_size not in (None, 8, 16, 32):
-        raise InputError("block_size must be 8, 16 or 32 voxels")
+    qp = colour_qp if colour_qp is not None else (16 if colour == "lossy" else 0)
+    if targets.any() and tolerance is not None and (target_d1 is not None or (
+            target_bitrate is not None and (geometry_only or colour == "lossless"))):
+        raise InputError("a geometry target chooses the tolerance: drop --tolerance")
+    if tolerance is not None and not 0 <= tolerance <= MAX_TOLERANCE:
+        raise InputError(f"tolerance must be in [0, {MAX_TOLERANCE:g}]")
+    tol = float(tolerance or 0)
+    lossy_geometry = bool(tol) or target_d1 is not None or (
+        target_bitrate is not None and (geometry_only or colour == "lossless"))
+    res = resolve(preset, tools, lossy_geometry=lossy_geometry,
+                  lossy_colour=bool(qp) or target_y is not None, target=targets.any())
+    st = res.tools
+    _check_tools(st, res.reference, tol, lossy_geometry)
     if not 1 <= threads <= 64:
         raise InputError("threads must be 1..64")
     frames = list(frames)
@@ -154,32 +151,50 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     for k, f in enumerate(frames):
         clouds.append(_as_cloud(f))
         if progress:
-            progress("read", k + 1, len(frames))
+            progress("read", k + 1, len(frames), "")
     notes = sorted({n for c in clouds for n in c.notes})
-    grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
     has_colour = not geometry_only and all(c.colours is not None for c in clouds)
     if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
         notes.append("some frames have no colour: colour dropped for the whole sequence")
+    fps_q = _fps_rational(fps)
+    control = None
+    if targets.any():
+        control = RateController(targets, len(clouds), fps_q[0] / fps_q[1], st.max_gop)
+        plan = control.probe([c.positions for c in clouds],
+                             clouds[0].colours if has_colour else None, intra_only=intra_only,
+                             voxel_size=voxel_size, bits=bits,
+                             tolerance_given=tolerance is not None, colour_mode=colour,
+                             colour_qp_given=colour_qp is not None)
+        voxel_size = plan.voxel_size
+        if plan.colour is not None:
+            qp = plan.qp
+    grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
     joints_fn = None
-    if not intra_only and motion == "skeleton" and len(clouds) > 1:
+    if not intra_only and st.motion == "skeleton" and len(clouds) > 1:
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
-    opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
-                          motion=motion, tolerance=float(tolerance), prune=int(prune),
-                          block_motion=block_motion is None or bool(block_motion),
-                          block_log2=None if block_size is None else block_size.bit_length() - 1,
-                          gop_threshold=gop_threshold,
-                          max_gop=max_gop, reference=reference,
-                          context_carry=bool(context_carry), motion_steps=bool(motion_steps),
-                          threads=threads)
+    opts = EncoderOptions(colour_qp=qp, intra_only=intra_only, motion=st.motion,
+                          tolerance=tol, prune=st.prune, block_motion=st.block_motion,
+                          block_log2=None if st.block_size is None
+                          else st.block_size.bit_length() - 1,
+                          gop_threshold=st.gop_threshold, max_gop=st.max_gop,
+                          reference=res.reference, context_carry=st.context_carry,
+                          motion_steps=st.motion_steps,
+                          threads=threads,
+                          tolerance_tool=control is not None and control.plan.geometry is not None,
+                          keep_decoded=control is not None and (target_d1 is not None
+                                                                or target_y is not None))
+    meta = res.metadata()
+    if control is not None:
+        meta["targets"] = targets.as_dict()
     path = Path(path)
-    summary = EncodeSummary(path, grid, notes=notes)
+    summary = EncodeSummary(path, grid, notes=notes, settings=meta)
     try:
         out = builtins.open(path, "wb")
     except OSError as e:
         raise InputError(f"{path}: cannot write: {e.strerror}") from None
     with out:
-        enc = SequenceEncoder(out, grid, len(clouds), _fps_rational(fps), has_colour, opts,
-                              joints_fn, _frame_names(frames))
+        enc = SequenceEncoder(out, grid, len(clouds), fps_q, has_colour, opts,
+                              joints_fn, _frame_names(frames), meta)
 
         def voxels(k: int) -> tuple[np.ndarray, np.ndarray | None]:
             return merge_duplicates(grid.quantise(clouds[k].positions),
@@ -187,6 +202,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
 
         # voxelised frames: this one, the next ones, and the one before (a reference)
         ready: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
+        coded = 0
         try:
             for k, c in enumerate(clouds):
                 # The next frames are voxelised now so that their motion searches can start
@@ -199,16 +215,83 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                                      {j: ready[j][0] for j in (a - 2, a - 1) if j in ready})
                 ready.pop(k - 1, None)
                 vox, col = ready[k]
-                summary.reports.append(enc.add_frame(vox, col, len(c)))
+                if control is not None:
+                    control.before(enc.opt)
+                report = enc.add_frame(vox, col, len(c))
+                if control is not None:
+                    control.after(report, c.positions, _input_colours(vox, report, col), grid)
+                report.decoded = None          # the frame's arrays are not kept
+                summary.reports.append(report)
                 summary.input_points += len(c)
+                coded += report.total_bytes
                 if progress:
-                    progress("encode", k + 1, len(clouds))
+                    progress("encode", k + 1, len(clouds),
+                             _status(k + 1, time.perf_counter() - t0, coded, fps_q, control))
             enc.close()
         finally:
             enc.shutdown()
     summary.bytes = path.stat().st_size
     summary.seconds = time.perf_counter() - t0
+    if control is not None:
+        summary.rate_control = control.summary()
+        summary.notes.extend(control.check_landing())
     return summary
+
+
+def _check_targets(t) -> None:
+    if t.bitrate is not None and not (math.isfinite(t.bitrate) and t.bitrate > 0):
+        raise InputError("--target-bitrate must be a positive number of Mbit/s")
+    for name, v in (("--target-d1", t.d1), ("--target-y", t.y)):
+        if v is not None and not (math.isfinite(v) and 0 < v < 200):
+            raise InputError(f"{name} must be a PSNR in dB (0 to 200)")
+    if not (math.isfinite(t.peak) and t.peak > 0):
+        raise InputError("--peak must be a positive number")
+
+
+def _check_tools(st, reference: str, tolerance: float, lossy_geometry: bool) -> None:
+    if st.motion not in ("skeleton", "none"):
+        raise InputError("motion must be 'skeleton' or 'none'")
+    if reference not in ("key", "previous", "interleaved"):
+        raise InputError("reference must be 'key', 'previous' or 'interleaved'")
+    if reference != "key" and lossy_geometry:
+        # Each decoded frame keeps only what lies within T of its target, so a frame predicted
+        # from it starts thinner, and the loss compounds along the GOP (docs/motion-prediction.md).
+        what = f"--tolerance {tolerance:g}" if tolerance else "a geometry target"
+        raise InputError(f"--reference {reference} is for lossless geometry: with {what} "
+                         "each frame would be predicted from one that already lost voxels")
+    if st.prune < 0 or st.max_gop < 1 or not st.gop_threshold >= 0:
+        raise InputError("prune >= 0, max_gop >= 1 and gop_threshold >= 0 are required")
+    if st.block_size not in (None, 8, 16, 32):
+        raise InputError("block_size must be 8, 16 or 32 voxels")
+
+
+def _input_colours(vox: np.ndarray, report, colours: np.ndarray | None) -> np.ndarray | None:
+    """The input colours of the decoded voxels, in the decoded order (for the Y target): a
+    decoded voxel the input lacks (kept by a tolerance) has none, so only lossless geometry
+    is measured exactly; the others take their nearest input voxel's."""
+    if colours is None or report.decoded is None or report.decoded[1] is None:
+        return None
+    dec = report.decoded[0]
+    keys = _voxel_keys(vox)
+    order = np.argsort(keys)
+    at = np.minimum(np.searchsorted(keys[order], _voxel_keys(dec)), len(keys) - 1)
+    if np.array_equal(keys[order][at], _voxel_keys(dec)):
+        return colours[order[at]]
+    from scipy.spatial import cKDTree
+    _, nearest = cKDTree(vox).query(dec, workers=-1)
+    return colours[nearest]
+
+
+def _voxel_keys(v: np.ndarray) -> np.ndarray:
+    v = v.astype(np.int64)
+    return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
+
+
+def _status(done: int, seconds: float, coded: int, fps: tuple[int, int], control) -> str:
+    if control is not None:
+        return f"{done / max(seconds, 1e-9):.2f} frames/s, {control.status()}"
+    mbit = coded * 8 * fps[0] / fps[1] / done / 1e6
+    return f"{done / max(seconds, 1e-9):.2f} frames/s, {mbit:.2f} Mbit/s"
 
 
 def _skeleton_joints(skeleton, clouds, grid, notes, names):

@@ -30,36 +30,47 @@ from .motion.motion_estimation import (estimate_motion, motion_steps, quantise_k
 from .motion.motion_syntax import (MAX_MOTION_BLOCKS, write_block_motion, write_bone_motion,
                                    write_key_skeleton)
 from .errors import InputError
+from .presets import DEFAULT_PRESET, PRESETS
 from .sequence_common import ReferencePredictor, point_budget, reference_reach
 from .voxelize import Grid
 
 # Lossy colour: frames between searches for the skipped levels; the others reuse the last
 # frame's (docs/colour-coding.md, "Skipped levels in a sequence").
 SKIP_SEARCH_INTERVAL = 8
+
 # Context carry: predicted frames of fewer voxels than this are also coded from a fresh coder
 # state (FLAG_FRESH), and the smaller payload kept. On the walk at voxel size 8 (12k voxels)
 # the carried state cost 7-10 % more; on every frame of loot (780k) it saves 7-10 %.
 FRESH_TRIAL_POINTS = 1 << 17
 
 
+_BALANCED = PRESETS[DEFAULT_PRESET]
+
+
 @dataclass
 class EncoderOptions:
+    """Every default is the `balanced` preset's (pccodec/presets.py). colour_qp and tolerance
+    may change between add_frame() calls (rate control, pccodec/rate_control.py)."""
+
     colour_qp: int = 0                  # 0 = lossless colour
-    geometry_only: bool = False
     intra_only: bool = False
-    motion: str = "skeleton"            # "skeleton" | "none"
+    motion: str = _BALANCED.motion      # "skeleton" | "none"
     tolerance: float = 0.0              # lossy predicted geometry: voxels kept within T
-    prune: int = 4                      # with a tolerance: drop missed specks this small
-    block_motion: bool = False          # predicted frames refine the skinning per block
+    prune: int = _BALANCED.prune        # with a tolerance: drop missed specks this small
+    block_motion: bool = _BALANCED.block_motion   # predicted frames refine the skinning per block
     block_log2: int | None = None       # block edge 2^b; None: 32³ lossless, 16³ with a tolerance
-    gop_threshold: float = 0.98         # key frame when a predicted frame costs more than this
-                                        # fraction of a key frame; >= 1: never (only max_gop)
-    max_gop: int = 32
-    reference: str = "key"              # "key" | "previous" | "interleaved": what predicted
+    gop_threshold: float = _BALANCED.gop_threshold  # key frame when a predicted frame costs more
+                                        # than this fraction of a key frame; >= 1: only max_gop
+    max_gop: int = _BALANCED.max_gop
+    reference: str = _BALANCED.reference  # "key" | "previous" | "interleaved": what predicted
                                         # frames are predicted from
-    context_carry: bool = False         # predicted geometry starts from its reference's state
-    motion_steps: bool = False          # bone motion on steps fitted to the grid, w derived
+    context_carry: bool = _BALANCED.context_carry  # predicted geometry starts from its
+                                        # reference's coder state
+    motion_steps: bool = _BALANCED.motion_steps   # bone motion on grid-fitted steps, w derived
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
+    tolerance_tool: bool = False        # announce the tolerance tool even while tolerance is 0
+                                        # (a rate controller may raise it later)
+    keep_decoded: bool = False          # FrameReport.decoded holds what the decoder will have
 
 
 @dataclass
@@ -72,6 +83,7 @@ class FrameReport:
     missed_fraction: float | None = None    # target voxels the prediction does not contain
     residual_voxels: int | None = None      # |target XOR prediction| before any tolerance
     cost_ratio: float | None = None         # predicted / estimated key-frame bytes, no colour
+    decoded: tuple | None = None            # (voxels, colours) as decoded, with keep_decoded
 
     @property
     def total_bytes(self) -> int:
@@ -99,7 +111,7 @@ class SequenceEncoder:
     def __init__(self, f: BinaryIO, grid: Grid, frame_count: int, fps: tuple[int, int],
                  has_colour: bool, options: EncoderOptions,
                  skeleton_joints: Callable[[int], np.ndarray] | None = None,
-                 frame_names: list[str] | None = None) -> None:
+                 frame_names: list[str] | None = None, settings: dict | None = None) -> None:
         self.opt = options
         self.grid = grid
         predicted = not options.intra_only and frame_count > 1
@@ -107,7 +119,8 @@ class SequenceEncoder:
         tools = ((ids.TOOL_COLOUR if has_colour else 0)
                  | (ids.TOOL_PREDICTED_FRAMES if predicted else 0)
                  | (ids.TOOL_SKELETON_MOTION if use_skeleton else 0)
-                 | (ids.TOOL_GEOMETRY_TOLERANCE if predicted and options.tolerance else 0)
+                 | (ids.TOOL_GEOMETRY_TOLERANCE
+                    if predicted and (options.tolerance or options.tolerance_tool) else 0)
                  | (ids.TOOL_BLOCK_MOTION if predicted and options.block_motion else 0)
                  | (ids.TOOL_PREVIOUS_REFERENCE
                     if predicted and options.reference in ("previous", "interleaved") else 0)
@@ -130,8 +143,10 @@ class SequenceEncoder:
                  else ids.MINOR_COLOUR_RAHT_MIX if lossy_colour else ids.MINOR_BASE)
         self._w = ChunkWriter(f, minor)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
-        if frame_names:
-            meta = {"encoder": "pccodec", "frame_names": frame_names}
+        if frame_names or settings:
+            # informative only (docs/bitstream.md, `meta`): spc-decode's names, spc-info's settings
+            meta = {"encoder": "pccodec", **({"frame_names": frame_names} if frame_names else {}),
+                    **(settings or {})}
             self._w.chunk(ids.CHUNK_METADATA, json.dumps(meta).encode("utf-8"))
         self._index = FrameIndex()
         self._key: _Key | None = None
@@ -146,7 +161,8 @@ class SequenceEncoder:
         self._carry = bool(tools & ids.TOOL_CONTEXT_CARRY)
         self._steps = motion_steps(grid.bits) if tools & ids.TOOL_MOTION_STEPS else None
         self._block_log2 = (options.block_log2 if options.block_log2 is not None
-                            else BLOCK_LOG2 if options.tolerance else BLOCK_LOG2_LOSSLESS)
+                            else BLOCK_LOG2 if options.tolerance or options.tolerance_tool
+                            else BLOCK_LOG2_LOSSLESS)
         self._refs: dict[int, ReferencePredictor] = {}   # chained: references built ahead
 
     def prefetch(self, i: int, voxels: np.ndarray,
@@ -243,6 +259,14 @@ class SequenceEncoder:
             self._skips = read_skip_levels(payload, payload[1], self.seq.grid_bits)
         return payload
 
+    def _decoded_colours(self, voxels, colours, chunks, ref):
+        """The colours the decoder will have for a frame whose chunks are `chunks`."""
+        if colours is None or not self.opt.colour_qp:
+            return colours
+        from .attributes.colour_decoder import decode_colours
+        payload = next(p for c, p in chunks if c == ids.CHUNK_COLOUR)
+        return decode_colours(voxels, payload, self.seq.grid_bits, reference=ref)
+
     # --- frame decisions ----------------------------------------------------------------------
     def add_frame(self, voxels: np.ndarray, colours: np.ndarray | None,
                   input_points: int | None = None) -> FrameReport:
@@ -291,6 +315,8 @@ class SequenceEncoder:
                 dec_colours = decode_colours(voxels, chunks[2][1], seq.grid_bits)
             self._key = _Key(i, {i: self._reference(i, voxels, dec_colours, joints, gstate)},
                              report.shape_bytes / max(len(voxels), 1))
+        if self.opt.keep_decoded:
+            report.decoded = (voxels, self._decoded_colours(voxels, colours, chunks, None))
         return chunks, report
 
     def _try_predicted(self, i, target, colours, npts):
@@ -351,6 +377,7 @@ class SequenceEncoder:
                       / max(key.shape_bytes_per_point * len(target), 1e-9))
         if self.opt.gop_threshold < 1 and cost_ratio > self.opt.gop_threshold:
             return None, None
+        ref = None
         if colours is not None:
             colours = colours[order]
             ref = carry_colours(target, pred_voxels, pred_colours)
@@ -368,6 +395,9 @@ class SequenceEncoder:
         report.missed_fraction = missed
         report.residual_voxels = residual
         report.cost_ratio = cost_ratio
+        if self.opt.keep_decoded:
+            report.decoded = (target, colours if self._chained else
+                              self._decoded_colours(target, colours, chunks, ref))
         key.prev_motion = motion
         key.gop_len += 1
         return chunks, report

@@ -99,6 +99,14 @@ def test_decode_threads_write_the_same_files(plydir, tmp_path):
     ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--bits", "0"], "--bits"),
     ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--reference", "previous", "--tolerance",
                     "1"], "lossless geometry"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--preset", "lossless", "--tolerance", "2"],
+     "keeps geometry and colour lossless"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--target-bitrate", "5", "--intra-only",
+                    "--colour", "lossless"], "nothing to adjust"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--target-bitrate", "100000",
+                    "--geometry-only"], "unreachable target"),
+    ("spc_encode", ["{tmp}/in", "-o", "{tmp}/x.spc", "--colour", "lossless", "--colour-qp", "20"],
+     "drop --colour-qp"),
     ("spc_decode", ["{tmp}/bad.ply", "-o", "{tmp}/o"], "wrong magic"),
     ("spc_decode", ["{tmp}/missing.spc", "-o", "{tmp}/o"], "cannot open"),
     ("spc_info", ["{tmp}/trunc.spc"], "truncated"),
@@ -136,7 +144,7 @@ def test_block_motion_from_the_command_line(plydir, tmp_path, capsys, args, vers
                                             carry):
     spc = tmp_path / "b.spc"
     assert spc_encode.main([str(plydir), "-o", str(spc), "-q", "--motion", "none",
-                            "--gop-threshold", "1", *args]) == 0
+                            "--gop-threshold", "1", "--reference", "key", *args]) == 0
     assert spc_info.main([str(spc), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["version"] == version and ("block-motion" in info["tools"]) == blocks

@@ -143,8 +143,10 @@ class Feature:
 
 
 def _seq(frames, n=2500, **kw):
+    # Key-frame references unless a feature names another: the features were written when that
+    # was the encoder's default (the balanced preset now predicts from the frame before).
     clouds, skel = body_sequence(frames, n)
-    return clouds, {"skeleton": skel, **kw}
+    return clouds, {"skeleton": skel, "reference": "key", **kw}
 
 
 def _sliding_half(tolerance: float = 0.0, **kw):
@@ -157,7 +159,7 @@ def _sliding_half(tolerance: float = 0.0, **kw):
         p[p[:, 0] > np.median(p[:, 0])] += [0.0, 0.0, 1.0 * k]
         out.append((p, c))
     return out, {"skeleton": skel, "voxel_size": 0.5, "gop_threshold": 1.0,
-                 "block_motion": True, "tolerance": tolerance, **kw}
+                 "block_motion": True, "tolerance": tolerance, "reference": "key", **kw}
 
 
 def _integer_frames():

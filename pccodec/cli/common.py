@@ -33,7 +33,7 @@ class Progress:
         self.enabled = not quiet and sys.stderr.isatty()
         self._bars: dict[str, object] = {}
 
-    def __call__(self, stage: str, done: int, total: int) -> None:
+    def __call__(self, stage: str, done: int, total: int, status: str = "") -> None:
         if not self.enabled:
             return
         from tqdm import tqdm
@@ -41,6 +41,8 @@ class Progress:
         if bar is None:
             bar = self._bars[stage] = tqdm(total=total, desc=stage, unit="frame", leave=False)
         bar.n = done
+        if status:          # frames/s, running bitrate, distance to a target (spc-encode)
+            bar.set_postfix_str(status, refresh=False)
         bar.refresh()
         if done >= total:
             bar.close()

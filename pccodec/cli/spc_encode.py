@@ -6,6 +6,7 @@ import sys
 
 from ..api import encode
 from ..bitstream.ids import FRAME_TYPE_NAMES
+from ..presets import DEFAULT_PRESET, PRESET_HELP, PRESETS
 from ..sequence_input import resolve_input
 from .common import Progress, default_threads, formatter, print_json, run
 
@@ -15,16 +16,29 @@ Encode a sequence of PLY point-cloud frames into a .spc stream.
 INPUT is a directory of .ply files (natural sort order), a glob ('cap/*.ply', quoted), a printf
 pattern ('cap/frame_%04d.ply' with --first/--count) or one .ply file.
 
+Say what you want with --preset (which coding tools, default balanced: the fewest bits for
+lossless geometry) and, for a lossy stream, a target (--target-bitrate, --target-d1,
+--target-y: the encoder then chooses voxel size, tolerance and colour qp itself). The options
+under "coding tools" override the preset one by one; docs/encoder-presets.md gives each
+preset's settings and what they cost and save.
+
 By default integer coordinates are coded losslessly on a voxel size of 1; other input is fitted
-to a 10-bit grid. Frames after a key frame are predicted from it by deforming it with the
-skeleton's motion; a new key frame starts when the prediction misses too much.
+to a 10-bit grid. Frames after a key frame are predicted from earlier frames by deforming them
+with the skeleton's motion; a new key frame starts when the prediction misses too much.
 """
 EPILOG = """\
 examples:
   spc-encode captures/ -o seq.spc
+  spc-encode captures/ -o seq.spc --preset fast-decode
+  spc-encode captures/ -o seq.spc --target-bitrate 20
+  spc-encode captures/ -o seq.spc --geometry-only --target-d1 68
   spc-encode 'cap/frame_%04d.ply' --first 1000 --count 30 -o seq.spc --intra-only
   spc-encode gen/ -o seq.spc --skeleton gen/skeleton.json --tolerance 2 --colour-qp 20
 """
+
+
+def _on_off(v: str) -> bool:
+    return v == "on"
 
 
 def parser() -> argparse.ArgumentParser:
@@ -34,64 +48,71 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUT.spc", help="stream to write")
     p.add_argument("--first", type=int, help="first frame number (pattern) or position")
     p.add_argument("--count", type=int, help="number of frames")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
+                   help="the coding-tool settings: "
+                        + "; ".join(f"{k}: {v}" for k, v in PRESET_HELP.items()).replace("%", "%%")
+                        + " (default %(default)s)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--voxel-size", type=float, metavar="S", help="voxel edge in input units")
     g.add_argument("--bits", type=int, metavar="B", help="fit the sequence into a 2^B grid")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    t = p.add_argument_group("targets (the encoder chooses voxel size, tolerance and colour qp)")
+    t.add_argument("--target-bitrate", type=float, metavar="MBIT_PER_S",
+                   help="land the whole stream on this many Mbit/s at --fps: the colour qp "
+                        "moves, or without lossy colour the voxel size and tolerance")
+    t.add_argument("--target-d1", type=float, metavar="DB",
+                   help="geometry quality (D1 PSNR of the sequence, docs/metrics.md): the voxel "
+                        "size and tolerance move")
+    t.add_argument("--target-y", type=float, metavar="DB",
+                   help="colour quality (luma PSNR of the sequence on the coded points): the "
+                        "colour qp moves")
+    t.add_argument("--peak", type=float, metavar="P",
+                   help="the D1 PSNR's peak (default 1023, a 10-bit grid)")
     c = p.add_argument_group("colour")
-    c.add_argument("--colour", "--color", choices=("lossless", "lossy"), default="lossless",
-                   help="colour coding mode (default lossless)")
+    c.add_argument("--colour", "--color", choices=("lossless", "lossy"),
+                   help="colour coding mode (default lossless, unless --colour-qp or a target "
+                        "asks for lossy)")
     c.add_argument("--colour-qp", "--color-qp", type=int, metavar="Q",
-                   help="colour quantisation parameter: 0 = lossless; the step doubles every 6 "
-                        "(lossy default 16)")
+                   help="lossy colour quantisation parameter 1..63: the step doubles every 6 "
+                        "(default 16 with --colour lossy)")
     c.add_argument("--geometry-only", action="store_true", help="drop colour")
     m = p.add_argument_group("prediction")
     m.add_argument("--intra-only", action="store_true", help="every frame a key frame")
     m.add_argument("--skeleton", metavar="FILE", help="per-frame joints (skeleton JSON); "
                    "without it the encoder extracts skeletons itself")
-    m.add_argument("--motion", choices=("skeleton", "none"), default="skeleton",
-                   help="'none' predicts from the key frame as it is (for comparison)")
-    m.add_argument("--tolerance", type=float, default=0, metavar="T",
+    m.add_argument("--tolerance", type=float, metavar="T",
                    help="lossy predicted geometry: keep predicted voxels within T voxels "
                         "(Euclidean; 1 = face neighbours, 1.8 = the whole 3x3x3) of the target "
                         "and code only what they miss; at most 8 (default 0: lossless)")
-    m.add_argument("--prune", type=int, default=4, metavar="N",
+    k = p.add_argument_group("coding tools (each overrides --preset; defaults: the preset's)")
+    k.add_argument("--motion", choices=("skeleton", "none"),
+                   help="'none' predicts from the reference as it is (for comparison)")
+    k.add_argument("--prune", type=int, metavar="N",
                    help="with --tolerance: also drop missed specks of at most N voxels within "
-                        "2T of the prediction, capture noise that costs many bits (default 4; "
-                        "0 keeps every target voxel within T)")
-    m.add_argument("--block-motion", choices=("on", "off"), default="on",
+                        "2T of the prediction (0 keeps every target voxel within T)")
+    k.add_argument("--block-motion", choices=("on", "off"),
                    help="refine the skinned prediction by moving blocks of voxels by searched "
-                        "offsets: with --tolerance it saves about a third of the bits, lossless "
-                        "1-2 %%; needs a version 1.3 decoder, 'off' writes streams a 1.0 "
-                        "decoder reads (default on)")
-    m.add_argument("--block-size", type=int, choices=(8, 16, 32), metavar="N",
-                   help="edge of the motion blocks in voxels: 8, 16 or 32 (default: 32 "
-                        "lossless, 16 with --tolerance)")
-    m.add_argument("--reference", choices=("key", "previous", "interleaved"), default="key",
-                   help="what a predicted frame is predicted from: its GOP's key frame; the "
-                        "frame before it (nearer in time, so fewer bits; lossless geometry "
-                        "only; needs a version 1.4 decoder, which then decodes a GOP's frames "
-                        "one after another); or 'interleaved', the frame two before it (even "
-                        "and odd frames form two chains that decode two frames at once, for "
-                        "3-4 %% more bits than 'previous'; needs a version 1.6 decoder) "
-                        "(default key)")
-    m.add_argument("--context-carry", choices=("on", "off"), default="on",
+                        "offsets (bitstream 1.3; 'off' writes streams a 1.0 decoder reads)")
+    k.add_argument("--block-size", type=int, choices=(8, 16, 32), metavar="N",
+                   help="edge of the motion blocks in voxels: 8, 16 or 32 (unset: 32 lossless, "
+                        "16 with a tolerance)")
+    k.add_argument("--reference", choices=("key", "previous", "interleaved"),
+                   help="what a predicted frame is predicted from: its GOP's key frame (frames "
+                        "decode in parallel); the frame before (bitstream 1.4, lossless "
+                        "geometry only; a GOP decodes one frame after another); or the frame "
+                        "two before (bitstream 1.6, lossless only: two chains that decode two "
+                        "frames at once)")
+    k.add_argument("--context-carry", choices=("on", "off"),
                    help="a predicted frame's geometry coder starts from what coding its "
-                        "reference frame taught it, instead of from scratch: 7-10 %% fewer "
-                        "geometry bits lossless; needs a version 1.5 decoder, 'off' writes "
-                        "streams older decoders read (default on)")
-    m.add_argument("--motion-steps", choices=("on", "off"), default="on",
-                   help="send the bone motion on steps fitted to the grid (each moves a voxel "
-                        "by at most about a quarter voxel) instead of at full precision: about "
-                        "half "
-                        "the side information; needs a version 1.6 decoder, 'off' writes "
-                        "streams older decoders read (default on)")
-    m.add_argument("--gop-threshold", type=float, default=0.98, metavar="R",
+                        "reference taught it (bitstream 1.5; 'off' for older decoders)")
+    k.add_argument("--motion-steps", choices=("on", "off"),
+                   help="send the bone motion on steps fitted to the grid instead of at full "
+                        "precision (bitstream 1.6; 'off' for older decoders)")
+    k.add_argument("--gop-threshold", type=float, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
-                        "information would cost more than R times a key frame's (the residual "
-                        "is too large; colour falls back to intra by itself); R >= 1: the "
-                        "residual never forces a key frame, only --max-gop does (default 0.98)")
-    m.add_argument("--max-gop", type=int, default=32, metavar="N", help="longest GOP (default 32)")
+                        "information would cost more than R times a key frame's; R >= 1: only "
+                        "--max-gop starts one")
+    k.add_argument("--max-gop", type=int, metavar="N", help="longest GOP in frames")
     p.add_argument("--threads", type=int, metavar="N", default=default_threads(),
                    help="search the motion of N later frames while a frame is coded; the "
                         "stream is the same for any N (default: %(default)s)")
@@ -103,16 +124,17 @@ def parser() -> argparse.ArgumentParser:
 def body(a: argparse.Namespace) -> int:
     files = resolve_input(a.input, a.first, a.count)
     prog = Progress(a.quiet or a.json)
+    flag = {k: None if getattr(a, k) is None else _on_off(getattr(a, k))
+            for k in ("block_motion", "context_carry", "motion_steps")}
     try:
-        s = encode(files, a.output, voxel_size=a.voxel_size, bits=a.bits, fps=a.fps,
-                   colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
-                   intra_only=a.intra_only, motion=a.motion, skeleton=a.skeleton,
-                   tolerance=a.tolerance, prune=a.prune,
-                   block_motion=a.block_motion == "on", block_size=a.block_size,
-                   reference=a.reference, context_carry=a.context_carry == "on",
-                   motion_steps=a.motion_steps == "on",
-                   gop_threshold=a.gop_threshold, max_gop=a.max_gop,
-                   threads=a.threads, progress=prog)
+        s = encode(files, a.output, preset=a.preset, voxel_size=a.voxel_size, bits=a.bits,
+                   fps=a.fps, colour=a.colour, colour_qp=a.colour_qp,
+                   geometry_only=a.geometry_only, intra_only=a.intra_only, skeleton=a.skeleton,
+                   tolerance=a.tolerance, target_bitrate=a.target_bitrate,
+                   target_d1=a.target_d1, target_y=a.target_y, peak=a.peak,
+                   threads=a.threads, progress=prog, motion=a.motion, prune=a.prune,
+                   block_size=a.block_size, reference=a.reference,
+                   gop_threshold=a.gop_threshold, max_gop=a.max_gop, **flag)
     finally:
         prog.close()
     comp = s.component_bytes()
@@ -124,6 +146,7 @@ def body(a: argparse.Namespace) -> int:
                         "origin": s.grid.origin, "voxel_size": s.grid.voxel_size,
                         "bits": s.grid.bits, "reason": s.grid.reason},
                     "gop": [FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports],
+                    "settings": s.settings, "rate_control": s.rate_control,
                     "notes": s.notes})
     elif not a.quiet:
         err = sys.stderr
@@ -133,10 +156,28 @@ def body(a: argparse.Namespace) -> int:
             print(f"note: {n}", file=err)
         gop = "".join(FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports)
         parts = ", ".join(f"{k} {8 * v / max(s.input_points, 1):.3f}" for k, v in comp.items())
+        print(f"preset {s.settings['preset']}"
+              + (f" (overridden: {', '.join(s.settings['overridden'])})"
+                 if s.settings["overridden"] else ""), file=err)
+        if s.rate_control is not None:
+            print(f"rate control: {_landing(s.rate_control)}", file=err)
         print(f"{s.path}: {len(s.reports)} frames, {s.bytes:,} bytes, "
               f"{s.bits_per_point:.4f} bits/point ({parts}), "
               f"{len(s.reports) / s.seconds:.2f} frames/s; GOPs {gop}", file=err)
     return 0
+
+
+def _landing(rc: dict) -> str:
+    r = rc["landed"]
+    out = [f"{r['mbit_per_s']:.2f} Mbit/s"]
+    if "bitrate_off" in r:
+        out[0] += f" ({100 * r['bitrate_off']:+.1f} % from the target)"
+    for q in ("d1", "y"):
+        if f"{q}_db" in r:
+            out.append(f"{q.upper()} {r[f'{q}_db']:.2f} dB ({r[f'{q}_off_db']:+.2f})")
+    if rc["voxel_size"] is not None:
+        out.append(f"voxel size {rc['voxel_size']:.4g}")
+    return ", ".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:

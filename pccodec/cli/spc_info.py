@@ -12,7 +12,10 @@ DESCRIPTION = """\
 Show a .spc stream's header and, per frame: index, type (key/predicted), the frame it is
 predicted from (its key frame, or the frame before with --reference previous), points, bytes
 per component (geometry, colour, skeleton side information, other) and how the colour is coded
-(method, luma/chroma qp, "+ref" when coded against the colours carried from the reference). Nothing is decoded, so it is fast on any size of stream.
+(method, luma/chroma qp, "+ref" when coded against the colours carried from the reference).
+When the encoder recorded them (its `meta` chunk, informative only), also the preset and tool
+settings that wrote the stream and any rate or quality target. Nothing is decoded, so it is
+fast on any size of stream.
 """
 
 TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-frames",
@@ -37,22 +40,26 @@ def body(a: argparse.Namespace) -> int:
         h = r.header
         frames = [r.frame_info(i) for i in range(len(r))]
         major, minor = r.version
+        meta = r.metadata
     tools = [n for bit, n in TOOL_NAMES.items() if h.tools & bit]
     head = {"version": f"{major}.{minor}", "frames": h.frame_count,
             "fps": f"{h.fps_num}/{h.fps_den}", "grid_bits": h.grid_bits,
             "origin": list(h.origin), "voxel_size": h.voxel_size,
             "colour": "rgb8" if h.has_colour else "none", "tools": tools,
             "skeleton_model": "stc20" if h.skeleton_model == ids.SKELETON_STC20 else "none"}
+    written = {k: meta[k] for k in ("preset", "settings", "overridden", "targets") if k in meta}
     total = sum(f["bytes"] for f in frames)
     points = sum(f["points"] for f in frames)
     gop = "".join(f["type"][0].upper() for f in frames)
     if a.json:
-        print_json({**head, "gop_structure": gop, "total_frame_bytes": total,
-                    "frames_detail": frames})
+        print_json({**head, "written_with": written or None, "gop_structure": gop,
+                    "total_frame_bytes": total, "frames_detail": frames})
         return 0
     print(f"{a.input}: .spc version {head['version']}, {h.frame_count} frames at "
           f"{h.fps_num}/{h.fps_den} fps, {h.grid_bits}-bit grid, voxel size {h.voxel_size:g}, "
           f"origin {tuple(h.origin)}, colour {head['colour']}, tools: {', '.join(tools) or '-'}")
+    if written:
+        print(_written_with(written))
     print(f"GOP structure: {gop}")
     print(f"{'frame':>5} {'type':>9} {'ref':>4} {'points':>9} {'bytes':>9} {'geometry':>9} "
           f"{'colour':>9} {'skeleton':>8} {'other':>6}  colour coding")
@@ -63,6 +70,19 @@ def body(a: argparse.Namespace) -> int:
     bpp = 8 * total / max(points, 1)
     print(f"total {total:,} bytes in frames, {points:,} points, {bpp:.4f} bits per decoded point")
     return 0
+
+
+def _written_with(w: dict) -> str:
+    """The encoder's record of its settings, as one line."""
+    line = f"written with preset {w.get('preset', '?')}"
+    if w.get("overridden"):
+        line += f" (overridden: {', '.join(w['overridden'])})"
+    if isinstance(w.get("settings"), dict):
+        line += ": " + ", ".join(f"{k} {v}" for k, v in w["settings"].items())
+    if isinstance(w.get("targets"), dict):
+        line += "; targets: " + ", ".join(f"{k} {v:g}" if isinstance(v, (int, float))
+                                         else f"{k} {v}" for k, v in w["targets"].items())
+    return line
 
 
 def main(argv: list[str] | None = None) -> int:
