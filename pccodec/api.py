@@ -195,6 +195,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     with out:
         enc = SequenceEncoder(out, grid, len(clouds), fps_q, has_colour, opts,
                               joints_fn, _frame_names(frames), meta)
+        if control is not None:     # the headers written, and the frame index to come
+            control.bytes = out.tell() + INDEX_BYTES_PER_FRAME * len(clouds)
 
         def voxels(k: int) -> tuple[np.ndarray, np.ndarray | None]:
             return merge_duplicates(grid.quantise(clouds[k].positions),
@@ -236,6 +238,11 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         summary.rate_control = control.summary()
         summary.notes.extend(control.check_landing())
     return summary
+
+
+# A frame index entry's bytes (docs/bitstream.md §6), counted against a bitrate target
+# before the first frame with the headers already written.
+INDEX_BYTES_PER_FRAME = 17
 
 
 def _check_targets(t) -> None:

@@ -25,7 +25,7 @@ from .errors import InputError
 # the tolerances frames choose from (each adds the voxels at one more squared distance) and the
 # largest a grid uses before a coarser grid is cheaper (the loot sweep's envelope).
 VOXEL_LADDER = (1.0, 4 / 3, 1.6, 2.0, 8 / 3, 4.0, 8.0)
-TOLERANCES = (0.0,) + tuple(math.sqrt(k) for k in range(1, 17))
+TOLERANCES = (0.0,) + tuple(math.sqrt(k) for k in range(1, 65))
 MAX_TOLERANCE_FINE, MAX_TOLERANCE_COARSE = 4.0, 2.5
 
 # Priors, loot 1–10 (docs/results.md, lossy geometry sweep): a predicted frame's geometry bytes
@@ -41,6 +41,11 @@ QP_RANGE = (1, 63)
 PROBE_QPS = (16, 34)
 LANDING = 0.05            # the bitrate target is met within ±5 %
 SMOOTHING = 0.5           # weight of the newest frame in each model's scale
+SCALE_LIMIT = 3.0         # a model's scale stays within 1/3..3 of the prior
+# A frame moves its tolerance by at most this many TOLERANCES steps and its qp by at most
+# QP_STEP: the cost of a predicted frame grows with its distance from the key frame, which one
+# scale cannot follow, so a cheap frame must not swing the next one to the other extreme.
+TOLERANCE_STEP, QP_STEP = 2, 4
 
 
 def _interp(table, x: float, log: bool = True) -> float:
@@ -85,7 +90,8 @@ class _Scale:
     def update(self, observed: float, predicted: float) -> None:
         if observed <= 0 or predicted <= 0:
             return
-        r = math.log(observed / predicted)
+        r = min(max(math.log(observed / predicted), -math.log(SCALE_LIMIT)),
+                math.log(SCALE_LIMIT))
         self.log = r if self.seen == 0 else (1 - SMOOTHING) * self.log + SMOOTHING * r
         self.seen += 1
 
@@ -328,8 +334,23 @@ class RateController:
     def _qp_for_rest(self) -> int:
         """The qp which, kept for every frame left, spends what is left of the budget."""
         want = max(self._colour_budget(), 1.0)
-        return min(range(QP_RANGE[0], QP_RANGE[1] + 1),
+        return min(self._qps(),
                    key=lambda q: abs(math.log(self._rest_colour(q) / want)))
+
+    def _qps(self) -> list[int]:
+        return self._near(tuple(range(QP_RANGE[0], QP_RANGE[1] + 1)), self.qp, QP_STEP,
+                          self.k == 0)
+
+    def _candidates(self) -> list[float]:
+        first = not any(t for t, _ in self.history)
+        return self._near(TOLERANCES, self.tolerance, TOLERANCE_STEP, first)
+
+    def _near(self, values, current, step: int, first: bool):
+        """The candidates within `step` of the current choice (all of them for the first)."""
+        if first:
+            return list(values)
+        i = min(range(len(values)), key=lambda j: abs(values[j] - current))
+        return list(values[max(i - step, 0):i + step + 1])
 
     def _tolerance_for_rest(self) -> float:
         keys = self._keys_left()
@@ -337,12 +358,12 @@ class RateController:
         pred_left = self._left() - keys
         want = (self.budget - self.bytes - keys * self._key_bytes - colour * self._left())
         want = max(want / max(pred_left, 1), 1.0)
-        return min(TOLERANCES, key=lambda tol: abs(
+        return min(self._candidates(), key=lambda tol: abs(
             math.log(self._geometry_raw(tol) * self._geo_scale.factor / want)))
 
     def _qp_for_error(self, want: float, key: bool) -> int:
         scale = self._scale(self._ymse, key)
-        return min(range(QP_RANGE[0], QP_RANGE[1] + 1),
+        return min(self._qps(),
                    key=lambda q: abs(math.log(self._y_raw(q) * scale / max(want, 1e-9))))
 
     def _mbit(self, bytes_per_frame: float) -> float:
@@ -361,7 +382,7 @@ class RateController:
                 want = (_mse_for_psnr(self.t.d1, self.t.peak, True) * self.n
                         - self.d1_sse) / self._left()
                 scale = self._mse_scale.factor
-                self.tolerance = min(TOLERANCES, key=lambda tol: abs(math.log(
+                self.tolerance = min(self._candidates(), key=lambda tol: abs(math.log(
                     max(self._frame_mse(tol, self._fine, self._key_mse, self._vs) * scale, 1e-9)
                     / max(want, 1e-9))))
             else:

@@ -36,7 +36,9 @@ def test_geometry_bitrate_target_moves_the_tolerance(small_walk, tmp_path):
     s = _encode(small_walk, tmp_path / "b.spc", geometry_only=True, target_bitrate=target)
     assert s.rate_control["geometry_by"] == "rate"
     assert any(t > 0 for t in s.rate_control["tolerances"])
-    assert abs(_mbit(s) / target - 1) < 0.05
+    # three predicted frames, each a large step in bytes: the ±5 % are over 30 frames
+    # (docs/encoder-presets.md); here the last frame cannot make up for the others
+    assert abs(_mbit(s) / target - 1) < 0.10
 
 
 def test_y_target_is_met_on_the_decoded_colours(small_walk, tmp_path):

@@ -31,6 +31,7 @@ import numpy as np
 
 import pccodec
 from pccodec.datasets import loot_frame
+from pccodec.errors import PccodecError
 from pccodec.metrics.distortion import compute_metrics
 from pccodec.ply import read_ply
 
@@ -143,7 +144,13 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for spec in a.target:
             kw = {**parse_target(spec), "skeleton": skel, "threads": 2}
-            row = {"target": spec, **run(files, clouds, Path(tmp) / "t.spc", a.fps, a.peak, kw)}
+            try:
+                row = {"target": spec, **run(files, clouds, Path(tmp) / "t.spc", a.fps, a.peak,
+                                             kw)}
+            except PccodecError as e:       # an unreachable target: say so, go on
+                rows.append({"target": spec, "error": str(e)})
+                print(f"{spec}: error: {e}", flush=True)
+                continue
             rc = row["rate_control"]
             want = {"target_bitrate": ("mbit_per_s", None), "target_d1": ("d1_db", None),
                     "target_y": ("y_db", None)}

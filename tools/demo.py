@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     skel = seq_dir / "skeleton.json"
     for name, stem, opts in (
             ("intra-only", "intra-only", {"intra_only": True}),
-            ("predicted", "predicted", {"skeleton": skel}),
-            ("predicted, frame before", "predicted-previous",
-             {"skeleton": skel, "reference": "previous"}),
+            ("predicted (default)", "predicted", {"skeleton": skel}),
+            ("predicted, key frame", "predicted-key", {"skeleton": skel, "reference": "key"}),
+            ("preset fast-decode", "fast-decode", {"skeleton": skel, "preset": "fast-decode"}),
             ("predicted, tolerance 1", "predicted-t1", {"skeleton": skel, "tolerance": 1})):
         spc = out / f"demo-{stem}.spc"
         s = pccodec.encode(clouds, spc, threads=a.threads, **opts)
@@ -75,9 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r[0]:<24}{r[1]:>10,}{r[2]:>8.3f}{r[3]:>8.3f}{r[4]:>8.3f}{r[5]:>7.3f}"
               f"{r[6]:>9.2f}{r[7]:>9.2f}  {r[8]:<14}{r[9]}")
-    print("\nGOPs: K = key frame, p = predicted frame, predicted from its GOP's key frame (or, "
-          "'frame before',\nfrom the frame before it: --reference previous). A predicted frame "
-          "is kept only when its\ngeometry and side information cost at most 0.98 × a key "
+    print("\nGOPs: K = key frame, p = predicted frame, by default predicted from the frame "
+          "before it\n(the balanced preset; 'key frame': from its GOP's key frame; fast-decode: "
+          "from the frame\ntwo before, docs/encoder-presets.md). A predicted frame is kept only "
+          "when its\ngeometry and side information cost at most 0.98 × a key "
           "frame's (--gop-threshold).\nWith --tolerance the encoder keeps predicted voxels "
           "within T voxels of the capture and\ncodes only the rest (specks of capture noise "
           "left out).")
