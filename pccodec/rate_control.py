@@ -15,7 +15,7 @@ shaped by the loot sweep of docs/results.md) is scaled by what the last frames g
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -108,7 +108,6 @@ class Plan:
     geometry: str | None                # "rate" | "d1" | None (tolerance stays as given)
     colour: str | None                  # "rate" | "y" | None (qp stays as given)
     qp: int                             # the first frame's colour qp (0: lossless)
-    notes: list[str] = field(default_factory=list)
 
 
 class RateController:
@@ -124,7 +123,6 @@ class RateController:
         self.plan: Plan | None = None
         self.k = 0
         self.bytes = 0
-        self.geometry_bytes = 0
         self.colour_bytes = 0
         self.d1_sse = 0.0           # sum over frames of each frame's D1 squared error
         self.y_sse = 0.0
@@ -233,12 +231,11 @@ class RateController:
             if self._seq_bytes(key, tmax, fine) + colour_bytes <= per_frame:
                 break
         else:
-            if t.d1 is None or chosen is None:
-                raise InputError(
-                    f"unreachable target: even voxel size {ladder[-1]:.4g} with tolerance "
-                    f"{MAX_TOLERANCE_COARSE:g} needs more than "
-                    + (f"{t.bitrate:g} Mbit/s" if t.bitrate is not None else
-                       f"the D1 of {t.d1:g} dB allows"))
+            raise InputError(
+                f"unreachable target: even voxel size {ladder[-1]:.4g} with tolerance "
+                f"{MAX_TOLERANCE_COARSE:g} "
+                + (f"needs more than {t.bitrate:g} Mbit/s" if t.d1 is None else
+                   f"keeps D1 above {t.d1:g} dB"))
         if chosen is None:
             raise InputError(f"unreachable target: --target-d1 {t.d1:g} dB needs a finer grid "
                              f"than voxel size {ladder[0]:.4g}")
@@ -426,7 +423,6 @@ class RateController:
             self._ymse[key].update(mse, self._y_raw(self.qp))
             self.y_sse += mse
         self.bytes += report.total_bytes
-        self.geometry_bytes += geo
         self.colour_bytes += col
         self.history.append((self.tolerance, self.qp))
         self.k += 1

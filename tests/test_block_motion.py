@@ -159,7 +159,8 @@ def test_streams_with_block_motion(small_walk, tmp_path, monkeypatch):
         return search_block_offsets(p, t, b, r, 1)
     monkeypatch.setattr(sequence_encoder, "search_block_offsets", any_gain)
     kw = dict(skeleton=small_walk.skeleton_path, gop_threshold=1, geometry_only=True,
-              context_carry=False, motion_steps=False)   # the versions block motion writes
+              context_carry=False, motion_steps=False,
+              reference="key")                            # the versions block motion writes
     n = len(small_walk.ply_paths) - 1                      # predicted frames of one GOP
     lossless = pccodec.encode(small_walk.ply_paths, tmp_path / "l.spc", **kw)
     lossy = pccodec.encode(small_walk.ply_paths, tmp_path / "t.spc", tolerance=1, **kw)

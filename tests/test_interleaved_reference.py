@@ -57,7 +57,8 @@ def test_interleaved_costs_a_little_more_than_the_frame_before(small_walk, inter
                           skeleton=small_walk.skeleton_path, gop_threshold=1,
                           reference="previous", threads=2)
     key = pccodec.encode(small_walk.ply_paths, tmp_path / "k.spc",
-                         skeleton=small_walk.skeleton_path, gop_threshold=1, threads=2)
+                         skeleton=small_walk.skeleton_path, gop_threshold=1, threads=2,
+                         reference="key")
     # frame 2 is two frames from its reference either way, frame 3 is nearer than the key's
     bits = [sum(r.bytes.values()) for r in s.reports]
     key_bits = [sum(r.bytes.values()) for r in key.reports]

@@ -87,3 +87,18 @@ def test_a_tolerance_switches_balanced_to_key_references(small_walk, tmp_path):
     assert s.settings["settings"]["reference"] == "key"
     with pccodec.open(tmp_path / "t.spc") as r:
         assert all(r.frame_info(i)["ref"] == 0 for i in range(len(r)))
+
+
+def test_progress_bar_shows_the_encoders_status(capsys):
+    from pccodec.api import _status
+    from pccodec.cli.common import Progress
+    status = _status(3, 1.5, 3 * 25_000, (30, 1), None)
+    assert status == "2.00 frames/s, 6.00 Mbit/s"
+    p = Progress(quiet=False)
+    p.enabled = True                    # as on a terminal
+    p("encode", 3, 10, status)
+    p.close()
+    assert "6.00 Mbit/s" in capsys.readouterr().err
+    quiet = Progress(quiet=True)
+    quiet("encode", 3, 10, status)
+    assert quiet._bars == {}

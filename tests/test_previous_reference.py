@@ -105,10 +105,11 @@ def test_previous_reference_needs_lossless_geometry(small_walk, tmp_path):
 
 
 def test_key_references_write_the_same_stream_as_before(small_walk, tmp_path):
-    """reference='key' (the default) keeps version 1.0 streams where no 1.1+ tool is used."""
+    """reference='key' (the default before presets) keeps version 1.0 streams where no 1.1+
+    tool is used."""
     s = pccodec.encode(small_walk.ply_paths, tmp_path / "k.spc", gop_threshold=1,
                        skeleton=small_walk.skeleton_path, geometry_only=True, block_motion=False,
-                       context_carry=False, motion_steps=False)
+                       context_carry=False, motion_steps=False, reference="key")
     with pccodec.open(tmp_path / "k.spc") as r:
         assert r.version == (1, 0) and not r.header.tools & ids.TOOL_PREVIOUS_REFERENCE
         assert [r.frame_info(i)["ref"] for i in range(len(r))] == [0] * len(s.reports)

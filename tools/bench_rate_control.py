@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchlib import parse_frames, print_table  # noqa: F401  (puts the repo on sys.path)
+from benchlib import parse_frames  # (importing benchlib puts the repository on sys.path)
 
 import numpy as np
 
