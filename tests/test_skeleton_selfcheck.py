@@ -101,7 +101,7 @@ def test_poor_frames_warning_names_the_worst():
 def test_encoder_does_not_pay_for_a_skeleton_worse_than_none():
     # A body that does not move, given a target skeleton bent out of shape: the motion that
     # skeleton asks for predicts worse than leaving the reference as it is.
-    from pccodec.motion.motion_estimation import (estimate_motion, quantise_key_skeleton,
+    from pccodec.motion.motion_estimation import (estimate_motion, quantise_skeleton,
                                                   residual_count, target_codes)
     from pccodec.motion.skinning_common import identity_transforms
     from pccodec.sequence_common import ReferencePredictor
@@ -111,7 +111,7 @@ def test_encoder_does_not_pay_for_a_skeleton_worse_than_none():
     rng = np.random.default_rng(2)
     joints = walk_pose(0.0) / 1.75 * 200 + [128, 20, 128]
     vox = np.unique(np.round(sample_body(joints, 1.0, rng)).astype(np.int64), axis=0)
-    kj = quantise_key_skeleton(joints, depth)
+    kj = quantise_skeleton(joints, depth)
     ref = ReferencePredictor(vox, None, kj, depth)
     bad = joints.copy()
     bad[J["LKnee"]] += [40, 0, 0]
