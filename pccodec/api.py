@@ -51,10 +51,16 @@ def _as_cloud(f: FrameLike) -> PointCloud:
     if isinstance(f, PointCloud):
         return f
     if isinstance(f, tuple):
+        if len(f) != 2:
+            raise InputError(f"a frame given as a tuple is (positions, colours), not {len(f)} "
+                             "items")
         pos, col = f
     else:
         pos, col = f, None
-    pos = np.asarray(pos, dtype=np.float64)
+    try:
+        pos = np.asarray(pos, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("positions must be an N×3 array of numbers") from None
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise InputError(f"positions must be N×3, got shape {pos.shape}")
     if not np.all(np.isfinite(pos)):
@@ -75,9 +81,14 @@ def _frame_names(frames: list) -> list[str] | None:
 
 def _fps_rational(fps: float | Fraction | tuple[int, int]) -> tuple[int, int]:
     if isinstance(fps, tuple):
+        if len(fps) != 2 or not all(isinstance(x, numbers.Integral) for x in fps):
+            raise InputError("fps as a tuple must be two integers (numerator, denominator)")
         num, den = fps
     else:
-        fr = Fraction(str(fps)).limit_denominator(1_000_000)
+        try:
+            fr = Fraction(str(fps)).limit_denominator(1_000_000)
+        except ValueError:
+            raise InputError(f"--fps must be a positive number, got {fps!r}") from None
         num, den = fr.numerator, fr.denominator
     if num <= 0 or den <= 0 or num >= 1 << 32 or den >= 1 << 32:
         raise InputError("--fps must be a positive number")
@@ -339,8 +350,11 @@ def _skeleton_joints(skeleton, clouds, grid, notes, names):
         notes.extend(str(w) for w in warns)
     elif isinstance(skeleton, SkeletonSequence):
         seq = skeleton
-    else:
+    elif isinstance(skeleton, (str, Path)):
         seq = read_skeleton_json(skeleton)
+    else:
+        raise InputError(f"skeleton must be a JSON path or a SkeletonSequence, not "
+                         f"{type(skeleton).__name__}")
     pos = seq.positions
     listed = seq.extra.get("frames")
     if names is not None and isinstance(listed, list) and len(listed) == len(seq) \

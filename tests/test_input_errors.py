@@ -18,7 +18,7 @@ POS = np.random.default_rng(5).integers(0, 40, size=(200, 3)).astype(float)
 @pytest.mark.parametrize("kw", [
     dict(fps="abc"), dict(fps=float("nan")), dict(fps=(30,)), dict(fps=(30.5, 1)),
     dict(voxel_size="2"), dict(bits="9"), dict(bits=9.5), dict(colour_qp="a"),
-    dict(tolerance="1"), dict(prune=None), dict(max_gop="8"), dict(gop_threshold=[]),
+    dict(tolerance="1"), dict(prune="4"), dict(max_gop="8"), dict(gop_threshold=[]),
     dict(threads="2"), dict(skeleton=5)])
 def test_bad_option_is_an_input_error(tmp_path, kw):
     with pytest.raises(InputError):
