@@ -89,15 +89,21 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
            colour_qp: int | None = None, geometry_only: bool = False, intra_only: bool = False,
            skeleton: object = None, tolerance: float | None = None,
            target_bitrate: float | None = None, target_d1: float | None = None,
-           target_y: float | None = None, peak: float | None = None, threads: int = 1,
-           progress: Callable[..., None] | None = None, **tools: object) -> EncodeSummary:
+           target_y: float | None = None, peak: float | None = None,
+           motion: str | None = None, reference: str | None = None,
+           block_motion: bool | None = None, block_size: int | None = None,
+           context_carry: bool | None = None, motion_steps: bool | None = None,
+           prune: int | None = None, gop_threshold: float | None = None,
+           max_gop: int | None = None, threads: int = 1,
+           progress: Callable[..., None] | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     preset: a name of pccodec.presets.PRESETS (default "balanced"): the coding-tool settings.
-    Any of the preset's options (`motion`, `reference`, `block_motion`, `block_size`,
-    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`) given as a keyword
-    overrides it; what each does: `spc-encode --help`; figures: docs/encoder-presets.md.
+    The preset's options (`motion`, `reference`, `block_motion`, `block_size`,
+    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`; None: the preset's
+    value) override it when given; what each does: `spc-encode --help`; figures:
+    docs/encoder-presets.md.
     colour: "lossless" or "lossy"; None: lossless unless `colour_qp` > 0 or a target moves it.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
@@ -138,6 +144,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     tol = float(tolerance or 0)
     lossy_geometry = bool(tol) or target_d1 is not None or (
         target_bitrate is not None and (geometry_only or colour == "lossless"))
+    tools = dict(motion=motion, reference=reference, block_motion=block_motion,
+                 block_size=block_size, context_carry=context_carry, motion_steps=motion_steps,
+                 prune=prune, gop_threshold=gop_threshold, max_gop=max_gop)
     res = resolve(preset, tools, lossy_geometry=lossy_geometry,
                   lossy_colour=bool(qp) or target_y is not None, target=targets.any())
     st = res.tools

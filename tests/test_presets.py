@@ -19,6 +19,14 @@ def test_encoder_options_defaults_are_the_balanced_preset():
             assert getattr(opts, f.name) == getattr(bal, f.name), f.name
 
 
+def test_api_takes_every_preset_option_and_leaves_it_to_the_preset():
+    import inspect
+    from pccodec.api import encode
+    params = inspect.signature(encode).parameters
+    for name in presets.TOOL_OPTIONS:
+        assert params[name].default is None, name
+
+
 def test_cli_leaves_every_tool_option_to_the_preset():
     a = spc_encode.parser().parse_args(["in", "-o", "x.spc"])
     assert a.preset == presets.DEFAULT_PRESET

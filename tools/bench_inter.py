@@ -39,12 +39,13 @@ from pccodec.ply import read_ply
 def configs(tolerances: list[float], previous: bool) -> list[tuple[str, dict]]:
     # Without deformation and without blocks: the residual the skeleton is measured against.
     plain = {"motion": "none", "block_motion": False}
+    key = {"reference": "key"}          # the "predicted" rows: from the GOP's key frame
     out = [("intra-only", {"intra_only": True}),
-           ("predicted, motion none", {**plain, "gop_threshold": 1}),
-           ("predicted, skeleton, no context carry", {"gop_threshold": 1,
+           ("predicted, motion none", {**plain, **key, "gop_threshold": 1}),
+           ("predicted, skeleton, no context carry", {**key, "gop_threshold": 1,
                                                       "context_carry": False}),
-           ("predicted, skeleton", {"gop_threshold": 1}),
-           ("predicted, skeleton, auto GOP", {})]
+           ("predicted, skeleton", {**key, "gop_threshold": 1}),
+           ("predicted, skeleton, auto GOP", key)]
     if previous:
         prev = {"gop_threshold": 1, "reference": "previous"}
         out += [(f"{PREVIOUS}, motion none", {**plain, **prev}),
