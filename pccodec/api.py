@@ -147,10 +147,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     from .voxelize import choose_grid, merge_duplicates
 
     t0 = time.perf_counter()
-    _check_numbers({"bits": bits, "colour_qp": colour_qp, "threads": threads,
-                    **{k: tools.get(k) for k in ("prune", "max_gop", "block_size")}},
+    _check_numbers({"bits": bits, "colour_qp": colour_qp, "threads": threads, "prune": prune,
+                    "max_gop": max_gop, "block_size": block_size},
                    {"voxel_size": voxel_size, "tolerance": tolerance,
-                    "gop_threshold": tools.get("gop_threshold"), "target_bitrate": target_bitrate,
+                    "gop_threshold": gop_threshold, "target_bitrate": target_bitrate,
                     "target_d1": target_d1, "target_y": target_y, "peak": peak},
                    optional=("bits", "colour_qp", "voxel_size", "tolerance", "prune", "max_gop",
                              "block_size", "gop_threshold", "target_bitrate", "target_d1",
