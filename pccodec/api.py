@@ -41,6 +41,20 @@ class EncodeSummary:
         return out
 
 
+@dataclass(frozen=True)
+class Segment:
+    """encode() codes its frames as frames `first`.. of a stream of `frame_count` frames on
+    `grid` (pccodec.scaleout): a key frame first, nothing carried over from the frames before,
+    and no frame index or end chunk, which the join writes. `frame_names` (of the whole
+    stream) go into the first segment's head."""
+
+    first: int
+    frame_count: int
+    grid: object
+    has_colour: bool
+    frame_names: list[str] | None = None
+
+
 def _as_cloud(f: FrameLike) -> PointCloud:
     if isinstance(f, (str, Path)):
         return read_ply(f)
@@ -88,7 +102,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
            block_motion: bool | None = None, block_size: int | None = None,
            reference: str = "key", context_carry: bool = True, motion_steps: bool = True,
            gop_threshold: float = 0.98, max_gop: int = 32, threads: int = 1,
-           progress: Callable[[str, int, int], None] | None = None) -> EncodeSummary:
+           progress: Callable[[str, int, int], None] | None = None,
+           segment: Segment | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
@@ -118,6 +133,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     threads: > 1 runs the motion searches of the next `threads` frames while a frame is
     coded (same stream, more memory).
     progress: called as progress(stage, done, total).
+    segment: code the frames as one segment of a longer stream (see `Segment`); the grid and
+    colour are the whole stream's, and a skeleton must be given for the segment's frames.
     """
     from .geometry.tolerance import MAX_TOLERANCE
     from .sequence_encoder import EncoderOptions, SequenceEncoder
@@ -156,13 +173,21 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
         if progress:
             progress("read", k + 1, len(frames))
     notes = sorted({n for c in clouds for n in c.notes})
-    grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
-    has_colour = not geometry_only and all(c.colours is not None for c in clouds)
-    if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
-        notes.append("some frames have no colour: colour dropped for the whole sequence")
+    if segment is None:
+        grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
+        has_colour = not geometry_only and all(c.colours is not None for c in clouds)
+        if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
+            notes.append("some frames have no colour: colour dropped for the whole sequence")
+        first, frame_count, names = 0, len(clouds), _frame_names(frames)
+    else:
+        grid, has_colour = segment.grid, segment.has_colour
+        first, frame_count, names = segment.first, segment.frame_count, segment.frame_names
     joints_fn = None
-    if not intra_only and motion == "skeleton" and len(clouds) > 1:
+    if not intra_only and motion == "skeleton" and frame_count > 1:
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
+        if joints_fn is not None and first:
+            local = joints_fn
+            joints_fn = lambda i: local(i - first)  # noqa: E731 (the encoder counts from first)
     opts = EncoderOptions(colour_qp=qp, geometry_only=geometry_only, intra_only=intra_only,
                           motion=motion, tolerance=float(tolerance), prune=int(prune),
                           block_motion=block_motion is None or bool(block_motion),
@@ -178,8 +203,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
     except OSError as e:
         raise InputError(f"{path}: cannot write: {e.strerror}") from None
     with out:
-        enc = SequenceEncoder(out, grid, len(clouds), _fps_rational(fps), has_colour, opts,
-                              joints_fn, _frame_names(frames))
+        enc = SequenceEncoder(out, grid, frame_count, _fps_rational(fps), has_colour, opts,
+                              joints_fn, names, first)
 
         def voxels(k: int) -> tuple[np.ndarray, np.ndarray | None]:
             return merge_duplicates(grid.quantise(clouds[k].positions),
@@ -195,15 +220,17 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, voxel_size: float |
                     if a not in ready:
                         ready[a] = voxels(a)
                     if a > k:
-                        enc.prefetch(a, ready[a][0],
-                                     {j: ready[j][0] for j in (a - 2, a - 1) if j in ready})
+                        enc.prefetch(first + a, ready[a][0], {first + j: ready[j][0]
+                                                              for j in (a - 2, a - 1)
+                                                              if j in ready})
                 ready.pop(k - 1, None)
                 vox, col = ready[k]
                 summary.reports.append(enc.add_frame(vox, col, len(c)))
                 summary.input_points += len(c)
                 if progress:
                     progress("encode", k + 1, len(clouds))
-            enc.close()
+            if segment is None:
+                enc.close()
         finally:
             enc.shutdown()
     summary.bytes = path.stat().st_size

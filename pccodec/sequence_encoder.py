@@ -94,12 +94,16 @@ class _Key:
 
 class SequenceEncoder:
     """Encode frames one at a time into `f`. `frame_count` must be known up front (it goes into
-    the sequence header); the frame index is written on close()."""
+    the sequence header); the frame index is written on close().
+
+    first_frame > 0 codes a segment of a longer stream (pccodec.scaleout): frames from that
+    index on, the first a key frame, nothing carried over from the frames before; the caller
+    stops with shutdown() instead of close(), and the join writes the index and end."""
 
     def __init__(self, f: BinaryIO, grid: Grid, frame_count: int, fps: tuple[int, int],
                  has_colour: bool, options: EncoderOptions,
                  skeleton_joints: Callable[[int], np.ndarray] | None = None,
-                 frame_names: list[str] | None = None) -> None:
+                 frame_names: list[str] | None = None, first_frame: int = 0) -> None:
         self.opt = options
         self.grid = grid
         predicted = not options.intra_only and frame_count > 1
@@ -135,7 +139,7 @@ class SequenceEncoder:
             self._w.chunk(ids.CHUNK_METADATA, json.dumps(meta).encode("utf-8"))
         self._index = FrameIndex()
         self._key: _Key | None = None
-        self._n = 0
+        self._n = first_frame
         self._skips: tuple[int, int] | None = None     # skip levels of the last lossy colour
         # Motion searches started ahead (prefetch): frame -> (reference frame, voxels, future).
         self._pool = (ThreadPoolExecutor(options.threads, thread_name_prefix="spc-motion")

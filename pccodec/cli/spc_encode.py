@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Callable
 
-from ..api import encode
+from .. import api
+from ..api import EncodeSummary
 from ..bitstream.ids import FRAME_TYPE_NAMES
 from ..sequence_input import resolve_input
 from .common import Progress, default_threads, formatter, print_json, run
@@ -95,6 +97,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, metavar="N", default=default_threads(),
                    help="search the motion of N later frames while a frame is coded; the "
                         "stream is the same for any N (default: %(default)s)")
+    add_scaleout_options(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
     return p
@@ -103,6 +106,7 @@ def parser() -> argparse.ArgumentParser:
 def body(a: argparse.Namespace) -> int:
     files = resolve_input(a.input, a.first, a.count)
     prog = Progress(a.quiet or a.json)
+    encode = scaleout(a)            # api.encode, or the segmented run of the same options
     try:
         s = encode(files, a.output, voxel_size=a.voxel_size, bits=a.bits, fps=a.fps,
                    colour=a.colour, colour_qp=a.colour_qp, geometry_only=a.geometry_only,
@@ -124,19 +128,66 @@ def body(a: argparse.Namespace) -> int:
                         "origin": s.grid.origin, "voxel_size": s.grid.voxel_size,
                         "bits": s.grid.bits, "reason": s.grid.reason},
                     "gop": [FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports],
-                    "notes": s.notes})
+                    "notes": s.notes, **scaleout_fields(s)})
     elif not a.quiet:
         err = sys.stderr
         print(f"grid: {s.grid.reason} (origin {tuple(round(c, 6) for c in s.grid.origin)}, "
               f"{s.grid.bits} bits)", file=err)
         for n in s.notes:
             print(f"note: {n}", file=err)
+        if "segments" in scaleout_fields(s):
+            print(scaleout_line(s), file=err)
         gop = "".join(FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports)
         parts = ", ".join(f"{k} {8 * v / max(s.input_points, 1):.3f}" for k, v in comp.items())
         print(f"{s.path}: {len(s.reports)} frames, {s.bytes:,} bytes, "
               f"{s.bits_per_point:.4f} bits/point ({parts}), "
               f"{len(s.reports) / s.seconds:.2f} frames/s; GOPs {gop}", file=err)
     return 0
+
+
+# --- scale-out (docs/scale-out.md): segments, a Dask cluster, resuming; run by pccodec.scaleout
+
+def add_scaleout_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group(
+        "scale-out", "cut the sequence into segments at key frames, code each as one task "
+                     "(on Dask workers with --workers/--scheduler, needs pccodec[distributed]) "
+                     "and join them; the output is the same bytes with or without workers")
+    w = g.add_mutually_exclusive_group()
+    w.add_argument("--workers", type=int, metavar="N",
+                   help="start a local cluster of N worker processes for the run")
+    w.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="use this existing Dask cluster (its workers must see INPUT at the "
+                        "same path)")
+    g.add_argument("--segment", type=int, metavar="K",
+                   help="frames per segment, each starting with a key frame (default: "
+                        "--max-gop)")
+    g.add_argument("--resume", metavar="DIR",
+                   help="keep each finished segment in DIR; run again with the same DIR to "
+                        "finish an interrupted run without coding those segments again")
+
+
+def scaleout(a: argparse.Namespace) -> Callable[..., EncodeSummary]:
+    """encode_segmented with the scale-out options, or for none of them api.encode."""
+    if a.workers is None and a.scheduler is None and a.segment is None and a.resume is None:
+        return api.encode
+    import functools
+
+    from ..scaleout.run import encode_segmented
+    return functools.partial(encode_segmented, segment=a.segment, workers=a.workers,
+                             scheduler=a.scheduler, resume=a.resume)
+
+
+def scaleout_fields(s) -> dict:
+    """The segmented run's figures for --json (none for a plain encode)."""
+    if not hasattr(s, "segments"):
+        return {}
+    return {"segments": s.segments, "segments_reused": s.reused,
+            "segments_restarted": s.restarted, "segment_seconds": s.segment_seconds}
+
+
+def scaleout_line(s) -> str:
+    return (f"segments: {s.segments}, {s.reused} taken from --resume, {s.restarted} started "
+            "again after a lost worker")
 
 
 def main(argv: list[str] | None = None) -> int:
