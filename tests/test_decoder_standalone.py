@@ -1,4 +1,4 @@
-"""The decoding path loads no encoder module and none of scipy, open3d, trimesh: a player can
+"""The decoding path loads no encoder module and none of scipy, open3d, trimesh, Dask: a player can
 embed pccodec with numpy + numba only. Checked in a fresh interpreter that really decodes, with
 those packages made unimportable (numba itself tries `import scipy` when it is installed, so
 merely looking at sys.modules would blame numba; blocking them proves the decoder needs none)."""
@@ -12,11 +12,12 @@ FORBIDDEN_PREFIXES = ("scipy", "open3d", "trimesh", "DracoPy", "plyfile", "matpl
                       "pccodec.skeleton", "pccodec.synth", "pccodec.metrics", "pccodec.api",
                       "pccodec.voxelize", "pccodec.sequence_encoder",
                       "pccodec.motion.motion_estimation", "pccodec.motion.block_search",
-                      "pccodec.cli.spc_encode")
+                      "pccodec.cli.spc_encode", "pccodec.scaleout", "dask", "distributed")
 
 SCRIPT = """
 import importlib.abc, json, sys
-BLOCKED = ("scipy", "open3d", "trimesh", "DracoPy", "plyfile", "matplotlib", "sklearn")
+BLOCKED = ("scipy", "open3d", "trimesh", "DracoPy", "plyfile", "matplotlib", "sklearn", "dask",
+           "distributed")
 
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):

@@ -559,6 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "its quality; see tools/bd_rate.py)")
     ap.add_argument("--json", action="store_true", help="print the table and BD-rates as JSON")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_cluster_options(ap)
     return ap
 
 
@@ -601,15 +602,18 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         bar = tqdm(total=runs * len(paths), unit="frame", desc="sweep", leave=False)
     tick = (lambda: bar.update(1)) if bar else (lambda: None)
     rows, frames, failed = [], [], []
+    spc, draco, tmc3 = run_spc, run_draco, run_tmc3
+    if a.workers is not None or a.scheduler is not None:
+        spc, draco, tmc3 = on_cluster(a, paths, points, qps, voxels, scales, tick)
     with tempfile.TemporaryDirectory(prefix="rd_sweep") as tmp:
         for scale in scales:       # first: a tmc3 that does not run fails before the slow part
-            row, fr = run_tmc3(ref, a.tmc3, scale, a.peak, Path(tmp), tick)
+            row, fr = tmc3(ref, a.tmc3, scale, a.peak, Path(tmp), tick)
             rows.append(row)
             frames += fr
             log(_row_line(row))
         for opts in points:
             try:
-                row, fr = run_spc(ref, opts, a.peak, Path(tmp), tick)
+                row, fr = spc(ref, opts, a.peak, Path(tmp), tick)
             except CodecUnavailable:
                 raise
             except PccodecError as e:
@@ -622,12 +626,12 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
             frames += fr
             log(_row_line(row))
     for qp in qps:
-        row, fr = run_draco(ref, qp, None, a.peak, tick)
+        row, fr = draco(ref, qp, None, a.peak, tick)
         rows.append(row)
         frames += fr
         log(_row_line(row))
     for v in voxels:
-        row, fr = run_draco(ref, None, v, a.peak, tick)
+        row, fr = draco(ref, None, v, a.peak, tick)
         rows.append(row)
         frames += fr
         log(_row_line(row))
@@ -681,6 +685,80 @@ def _run(a: argparse.Namespace, argv: list[str] | None) -> int:
         print(f"{NAME}: error: {len(failed)} of {len(points)} operating points failed "
               f"(see the notes above)", file=sys.stderr)
     return status
+
+
+# --- on a Dask cluster (docs/scale-out.md) ------------------------------------------------------
+
+def add_cluster_options(ap: argparse.ArgumentParser) -> None:
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, metavar="N",
+                   help="run each codec setting as a task of a local Dask cluster of N worker "
+                        "processes (needs pccodec[distributed]); the same tables")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="the same on an existing Dask cluster (its workers must see the input "
+                        "frames at the same paths)")
+
+
+def on_cluster(a: argparse.Namespace, paths: list[Path], points: list[dict], qps: list[int],
+               voxels: list[float], scales: list[float], tick):
+    """Every run of the sweep as one task on the cluster, done now; then stand-ins for run_spc,
+    run_draco and run_tmc3 that give their results (or raise their errors) in the serial
+    order, so the tables are built exactly as in a serial sweep."""
+    from pccodec.scaleout.cluster import runner
+    if __name__ != "__main__":
+        # Workers need not have tools/ on their path: this module travels with its tasks.
+        import cloudpickle
+        cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    spec = ([str(p) for p in paths], not a.no_d2, a.geometry_only, a.peak, a.tmc3)
+    jobs = ([("tmc3", x) for x in scales] + [("spc", x) for x in points]
+            + [("draco", (x, None)) for x in qps] + [("draco", (None, x)) for x in voxels])
+    results: dict[str, tuple] = {}
+    run = runner(a.workers, a.scheduler)
+    try:
+        run.map(_cluster_job, [(spec, kind, x) for kind, x in jobs],
+                lambda i, r: results.__setitem__(_job_key(*jobs[i]), r),
+                lambda i, done: tick())
+    finally:
+        run.close()
+
+    def result(key: str):
+        status, value = results[key]
+        if status == "error":
+            raise value
+        return value
+
+    return (lambda ref, opts, peak, tmp, progress: result(_job_key("spc", opts)),
+            lambda ref, qp, voxel, peak, progress: result(_job_key("draco", (qp, voxel))),
+            lambda ref, binary, scale, peak, tmp, progress: result(_job_key("tmc3", scale)))
+
+
+def _job_key(kind: str, x) -> str:
+    return json.dumps([kind, x], sort_keys=True, default=str)
+
+
+def _cluster_job(job: tuple, report) -> tuple[str, object]:
+    """On a worker: one run of the sweep against the frames (read, with their normals, once per
+    worker process); a PccodecError comes back as ("error", e), as the serial loop meets it."""
+    from pccodec.scaleout.cluster import cached
+    (names, point_to_plane, geometry_only, peak, binary), kind, x = job
+    ref = cached(("rd_sweep", tuple(names), point_to_plane, geometry_only),
+                 lambda: Reference([Path(n) for n in names], point_to_plane, geometry_only))
+    count = [0]
+
+    def progress() -> None:
+        count[0] += 1
+        if report:
+            report(count[0])
+
+    try:
+        with tempfile.TemporaryDirectory(prefix="rd_sweep") as tmp:
+            if kind == "spc":
+                return "ok", run_spc(ref, x, peak, Path(tmp), progress)
+            if kind == "tmc3":
+                return "ok", run_tmc3(ref, binary, x, peak, Path(tmp), progress)
+            return "ok", run_draco(ref, x[0], x[1], peak, progress)
+    except PccodecError as e:
+        return "error", e
 
 
 def _row_line(r: dict) -> str:

@@ -79,13 +79,17 @@ class DaskRunner:
 
     def map(self, fn: Job, items: Sequence, on_result: OnResult,
             on_progress: OnProgress | None = None) -> None:
+        import cloudpickle
         from distributed import as_completed
 
         run = uuid.uuid4().hex[:12]
+        # The job pickled here, by value if its module asked cloudpickle for that (a tool not
+        # on the workers' path); Dask would pickle it by reference.
+        blob = cloudpickle.dumps(fn)
         topic = f"pccodec-progress-{run}"
         events: queue.SimpleQueue = queue.SimpleQueue()
         self.client.subscribe_topic(topic, lambda ev: events.put(ev[1]))
-        futures = {self.client.submit(_task, fn, item, topic, i, key=f"pccodec-{run}-{i}",
+        futures = {self.client.submit(_task, blob, item, topic, i, key=f"pccodec-{run}-{i}",
                                       pure=False): i for i, item in enumerate(items)}
         starts: dict[int, set] = {}
         pending = set(futures)
@@ -157,9 +161,12 @@ def runner(workers: int | None, scheduler: str | None) -> LocalRunner | DaskRunn
     return DaskRunner(workers, scheduler)
 
 
-def _task(fn: Job, item, topic: str, job: int):
+def _task(blob: bytes, item, topic: str, job: int):
     """Runs on a worker: the job, its progress as events, a PccodecError as a value."""
+    import pickle
+
     from distributed import get_worker
+    fn = pickle.loads(blob)
     worker, pid = get_worker(), os.getpid()
 
     def report(done: int) -> None:
@@ -170,3 +177,15 @@ def _task(fn: Job, item, topic: str, job: int):
         return "ok", fn(item, report)
     except PccodecError as e:
         return "error", e
+
+
+_CACHE: dict = {}
+
+
+def cached(key, make: Callable[[], object]) -> object:
+    """`make()`, kept in this (worker) process for the next task with the same key; one entry,
+    so a worker holds one input at a time."""
+    if key not in _CACHE:
+        _CACHE.clear()
+        _CACHE[key] = make()
+    return _CACHE[key]

@@ -40,6 +40,7 @@ class RunSummary(EncodeSummary):
     reused: int = 0                     # segments taken from the store (--resume)
     restarted: int = 0                  # tasks started again after their worker was lost
     segment_seconds: list[dict] = field(default_factory=list)   # of the segments coded now
+    phase_seconds: dict[str, float] = field(default_factory=dict)  # start, scan, encode, join
 
 
 def encode_segmented(files: list[Path], out: str | Path, *, segment: int | None = None,
@@ -69,12 +70,14 @@ def encode_segmented(files: list[Path], out: str | Path, *, segment: int | None 
     try:
         summary, jobs, done = _code(files, names, bounds, store, workers, scheduler, skeleton,
                                     voxel_size, bits, progress, options)
+        t_join = time.perf_counter()
         try:
             with open(part, "wb") as f:
                 join_segments([_seg_path(store, j) for j in jobs], f)
         except OSError as e:
             raise InputError(f"{out}: cannot write: {e.strerror}") from None
         os.replace(part, out)
+        summary.phase_seconds["join"] = time.perf_counter() - t_join
     finally:
         part.unlink(missing_ok=True)
         if tmp:
@@ -95,9 +98,13 @@ def _code(files, names, bounds, store, workers, scheduler, skeleton, voxel_size,
     """Scan, then code the segments the store does not hold; the summary so far, the jobs and
     every segment's result (its bytes are in the store)."""
     n = len(names)
+    t = time.perf_counter()
     run = runner(workers, scheduler)
+    phases = {"start": time.perf_counter() - t}
     try:
+        t = time.perf_counter()
         stats = _scan(run, store, names, bounds, progress)
+        phases["scan"] = time.perf_counter() - t
         grid = choose_grid([s.bounds for s in stats], voxel_size, bits)
         geometry_only = options.get("geometry_only", False)
         has_colour = not geometry_only and all(s.all_colour for s in stats)
@@ -109,7 +116,8 @@ def _code(files, names, bounds, store, workers, scheduler, skeleton, voxel_size,
         keys = [_segment_key(j, grid) for j in jobs]
         done = {i: r for i, k in enumerate(keys) if (r := _load(store, jobs[i], k)) is not None}
         todo = [i for i in range(len(jobs)) if i not in done]
-        summary = RunSummary(Path(), grid, notes=notes, segments=len(jobs), reused=len(done))
+        summary = RunSummary(Path(), grid, notes=notes, segments=len(jobs), reused=len(done),
+                             phase_seconds=phases)
         frames_done = {i: len(jobs[i].files) for i in done}
 
         def on_progress(k: int, d: int) -> None:
@@ -129,7 +137,9 @@ def _code(files, names, bounds, store, workers, scheduler, skeleton, voxel_size,
 
         if progress:
             progress("encode", sum(frames_done.values()), n)
+        t = time.perf_counter()
         run.map(sg.encode_segment, [jobs[i] for i in todo], on_result, on_progress)
+        phases["encode"] = time.perf_counter() - t
         summary.restarted = run.restarted
     finally:
         run.close()
