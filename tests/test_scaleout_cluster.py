@@ -60,7 +60,8 @@ def test_killed_worker_task_runs_again_with_the_same_output(tmp_path, small_walk
     killed = []
 
     def progress(stage, done, total):
-        # The first frame of a segment is coded: its worker is in the middle of that task.
+        # A first frame of the two 2-frame segments is coded: the workers still busy are in
+        # the middle of their task.
         if stage == "encode" and 0 < done < total and not killed:
             busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
             if busy:
@@ -68,14 +69,11 @@ def test_killed_worker_task_runs_again_with_the_same_output(tmp_path, small_walk
                 killed.append(pids[busy[0]])
 
     out = tmp_path / "k.spc"
-    s = encode_segmented(small_walk.ply_paths, out, segment=1, skeleton=small_walk.skeleton_path,
+    s = encode_segmented(small_walk.ply_paths, out, segment=2, skeleton=small_walk.skeleton_path,
                          scheduler=c.scheduler_address, progress=progress, **FIXED)
     assert killed, "no worker was busy when the first frame was reported"
     assert s.restarted >= 1                       # the killed worker's task was started again
-    ref = tmp_path / "ref.spc"
-    encode_segmented(small_walk.ply_paths, ref, segment=1, skeleton=small_walk.skeleton_path,
-                     **FIXED)
-    assert out.read_bytes() == ref.read_bytes()
+    assert out.read_bytes() == serial
     client.wait_for_workers(2, timeout=60)        # the nanny replaced it
 
 

@@ -146,9 +146,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e3 * r['scheduler']['per_task_batch_s']:.2f} ms/task in a batch, "
               f"{1e3 * r['scheduler']['round_trip_s']:.2f} ms round trip")
         for g in r["segments"]:
-            print(f"    segment {g['first']:>3} ({g['frames']} frames): read {g['read']:.1f} s, "
-                  f"skeleton {g['skeleton']:.1f} s, coding {g['encode']:.1f} s, "
-                  f"CPU {g['cpu']:.1f} s")
+            print(f"    segment {g['first']:>3} ({g['frames']} frames, {g['frames_read']} read): "
+                  f"wall read {g['read']:.1f} s, skeleton {g['skeleton']:.1f} s, coding "
+                  f"{g['encode']:.1f} s; CPU read {g['cpu_read']:.1f} s, skeleton "
+                  f"{g['cpu_skeleton']:.1f} s, coding {g['cpu_encode']:.1f} s")
     return 0
 
 

@@ -704,7 +704,10 @@ def on_cluster(a: argparse.Namespace, paths: list[Path], points: list[dict], qps
     """Every run of the sweep as one task on the cluster, done now; then stand-ins for run_spc,
     run_draco and run_tmc3 that give their results (or raise their errors) in the serial
     order, so the tables are built exactly as in a serial sweep."""
+    import logging
+
     from pccodec.scaleout.cluster import runner
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)   # errors come as one line
     if __name__ != "__main__":
         # Workers need not have tools/ on their path: this module travels with its tasks.
         import cloudpickle

@@ -171,8 +171,11 @@ def scaleout(a: argparse.Namespace) -> Callable[..., EncodeSummary]:
     if a.workers is None and a.scheduler is None and a.segment is None and a.resume is None:
         return api.encode
     import functools
+    import logging
 
     from ..scaleout.run import encode_segmented
+    # The run's own one-line errors say what went wrong; Dask's client would log it again.
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
     return functools.partial(encode_segmented, segment=a.segment, workers=a.workers,
                              scheduler=a.scheduler, resume=a.resume)
 

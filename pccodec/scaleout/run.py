@@ -55,7 +55,7 @@ def encode_segmented(files: list[Path], out: str | Path, *, segment: int | None 
     are encode()'s."""
     t0 = time.perf_counter()
     _check_options(options)
-    names = [str(f) for f in files]
+    names = [os.path.abspath(f) for f in files]    # workers may run in another folder
     bounds = sg.plan(len(names), segment or options.get("max_gop", 32))
     out = Path(out)
     if resume is not None:

@@ -82,7 +82,8 @@ class SegmentResult:
     reports: list
     input_points: int
     notes: list[str]
-    seconds: dict[str, float] = field(default_factory=dict)   # read, skeleton, encode, cpu
+    # wall-clock read, skeleton, encode; process CPU time, in all and of each; frames read
+    seconds: dict[str, float] = field(default_factory=dict)
 
 
 def encode_segment(job: SegmentJob, report: Report | None = None) -> SegmentResult:
@@ -93,19 +94,21 @@ def encode_segment(job: SegmentJob, report: Report | None = None) -> SegmentResu
     current = [0]                       # the frame being read or coded, for error messages
 
     def progress(stage: str, done: int, total: int) -> None:
-        current[0] = len(job.before) + min(done, n - 1) if stage == "encode" else current[0]
-        if stage == "encode" and report:
-            report(done)
+        if stage == "encode":
+            current[0] = len(job.before) + min(done, n - 1)
+            if report:
+                report(done)
 
     try:
         clouds = []
         for k, name in enumerate(names):
             current[0] = k
             clouds.append(read_ply(name))
-        t_read = time.perf_counter()
-        current[0] = len(job.before)
+        t_read, c_read = time.perf_counter(), time.process_time()
+        current[0] = None               # an extraction error names the segment's frames
         skeleton, notes = _skeleton(job, clouds)
-        t_skel = time.perf_counter()
+        current[0] = len(job.before)
+        t_skel, c_skel = time.perf_counter(), time.process_time()
         own = clouds[len(job.before):len(job.before) + n]
         with tempfile.TemporaryDirectory(prefix="pccodec-seg") as tmp:
             path = Path(tmp) / "segment.spc"
@@ -113,9 +116,13 @@ def encode_segment(job: SegmentJob, report: Report | None = None) -> SegmentResu
                        progress=progress)
             data = path.read_bytes()
     except PccodecError as e:
+        if current[0] is None:
+            raise
         raise _naming(e, Path(names[current[0]]).name) from None
     secs = {"read": t_read - t0, "skeleton": t_skel - t_read,
-            "encode": time.perf_counter() - t_skel, "cpu": time.process_time() - c0}
+            "encode": time.perf_counter() - t_skel, "cpu": time.process_time() - c0,
+            "cpu_read": c_read - c0, "cpu_skeleton": c_skel - c_read,
+            "cpu_encode": time.process_time() - c_skel, "frames_read": len(names)}
     return SegmentResult(data, s.reports, s.input_points, notes + s.notes, secs)
 
 
