@@ -45,6 +45,20 @@ class EncodeSummary:
         return out
 
 
+@dataclass(frozen=True)
+class Segment:
+    """encode() codes its frames as frames `first`.. of a stream of `frame_count` frames on
+    `grid` (pccodec.scaleout): a key frame first, nothing carried over from the frames before,
+    and no frame index or end chunk, which the join writes. `frame_names` (of the whole
+    stream) go into the first segment's head."""
+
+    first: int
+    frame_count: int
+    grid: object
+    has_colour: bool
+    frame_names: list[str] | None = None
+
+
 def _as_cloud(f: FrameLike) -> PointCloud:
     if isinstance(f, (str, Path)):
         return read_ply(f)
@@ -119,7 +133,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
            context_carry: bool | None = None, motion_steps: bool | None = None,
            prune: int | None = None, gop_threshold: float | None = None,
            max_gop: int | None = None, threads: int = 1,
-           progress: Callable[..., None] | None = None) -> EncodeSummary:
+           progress: Callable[..., None] | None = None,
+           segment: Segment | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
@@ -139,6 +154,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     coded (same stream, more memory).
     progress: called as progress(stage, done, total, status), status a short text (frames/s,
     the running bitrate, the distance to a target).
+    segment: code the frames as one segment of a longer stream (see `Segment`); the grid and
+    colour are the whole stream's, and a skeleton must be given for the segment's frames.
     """
     from .geometry.tolerance import MAX_TOLERANCE
     from .presets import resolve
@@ -197,11 +214,19 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         if progress:
             progress("read", k + 1, len(frames), "")
     notes = sorted({n for c in clouds for n in c.notes})
-    has_colour = not geometry_only and all(c.colours is not None for c in clouds)
-    if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
-        notes.append("some frames have no colour: colour dropped for the whole sequence")
+    if segment is None:
+        has_colour = not geometry_only and all(c.colours is not None for c in clouds)
+        if not geometry_only and not has_colour and any(c.colours is not None for c in clouds):
+            notes.append("some frames have no colour: colour dropped for the whole sequence")
+        first, frame_count, names = 0, len(clouds), _frame_names(frames)
+    else:
+        has_colour = segment.has_colour
+        first, frame_count, names = segment.first, segment.frame_count, segment.frame_names
     fps_q = _fps_rational(fps)
     control = None
+    if targets.any() and segment is not None:
+        raise InputError("a rate or quality target plans the whole sequence: it cannot be used "
+                         "with --segment, --workers or --scheduler")
     if targets.any():
         control = RateController(targets, len(clouds), fps_q[0] / fps_q[1], st.max_gop)
         plan = control.probe([c.positions for c in clouds],
@@ -212,10 +237,14 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         voxel_size = plan.voxel_size
         if plan.colour is not None:
             qp = plan.qp
-    grid = choose_grid([c.positions for c in clouds], voxel_size, bits)
+    grid = (choose_grid([c.positions for c in clouds], voxel_size, bits) if segment is None
+            else segment.grid)
     joints_fn = None
-    if not intra_only and st.motion == "skeleton" and len(clouds) > 1:
+    if not intra_only and st.motion == "skeleton" and frame_count > 1:
         joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
+        if joints_fn is not None and first:
+            local = joints_fn
+            joints_fn = lambda i: local(i - first)  # noqa: E731 (the encoder counts from first)
     opts = EncoderOptions(colour_qp=qp, intra_only=intra_only, motion=st.motion,
                           tolerance=tol, prune=st.prune, block_motion=st.block_motion,
                           block_log2=None if st.block_size is None
@@ -237,8 +266,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     except OSError as e:
         raise InputError(f"{path}: cannot write: {e.strerror}") from None
     with out:
-        enc = SequenceEncoder(out, grid, len(clouds), fps_q, has_colour, opts,
-                              joints_fn, _frame_names(frames), meta)
+        enc = SequenceEncoder(out, grid, frame_count, fps_q, has_colour, opts,
+                              joints_fn, names, meta, first)
         if control is not None:     # the headers written, and the frame index to come
             control.bytes = out.tell() + INDEX_BYTES_PER_FRAME * len(clouds)
 
@@ -257,8 +286,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
                     if a not in ready:
                         ready[a] = voxels(a)
                     if a > k:
-                        enc.prefetch(a, ready[a][0],
-                                     {j: ready[j][0] for j in (a - 2, a - 1) if j in ready})
+                        enc.prefetch(first + a, ready[a][0], {first + j: ready[j][0]
+                                                              for j in (a - 2, a - 1)
+                                                              if j in ready})
                 ready.pop(k - 1, None)
                 vox, col = ready[k]
                 if control is not None:
@@ -273,7 +303,8 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
                 if progress:
                     progress("encode", k + 1, len(clouds),
                              _status(k + 1, time.perf_counter() - t0, coded, fps_q, control))
-            enc.close()
+            if segment is None:
+                enc.close()
         finally:
             enc.shutdown()
     summary.bytes = path.stat().st_size
