@@ -155,8 +155,9 @@ class SequenceEncoder:
         self._w = ChunkWriter(f, stream_minor(
             tools, payload_method(options.colour_qp) if has_colour else None))
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
-        if frame_names or settings:
-            # informative only (docs/bitstream.md, `meta`): spc-decode's names, spc-info's settings
+        if (frame_names or settings) and not first_frame:
+            # informative only (docs/bitstream.md, `meta`): spc-decode's names, spc-info's
+            # settings; a later segment's stream has none, as the join keeps the first's
             meta = {"encoder": "pccodec", **({"frame_names": frame_names} if frame_names else {}),
                     **(settings or {})}
             self._w.chunk(ids.CHUNK_METADATA, json.dumps(meta).encode("utf-8"))
