@@ -48,6 +48,7 @@ class DecodedFrame:
     colours: np.ndarray | None
     level: int
     seq: SequenceHeader
+    joints_q: np.ndarray | None = None   # the frame's skeleton, full-grid voxel units
 
     @property
     def type_name(self) -> str:
@@ -59,6 +60,18 @@ class DecodedFrame:
         scale = 1 << (self.seq.grid_bits - self.level)
         centre = (self.voxels.astype(np.float64) + 0.5) * scale - 0.5
         return np.asarray(self.seq.origin) + centre * self.seq.voxel_size
+
+    @property
+    def time(self) -> float:
+        """Presentation time in seconds (pts in units of fps_den/fps_num s)."""
+        return self.pts * self.seq.fps_den / self.seq.fps_num
+
+    @property
+    def joints(self) -> np.ndarray | None:
+        """The frame's skeleton (20×3, input units) when the stream carries one, else None."""
+        if self.joints_q is None:
+            return None
+        return np.asarray(self.seq.origin) + self.joints_q.astype(np.float64) * self.seq.voxel_size
 
     def __len__(self) -> int:
         return int(self.voxels.shape[0])

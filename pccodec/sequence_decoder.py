@@ -30,6 +30,7 @@ from .geometry.octree_common import GeometryState
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
+from .motion.predict import posed_joints
 from .sequence_common import (COMPONENT_NAMES, COMPONENTS, DecodedFrame, ReferencePredictor,
                               frame_layout, point_budget, reference_reach)
 from .morton import morton_codes
@@ -348,7 +349,7 @@ class SpcReader:
 
         def finish() -> DecodedFrame:
             voxels, colours, _ = key.get()
-            return self._finish(fh, voxels, colours, full)
+            return self._finish(fh, voxels, colours, full, joints)
         return finish
 
     def _prepare_predicted(self, fc: FrameChunks) -> Callable[[], DecodedFrame]:
@@ -416,21 +417,26 @@ class SpcReader:
 
         def decode() -> DecodedFrame:
             voxels, colours, _ = state.get()
-            return self._finish(fh, voxels, colours, True)
+            shown = joints
+            if shown is None and motion is not None:
+                ref = reference.get()[2]
+                if ref.joints_q is not None:
+                    shown = posed_joints(ref.joints_q, motion)
+            return self._finish(fh, voxels, colours, True, shown)
         return decode
 
     def _finish(self, fh: FrameHeader, voxels: np.ndarray, colours: np.ndarray | None,
-                full: bool) -> DecodedFrame:
+                full: bool, joints: np.ndarray | None) -> DecodedFrame:
         seq = self.header
         if self.max_depth is None:
             return DecodedFrame(fh.frame_index, fh.frame_type, fh.pts, voxels, colours,
-                                seq.grid_bits, seq)
+                                seq.grid_bits, seq, joints)
         if full:            # decoded in full (a predicted stream): coarsen afterwards
             shift = seq.grid_bits - self.max_depth
             voxels = np.unique(voxels >> shift, axis=0)
             voxels = voxels[np.argsort(morton_codes(voxels), kind="stable")]
         return DecodedFrame(fh.frame_index, fh.frame_type, fh.pts, voxels, None,
-                            self.max_depth, seq)
+                            self.max_depth, seq, joints)
 
     # --- public access ---------------------------------------------------------------------
     def __iter__(self) -> Iterator[DecodedFrame]:
@@ -500,6 +506,14 @@ class SpcReader:
     def _check_tail(self, seen: list[tuple[int, int, int, int]]) -> None:
         """After the last frame: the frame index, matching the frames just read, then the end
         chunk pointing at it, then nothing (docs/bitstream.md §1, §6)."""
+        self._read_tail(seen)
+        if self._f.read(1):
+            raise CorruptStreamError("data after the end chunk", offset=self._reader.pos)
+
+    def _read_tail(self, seen: list[tuple[int, int, int, int]], first: int = 0) -> FrameIndex:
+        """The frame index, whose entries from `first` on must be the frames `seen`, and the
+        end chunk pointing at it (what follows is the caller's to check: the stream decoder
+        judges it only once the input has ended)."""
         c = self._reader.next()
         while c is not None and c.type == ids.CHUNK_METADATA:
             c = self._reader.next()
@@ -510,7 +524,7 @@ class SpcReader:
             raise CorruptStreamError(f"expected the frame index after the last frame, found "
                                      f"{c.name}", offset=c.offset)
         idx = read_frame_index(c.payload, c.offset + 8, c.offset)
-        if [(e.offset, e.size, e.frame_type, e.pts) for e in idx.entries] != seen:
+        if [(e.offset, e.size, e.frame_type, e.pts) for e in idx.entries[first:]] != seen:
             raise CorruptStreamError("frame index disagrees with the frames", offset=c.offset,
                                      chunk="FIDX")
         end = self._reader.next()
@@ -523,8 +537,7 @@ class SpcReader:
         if read_end(end.payload, end.offset + 8) != c.offset:
             raise CorruptStreamError("end chunk does not point at the frame index",
                                      offset=end.offset, chunk="SEND")
-        if self._f.read(1):
-            raise CorruptStreamError("data after the end chunk", offset=self._reader.pos)
+        return idx
 
     def frame_chunks(self, i: int) -> FrameChunks:
         """The chunks of frame i, without decoding them (spc-info)."""

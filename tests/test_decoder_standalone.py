@@ -26,10 +26,19 @@ class Block(importlib.abc.MetaPathFinder):
 
 sys.meta_path.insert(0, Block())
 import pccodec.sequence_decoder as d
+import pccodec.stream_decoder as s
 with d.SpcReader(sys.argv[1]) as r:
     n = [len(f) for f in r]
     mid = len(r[len(r) - 1])
-print(json.dumps({"points": n, "last": mid, "modules": sorted(sys.modules)}))
+data = open(sys.argv[1], "rb").read()
+dec = s.StreamDecoder()
+streamed = []
+for i in range(0, len(data), 999):
+    dec.feed(data[i:i + 999])
+    streamed += [len(f) for f in dec.frames_ready()]
+dec.close()
+print(json.dumps({"points": n, "last": mid, "streamed": streamed,
+                  "modules": sorted(sys.modules)}))
 """
 
 
@@ -41,9 +50,11 @@ def test_decoder_imports_nothing_from_the_encoder(tmp_path, small_walk):
                          text=True, check=True)
     info = json.loads(out.stdout)
     assert len(info["points"]) == 4 and all(p > 0 for p in info["points"])
+    assert info["streamed"] == info["points"]          # the push decoder ran too
     bad = [m for m in info["modules"] if m.startswith(FORBIDDEN_PREFIXES)
            or (m.startswith("pccodec.") and m.endswith("_encoder"))]
     assert bad == []
     # the predicted-frame path really ran: skinning and colour decoding were loaded
     assert {"pccodec.geometry.octree_decoder", "pccodec.attributes.colour_decoder",
-            "pccodec.motion.predict", "pccodec.motion.block_motion"} <= set(info["modules"])
+            "pccodec.motion.predict", "pccodec.motion.block_motion",
+            "pccodec.stream_decoder"} <= set(info["modules"])

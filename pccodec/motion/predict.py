@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .skinning_common import (SKIN_TOP_K, check_joints, check_voxels, skin_voxels,
+from .skeleton_model import NUM_JOINTS
+from .skinning_common import (SKIN_TOP_K, WEIGHT_ONE, check_joints, check_voxels, skin_voxels,
                               skinning_weights, transform_problem)
 from .voxelise import voxelise
 
@@ -61,3 +62,12 @@ def predict_frame(ref_voxels: np.ndarray, ref_colours: np.ndarray | None,
                          f"the reference has {vox.shape[0]}")
     moved = skin_voxels(vox, skin.bones, skin.weights, transforms_q, joints)
     return voxelise(moved, ref_colours, depth)
+
+
+def posed_joints(joints_q: np.ndarray, transforms_q: np.ndarray) -> np.ndarray:
+    """The reference skeleton moved by the bone transforms: joint j rides on bone j alone
+    (int64 20×3, may leave the grid). A predicted frame that carries no skeleton of its own
+    shows this one (informative: nothing is predicted from it)."""
+    bones = np.arange(NUM_JOINTS, dtype=np.uint8)[:, None]
+    weights = np.full((NUM_JOINTS, 1), WEIGHT_ONE, dtype=np.int32)
+    return skin_voxels(joints_q, bones, weights, transforms_q, joints_q)
