@@ -1,5 +1,6 @@
 # pccodec — the two set-up commands are `make demo` and `make test`; each creates .venv on
-# first use (and, as root, installs Debian's libusb-1.0-0, which open3d needs).
+# first use (and, as root, installs Debian's libusb-1.0-0, which open3d needs, and xvfb, under
+# which the spc-play window test runs).
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -14,6 +15,14 @@ $(STAMP): pyproject.toml
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
 	  else \
 	    echo "warning: libusb-1.0-0 is missing and cannot be installed without root; open3d will not import (sudo apt-get install libusb-1.0-0)"; \
+	  fi; \
+	fi
+	@if ! command -v Xvfb >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing xvfb (spc-play's window test runs under it)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb >/dev/null; \
+	  else \
+	    echo "warning: Xvfb is missing and cannot be installed without root; the spc-play window test will be skipped (sudo apt-get install xvfb)"; \
 	  fi; \
 	fi
 	$(PYTHON) -m venv $(VENV)
