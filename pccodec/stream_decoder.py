@@ -279,8 +279,7 @@ class StreamDecoder:
     def _fill(self) -> None:
         """Read and start decoding frames while their bytes are here and the in-flight limit
         allows; record the first stream error in stream order."""
-        limit = self.threads if self.threads > 1 else 1
-        while (self._failure is None and len(self._pending) < limit
+        while (self._failure is None and len(self._pending) < self.threads
                and (self._scan != self._tried or self._src.ended)):
             try:
                 if not self._step():
