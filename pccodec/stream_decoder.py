@@ -25,6 +25,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Iterator
 
 from .bitstream import ids
+from .bitstream.syntax import SequenceHeader
 from .errors import CorruptStreamError, InputError, PccodecError
 from .sequence_common import DecodedFrame, reference_reach
 from .sequence_decoder import MAX_FRAME_THREADS, SpcReader, _done, _kept
@@ -122,7 +123,7 @@ class StreamDecoder:
 
     # --- what a player asks --------------------------------------------------------------
     @property
-    def header(self):
+    def header(self) -> SequenceHeader | None:
         """The sequence header (None until it has arrived)."""
         return None if self._reader is None else self._reader.header
 

@@ -56,6 +56,9 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+BONES = [(p, j) for j, p in enumerate(PARENTS) if p >= 0]     # skeleton lines, parent to joint
+
+
 # --- a heads-up counter drawn in the scene (the legacy visualiser has no text) -----------------
 _SEGMENTS = {  # seven-segment digits: a b c d e f g
     "0": "abcdef", "1": "bc", "2": "abged", "3": "abgcd", "4": "fgbc", "5": "afgcd",
@@ -98,7 +101,7 @@ def _window(args, width: int, height: int) -> int:
         joints = frame.joints if shown["skeleton"] else None
         if joints is not None:
             bones.points = o3d.utility.Vector3dVector(joints)
-            bones.lines = o3d.utility.Vector2iVector([(p, j) for j, p in enumerate(PARENTS) if p >= 0])
+            bones.lines = o3d.utility.Vector2iVector(BONES)
             bones.paint_uniform_color((1.0, 0.1, 0.1))
         else:
             bones.points, bones.lines = o3d.utility.Vector3dVector(), o3d.utility.Vector2iVector()
@@ -124,8 +127,9 @@ def _window(args, width: int, height: int) -> int:
         vis.poll_events()
         vis.update_renderer()
         if not args.quiet:
-            print(f"\rframe {frame.index:5d}  {player.rate_now():5.1f} frames/s  dropped {st.dropped}  "
-                  f"1/{stride} points   ", end="", file=sys.stderr, flush=True)
+            print(f"\rframe {frame.index:5d}  {player.rate_now():5.1f} frames/s  "
+                  f"dropped {st.dropped}  1/{stride} points   ", end="", file=sys.stderr,
+                  flush=True)
 
     def idle(seconds: float) -> bool:
         import time
