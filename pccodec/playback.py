@@ -4,8 +4,10 @@ pccodec/cli/spc_play.py).
 
 Bytes are fed to a StreamDecoder as a network would deliver them (in pieces), so playback
 exercises the push decoder. Frame i is due at its presentation time after the first frame; a
-decoded frame whose successor is already due is dropped (not shown), so a slow decoder keeps
-the clock by showing fewer frames. A display that cannot draw a frame within half a frame
+decoded frame whose successor is already due is dropped (not shown), so a slow display keeps
+the clock by showing fewer frames; but when the picture has not changed for STALE seconds a
+late frame is shown anyway (counted as late), so that a decoder slower than the stream shows
+every frame it can rather than freezing on the first. A display that cannot draw a frame within half a frame
 interval shows every second point (then every fourth...), and returns to full detail when it
 has time to spare.
 """
@@ -22,6 +24,7 @@ from .stream_decoder import StreamDecoder
 
 READ_SIZE = 1 << 16             # bytes handed to the decoder at a time
 MAX_STRIDE = 64                 # the coarsest display: one point in 64
+STALE = 0.25                    # seconds without a new picture before a late frame is shown
 
 
 @dataclass
@@ -29,6 +32,7 @@ class PlaybackStats:
     frames_decoded: int = 0
     delivered: int = 0          # frames shown on time
     dropped: int = 0            # decoded, but late: their successor was already due
+    late: int = 0               # shown although their successor was due (the picture was stale)
     seconds: float = 0.0        # wall time from the first frame's due time to the end
     cpu_seconds: float = 0.0
     first_frame_latency: float = 0.0   # start to first frame decoded
@@ -80,6 +84,7 @@ class Player:
         self.stats = PlaybackStats()
         self.current: DecodedFrame | None = None
         self._started: float | None = None
+        self._last_shown = float("-inf")
 
     def rate_now(self) -> float:
         """Frames delivered per second so far."""
@@ -155,15 +160,18 @@ class Player:
                     self._base = (now, frame.time)
                 due = self._base[0] + (frame.time - self._base[1]) / self.speed
                 interval = 1.0 / (st.stream_fps * self.speed) if st.stream_fps else 0.0
-                if now > due + interval and frame.index + 1 < len(self.dec):
+                late = now > due + interval and frame.index + 1 < len(self.dec)
+                if late and now - self._last_shown < STALE:
                     st.dropped += 1               # its successor is due already
                     continue
+                st.late += late
                 if now < due and not self._idle(due - now):
                     break
                 t_draw = self._clock()
                 self._present(frame, self.stride)
                 self._adapt(self._clock() - t_draw, interval)
                 self.current = frame
+                self._last_shown = self._clock()
                 st.delivered += 1
         finally:
             end = self._clock()

@@ -37,13 +37,14 @@ def test_headless_decodes_at_the_level_asked(capsys):
 
 
 class _Clock:
-    """A clock that only moves when the player works or waits: decoding takes 0.1 s a frame."""
+    """A clock that moves only when the player looks at it or waits: each look costs 0.1 s,
+    more than a 30 fps frame interval, so the player falls behind."""
 
     def __init__(self) -> None:
         self.t = 0.0
 
     def __call__(self) -> float:
-        self.t += 0.05            # each look at the clock: half a decode
+        self.t += 0.1
         return self.t
 
 
@@ -57,6 +58,7 @@ def test_a_late_decoder_drops_frames_and_the_clock_holds():
 
     st = Player(GOPS, lambda f, s: shown.append(f.index), idle, clock=clock).run()
     assert st.dropped > 0 and st.delivered == len(shown)
+    assert 0 < st.late < st.delivered      # a stale picture takes a late frame, not every one
     assert shown == sorted(shown) and shown[-1] == st.frames_decoded - 1   # the last is shown
 
 

@@ -17,7 +17,8 @@ from .common import default_threads, formatter, print_json, run
 DESCRIPTION = """\
 Play a .spc stream against the clock. The file is fed to pccodec's push decoder in pieces, as
 a network would deliver it. A frame that is decoded after its successor is already due is
-dropped (not shown); a window that cannot draw a frame within half a frame interval shows every
+dropped (not shown), unless the picture has not changed for 0.25 s (then it is shown, and
+counted as late: a decoder slower than the stream shows what it can); a window that cannot draw a frame within half a frame interval shows every
 second point (then every fourth, ...) until it catches up. The window's title names the keys;
 frames/s and the dropped-frame counter are printed on the terminal status line and drawn above
 the person.
@@ -25,7 +26,7 @@ the person.
 keys: space pause/resume, right/left seek +/-1 s, L loop on/off, K skeleton on/off, Q/Esc quit
 
 --headless plays to the end without a window (what benchmarks and tests run); with --json it
-prints delivered frames/s, dropped frames, first-frame latency, CPU seconds and the level of
+prints delivered frames/s, dropped and late frames, first-frame latency, CPU seconds and the level of
 detail used (the decoded octree depth and the coarsest display stride).
 """
 EPILOG = """\
