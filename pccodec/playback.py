@@ -2,8 +2,8 @@
 detail, shared by spc-play's window and its headless mode (numpy only; the window is in
 pccodec/cli/spc_play.py).
 
-Bytes are fed to a StreamDecoder as a network would deliver them (in pieces), so playback
-exercises the push decoder. Frame i is due at its presentation time after the first frame; a
+Bytes are fed to a StreamDecoder in pieces, from a file or from an http(s) URL as they arrive,
+so playback exercises the push decoder. Frame i is due at its presentation time after the first frame; a
 decoded frame whose successor is already due is dropped (not shown), so a slow display keeps
 the clock by showing fewer frames; but when the picture has not changed for STALE seconds a
 late frame is shown anyway (counted as late), so that a decoder slower than the stream shows
@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+from .byte_source import open_source
 from .errors import InputError
 from .sequence_common import DecodedFrame
 from .stream_decoder import StreamDecoder
@@ -58,20 +59,17 @@ class PlaybackStats:
 
 
 class Player:
-    """Plays a .spc file against the wall clock. `present(frame, stride)` draws a frame (one
+    """Plays a .spc file or URL against the wall clock. `present(frame, stride)` draws a frame (one
     point in `stride`); `idle(seconds)` waits while keeping a window responsive and returns
     False to stop. Keys call pause(), seek_by(seconds) and toggle loop."""
 
-    def __init__(self, path: str | Path, present: Callable[[DecodedFrame, int], None],
+    def __init__(self, source: str | Path, present: Callable[[DecodedFrame, int], None],
                  idle: Callable[[float], bool] = lambda s: (time.sleep(max(s, 0.0)), True)[1],
                  *, loop: bool = False, speed: float = 1.0, max_depth: int | None = None,
                  threads: int = 1, clock: Callable[[], float] = time.perf_counter) -> None:
         if not speed > 0:
             raise InputError("--speed must be > 0")
-        try:
-            self._f = open(path, "rb")
-        except OSError as e:
-            raise InputError(f"{path}: cannot open: {e.strerror}") from None
+        self._f = open_source(source)       # a file or an http(s) URL
         self._present, self._idle, self._clock = present, idle, clock
         self.loop, self.speed, self.paused = loop, speed, False
         self.dec = StreamDecoder(max_depth=max_depth, threads=threads)

@@ -28,6 +28,7 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 import pccodec.sequence_decoder as d
 import pccodec.stream_decoder as s
+import pccodec.playback  # the player's clock and its file/URL source embed too
 with d.SpcReader(sys.argv[1]) as r:
     n = [len(f) for f in r]
     mid = len(r[len(r) - 1])
@@ -58,4 +59,5 @@ def test_decoder_imports_nothing_from_the_encoder(tmp_path, small_walk):
     # the predicted-frame path really ran: skinning and colour decoding were loaded
     assert {"pccodec.geometry.octree_decoder", "pccodec.attributes.colour_decoder",
             "pccodec.motion.predict", "pccodec.motion.block_motion",
-            "pccodec.stream_decoder"} <= set(info["modules"])
+            "pccodec.stream_decoder", "pccodec.playback",
+            "pccodec.byte_source"} <= set(info["modules"])

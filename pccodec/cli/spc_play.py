@@ -6,22 +6,27 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
+from ..byte_source import is_url
 from ..errors import InputError
 from ..motion.skeleton_model import PARENTS
 from ..playback import Player
 from .common import default_threads, formatter, print_json, run
+from .file_server import serve_file
 
 DESCRIPTION = """\
-Play a .spc stream against the clock. The file is fed to pccodec's push decoder in pieces, as
-a network would deliver it. A frame that is decoded after its successor is already due is
-dropped (not shown), unless the picture has not changed for 0.25 s (then it is shown, and
-counted as late: a decoder slower than the stream shows what it can); a window that cannot draw a frame within half a frame interval shows every
-second point (then every fourth, ...) until it catches up. The window's title names the keys;
-frames/s and the dropped-frame counter are printed on the terminal status line and drawn above
-the person.
+Play a .spc stream against the clock, from a file or an http(s) URL. The bytes are fed to
+pccodec's push decoder in pieces as they arrive; seeking over HTTP asks the server for a byte
+range. --serve starts a small local HTTP server for IN.spc and plays from its URL (to try the
+network path; --serve-rate limits its speed like a slow link). A frame that is decoded after
+its successor is already due is dropped (not shown), unless the picture has not changed for
+0.25 s (then it is shown, and counted as late: a decoder slower than the stream shows what it
+can); a window that cannot draw a frame within half a frame interval shows every second point
+(then every fourth, ...) until it catches up. The window's title names the keys; frames/s and
+the dropped-frame counter are printed on the terminal status line and drawn above the person.
 
 keys: space pause/resume, right/left seek +/-1 s, L loop on/off, K skeleton on/off, Q/Esc quit
 
@@ -34,13 +39,19 @@ examples:
   spc-play seq.spc --skeleton --loop
   spc-play seq.spc --headless --json
   spc-play seq.spc --max-depth 8          # decode a coarser level of detail
+  spc-play https://example.org/seq.spc
+  spc-play seq.spc --serve --serve-rate 20 --headless --json   # over a 20 Mbit/s local link
 """
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spc-play", description=DESCRIPTION, epilog=EPILOG,
                                 formatter_class=formatter)
-    p.add_argument("input", metavar="IN.spc")
+    p.add_argument("input", metavar="IN.spc|URL", help="a .spc file or an http(s) URL")
+    p.add_argument("--serve", action="store_true",
+                   help="serve IN.spc from a local HTTP server and play it from that URL")
+    p.add_argument("--serve-rate", type=float, metavar="MBIT",
+                   help="with --serve: send at most MBIT megabits per second")
     p.add_argument("--headless", action="store_true", help="no window: play to the end")
     p.add_argument("--json", action="store_true", help="print the playback figures as JSON")
     p.add_argument("--loop", action="store_true", help="start again at the end (window)")
@@ -177,7 +188,7 @@ def _window(args, width: int, height: int) -> int:
     if not args.quiet:
         print(file=sys.stderr)
     if args.json:
-        print_json(stats.as_json())
+        print_json({"source": args.input, **stats.as_json()})
     return 0
 
 
@@ -193,6 +204,24 @@ def _size(spec: str) -> tuple[int, int]:
 
 def body(args: argparse.Namespace) -> int:
     width, height = _size(args.size)
+    if args.serve_rate is not None and not (args.serve and args.serve_rate > 0):
+        raise InputError("--serve-rate needs --serve and a rate > 0")
+    if args.serve:
+        if is_url(args.input):
+            raise InputError("--serve plays a local file; give a path, not a URL")
+        path = Path(args.input)
+        if not path.is_file():
+            raise InputError(f"{path}: no such file")
+        args.input, server = serve_file(path, args.serve_rate)
+        try:
+            return _play(args, width, height)
+        finally:
+            server.shutdown()
+            server.server_close()
+    return _play(args, width, height)
+
+
+def _play(args: argparse.Namespace, width: int, height: int) -> int:
     if args.max_depth is not None and args.max_depth < 0:
         raise InputError("--max-depth must be >= 0")
     if not args.headless:
@@ -203,7 +232,7 @@ def body(args: argparse.Namespace) -> int:
                     max_depth=args.max_depth, threads=args.threads)
     stats = player.run()
     if args.json:
-        print_json(stats.as_json())
+        print_json({"source": args.input, **stats.as_json()})
     elif not args.quiet:
         print(f"spc-play: {stats.delivered} frames delivered at {stats.delivered_fps:.2f} "
               f"frames/s ({stats.stream_fps:g} in the stream), {stats.dropped} dropped, first "
