@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from pccodec.metrics import compute_metrics
-from pccodec.metrics.neighbours import tie_rows, tie_rows_reference
+from pccodec.metrics.neighbours import (FIRST_ASK, MAX_NEIGHBOURS, _grid_shape, grid_cells,
+                                        neighbour_rows, neighbour_rows_reference)
 
 from pc_error_reference import pc_error as reference_pc_error
 
@@ -123,16 +124,24 @@ def test_matches_brute_force_pc_error(seed, dropdups, neighbors_proc):
             assert getattr(ours, key) == pytest.approx(want, rel=1e-9, abs=1e-12), (name, key)
 
 
-def test_tie_kernel_matches_reference():
+@pytest.mark.parametrize("cell", [None, 0.3, 1.7, 50.0])
+def test_neighbour_kernel_matches_brute_force(cell):
+    # Grid points with duplicates, the same jittered (near-ties that chain within 1e-8 or
+    # not), and queries inside and outside Y's box; the grid's cell size must not matter.
     rng = np.random.default_rng(11)
-    y = rng.integers(0, 4, size=(200, 3)).astype(float) * 0.5
-    x = rng.integers(0, 8, size=(300, 3)).astype(float) * 0.25
-    for k in (1, 10, 30):
-        cand = np.stack([rng.permutation(len(y) + 20)[:k] for _ in range(len(x))])
-        cand = np.minimum(cand, len(y))            # indices ≥ len(y) stand for "none"
-        c1, c2 = cand.copy(), cand.copy()
-        got = tie_rows(x, y, c1)
-        want = tie_rows_reference(x, y, c2)
+    y = rng.integers(0, 6, size=(150, 3)).astype(float)
+    near_origin = [[1e-4, 0, 0], [0, 1.1e-4, 0], [0, 0, 1.2e-4], [1.3e-4, 0, 0]]  # a 1e-8 chain
+    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 14, axis=0),
+                        y[:20] + rng.normal(scale=1e-5, size=(20, 3)), near_origin])
+    x = np.concatenate([rng.integers(-6, 14, size=(300, 3)) * 0.5, [[0, 0, 0], [3, 3, 3]]])
+    lo, h, dims = _grid_shape(y)
+    if cell is not None:
+        h = cell
+        dims = ((y.max(axis=0) - lo) // h).astype(np.int64) + 1
+    start, order, ys = grid_cells(y, lo, h, dims)
+    for keep in (FIRST_ASK, MAX_NEIGHBOURS):
+        got = neighbour_rows(x, ys, lo, h, dims, start, order, np.arange(len(x)), keep)
+        want = neighbour_rows_reference(x, y, keep)
         for g, w in zip(got, want):
             assert np.array_equal(g, w)
-        assert np.array_equal(c1, c2)
+    assert (want[0] > FIRST_ASK).any() and (want[0] > want[1]).any()   # long rows and chains

@@ -9,6 +9,7 @@ docs/metrics.md has the definitions and the check against pc_error itself.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -242,27 +243,32 @@ def compute_metrics(positions_a: np.ndarray, positions_b: np.ndarray, *,
     use_colour = have_colour if colour is None else bool(colour)
     warnings: list[str] = []
 
-    normals_in, label = normals_a, "none"
-    if point_to_plane:
+    label = "none"
+    estimating = point_to_plane and normals_a is None
+    if point_to_plane and not estimating:
         label = "given"
-        if normals_a is None:
-            normals_in = estimate_normals(positions_a, workers=workers)
+        length = np.linalg.norm(np.asarray(normals_a, dtype=np.float64), axis=1)
+        off = int((np.abs(length - 1.0) > _UNIT_TOLERANCE).sum())
+        if off:
+            warnings.append(f"{off} normals of A are not unit length; used as given, as "
+                            "pc_error does (D2 scales with their squared length)")
+    # Normals are estimated in a second thread while the neighbour searches run: both release
+    # the GIL for most of their time.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        estimated = pool.submit(estimate_normals, positions_a, workers=workers) \
+            if estimating else None
+        a = prepare_cloud(positions_a, colours_a if use_colour else None,
+                          normals_a if point_to_plane and not estimating else None, dropdups,
+                          neighbors_proc)
+        b = prepare_cloud(positions_b, colours_b if use_colour else None, None, dropdups,
+                          neighbors_proc)
+        used_peak = auto_peak(a.positions, cKDTree(a.positions), workers) if peak is None \
+            else float(np.float32(peak))
+        ab = equidistant_neighbours(a.positions, b.positions)
+        ba = equidistant_neighbours(b.positions, a.positions)
+        if estimated is not None:
+            a.normals = estimated.result()[a.source].astype(np.float32)
             label = f"estimated (PCA, {NORMAL_NEIGHBOURS} nearest)"
-        else:
-            length = np.linalg.norm(np.asarray(normals_a, dtype=np.float64), axis=1)
-            off = int((np.abs(length - 1.0) > _UNIT_TOLERANCE).sum())
-            if off:
-                warnings.append(f"{off} normals of A are not unit length; used as given, as "
-                                "pc_error does (D2 scales with their squared length)")
-    a = prepare_cloud(positions_a, colours_a if use_colour else None,
-                      normals_in if point_to_plane else None, dropdups, neighbors_proc)
-    b = prepare_cloud(positions_b, colours_b if use_colour else None, None, dropdups,
-                      neighbors_proc)
-    tree_a, tree_b = cKDTree(a.positions), cKDTree(b.positions)
-    used_peak = auto_peak(a.positions, tree_a, workers) if peak is None \
-        else float(np.float32(peak))
-    ab = equidistant_neighbours(a.positions, b.positions, tree_b, workers)
-    ba = equidistant_neighbours(b.positions, a.positions, tree_a, workers)
     normals_b = None if a.normals is None else transfer_normals(a.normals, ab, ba)
     return Metrics(
         a_to_b=_direction(a, b, ab, normals_b, use_colour),

@@ -29,6 +29,7 @@ class Prepared:
     weights: np.ndarray             # M int64: points merged into each one (1 unless dropdups=2
                                     # and neighborsProc=2), pc_error's `nbdup`
     duplicates: int                 # points sharing a position with an earlier one (N − distinct)
+    source: np.ndarray              # M int64: the input point each one was taken from
 
 
 def prepare_cloud(positions: np.ndarray, colours: np.ndarray | None = None,
@@ -50,14 +51,15 @@ def prepare_cloud(positions: np.ndarray, colours: np.ndarray | None = None,
     weights = np.ones(n, dtype=np.int64)
     if duplicates == 0 or dropdups == 0:
         return Prepared(pos, None if col is None else col.astype(np.uint8), nrm, weights,
-                        duplicates)
+                        duplicates, order)
     counts = np.diff(np.append(starts, n))
     if col is not None:
         col = (np.add.reduceat(col, starts, axis=0) // counts[:, None]
                if dropdups == 2 else col[starts])
     weights = counts if dropdups == 2 and neighbors_proc == 2 else np.ones_like(counts)
     return Prepared(pos[starts], None if col is None else col.astype(np.uint8),
-                    None if nrm is None else nrm[starts], weights.astype(np.int64), duplicates)
+                    None if nrm is None else nrm[starts], weights.astype(np.int64), duplicates,
+                    order[starts])
 
 
 def _sort_order(pos: np.ndarray) -> np.ndarray:

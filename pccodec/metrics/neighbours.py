@@ -5,28 +5,33 @@ For a point x, pc_error asks nanoflann for its 10 nearest points of the other cl
 neighbours* are the nearest one and those after it whose squared distance differs from the one
 before by less than 1e-8; D2 and colour average over them. Its derivation of normals for the
 decoded cloud uses the neighbours at exactly the nearest distance (first asking for 5, then 10, …,
-30). Both sets are found here from one sorted candidate list per point.
+30). Both sets come from one candidate list per point: every point of the other cloud within
+30 × 1e-8 of the nearest squared distance, sorted by (distance, index).
 
 Distances are computed as pc_error does: coordinate differences in float32, their squares summed in
-float64. Beyond 30 equidistant points, which ones pc_error keeps depends on nanoflann's internal
-order; we keep the 30 with the lowest index (documented in docs/metrics.md).
+float64. The search is a uniform grid walked in rings of cells around the query until no unvisited
+cell can hold a candidate; its result does not depend on the grid, only on the distances. Beyond 30
+equidistant points, which ones pc_error keeps depends on nanoflann's internal order; we keep the 30
+with the lowest index (documented in docs/metrics.md).
 """
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-from scipy.spatial import cKDTree
+from numba import njit, prange
 
 MAX_NEIGHBOURS = 30         # pc_error's num_results_max
 FIRST_ASK = 10              # findMetric's first query
 STEP = 5                    # num_results_incr
 SIMILAR = 1e-8              # pc_error's similarPointThreshold on squared distances
-_CHUNK = 1 << 16
-_THREADED = 4096
-_GROUPS = 64                # at most this many distance bounds (queries) per direction
+MARGIN = MAX_NEIGHBOURS * SIMILAR   # a chain of near-equal distances ends within this of the nearest
+CELLS_PER_POINT = 8         # grid size: about this many cells per point of the searched cloud
+                            # (fastest on loot frames; 32 bytes per point)
+_CHUNKS = 64                # rows are searched in this many independent chunks (threads)
+_SEARCH_LOCK = threading.Lock()
 
 
 @dataclass
@@ -54,187 +59,240 @@ def squared_distances(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return diff[..., 0] + diff[..., 1] + diff[..., 2]
 
 
-def equidistant_neighbours(x: np.ndarray, y: np.ndarray, tree_y: cKDTree,
-                           workers: int = -1) -> Neighbours:
-    """pc_error's equidistant nearest neighbours in Y of every point of X (see module doc).
-
-    Bounded k-d tree queries are much cheaper than open ones, so a first pass asks every point
-    for its 10 nearest within a radius most points' nearest neighbour lies in (from a sample);
-    of the points it leaves open, those whose second nearest is clearly farther than the first
-    are settled by an open query for two, the others by a query bounded by their own nearest
-    distance.
-    """
-    n = x.shape[0]
-    batches: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    counts = np.zeros(n, dtype=np.int64)
-    exact = np.zeros(n, dtype=np.int64)
-    d0 = np.zeros(n)
-    open_rows = _resolve(x, y, tree_y, np.arange(n), _first_bound(x, tree_y, workers), workers,
-                         batches, counts, exact, d0)
-    if open_rows.shape[0]:
-        # Their two nearest: where the second is clearly farther, the first is all there is.
-        k = min(2, y.shape[0])
-        dist, cand = tree_y.query(x[open_rows], k=k, workers=workers)
-        dist, cand = dist.reshape(-1, k), cand.reshape(-1, k)
-        d = squared_distances(x[open_rows][:, None, :], y[cand])
-        swap = (d[:, -1] < d[:, 0]) | ((d[:, -1] == d[:, 0]) & (cand[:, -1] < cand[:, 0]))
-        d[swap], cand[swap], dist[swap] = d[swap, ::-1], cand[swap, ::-1], dist[swap, ::-1]
-        single = np.abs(d[:, -1] - d[:, 0]) >= SIMILAR if k == 2 else np.ones(len(d), bool)
-        rows = open_rows[single]
-        counts[rows], exact[rows], d0[rows] = 1, 1, d[single, 0]
-        batches.append((rows, np.ones(rows.shape[0], dtype=np.int64), cand[single, 0]))
-        open_rows, dist = open_rows[~single], dist[~single, 0]
-        for g in _bound_groups(dist):
-            left = _resolve(x, y, tree_y, open_rows[g], _bound(float(dist[g].max())), workers,
-                            batches, counts, exact, d0)
-            if left.shape[0]:
-                raise RuntimeError("a query bounded by the nearest distance missed the nearest")
-    ptr = np.zeros(n + 1, dtype=np.int64)
+def equidistant_neighbours(x: np.ndarray, y: np.ndarray) -> Neighbours:
+    """pc_error's equidistant nearest neighbours in Y of every point of X (see module doc)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    lo, h, dims = _grid_shape(y)
+    # One search at a time: it uses every core, and numba's workqueue threading layer aborts
+    # when two threads launch parallel kernels at once.
+    with _SEARCH_LOCK:
+        start, order, ys = grid_cells(y, lo, h, dims)
+        counts, exact, near, first = neighbour_rows(x, ys, lo, h, dims, start, order,
+                                                    np.arange(x.shape[0]), FIRST_ASK)
+        long_rows = np.flatnonzero(counts > FIRST_ASK)
+        if long_rows.shape[0]:
+            _, _, _, rest = neighbour_rows(x, ys, lo, h, dims, start, order, long_rows,
+                                           MAX_NEIGHBOURS)
+    ptr = np.zeros(x.shape[0] + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
-    idx = np.empty(ptr[-1], dtype=np.int64)
-    for rows, c, flat in batches:
-        within = np.arange(flat.shape[0]) - np.repeat(np.cumsum(c) - c, c)
-        idx[np.repeat(ptr[rows], c) + within] = flat
-    return Neighbours(ptr, idx, exact, d0)
+    head = np.minimum(counts, FIRST_ASK)
+    idx = first[np.arange(FIRST_ASK)[None, :] < head[:, None]].astype(np.int64)   # row by row
+    if long_rows.shape[0]:
+        tail = counts[long_rows] - FIRST_ASK
+        more = rest[:, FIRST_ASK:][np.arange(MAX_NEIGHBOURS - FIRST_ASK)[None, :] < tail[:, None]]
+        idx = np.insert(idx, np.repeat(np.cumsum(head)[long_rows], tail), more)
+    return Neighbours(ptr, idx, exact, near)
 
 
-def _bound(dist: float) -> float:
-    """A query radius sure to hold every point a chain of near-equal distances from `dist`
-    reaches, despite the tree's own rounding of distances."""
-    return math.sqrt(dist * dist + MAX_NEIGHBOURS * SIMILAR) * (1 + 1e-9) + 1e-12
-
-
-def _first_bound(x: np.ndarray, tree_y: cKDTree, workers: int) -> float:
-    """A radius that holds the nearest neighbour of about 90 % of the points (a sample's)."""
-    sample = x[:: max(1, x.shape[0] // 4096)]
-    dist, _ = tree_y.query(sample, k=1, workers=workers)
-    return _bound(float(np.quantile(dist, 0.9)))
-
-
-def _bound_groups(dist: np.ndarray) -> list[np.ndarray]:
-    """Positions in `dist` grouped by similar value (ascending), so each query gets a tight
-    bound."""
-    if dist.shape[0] == 0:
-        return []
-    uniq, inverse = np.unique(dist, return_inverse=True)
-    if uniq.shape[0] > _GROUPS:    # off-grid data: quantile bins instead of exact values
-        edges = np.quantile(dist, np.linspace(0, 1, _GROUPS + 1)[1:-1])
-        inverse = np.searchsorted(edges, dist)
-    order = np.argsort(inverse, kind="stable")
-    splits = np.flatnonzero(np.diff(inverse[order])) + 1
-    return [np.sort(g) for g in np.split(order, splits)]
-
-
-def _resolve(x: np.ndarray, y: np.ndarray, tree_y: cKDTree, rows: np.ndarray, bound: float,
-             workers: int, batches: list, counts: np.ndarray, exact: np.ndarray,
-             d0: np.ndarray) -> np.ndarray:
-    """Neighbours of `rows` from queries within `bound`; returns the rows it could not settle
-    (nearest point outside the bound, or a chain that may reach past it)."""
-    left = []
-
-    def record(sub: np.ndarray, c: np.ndarray, e: np.ndarray, near: np.ndarray,
-               cand: np.ndarray) -> None:
-        counts[sub], exact[sub], d0[sub] = c, e, near
-        batches.append((sub, c, cand[np.arange(cand.shape[1])[None, :] < c[:, None]]))
-
-    for s in range(0, rows.shape[0], _CHUNK):
-        part = rows[s:s + _CHUNK]
-        c, e, near, cand = _ties(x[part], y, tree_y, bound, FIRST_ASK, workers)
-        ok = (c > 0) & (near + MAX_NEIGHBOURS * SIMILAR < bound * bound)
-        # pc_error asks for 5 more (up to 30) while the last it got is at the nearest distance
-        more = ok & (e == FIRST_ASK) & (y.shape[0] > FIRST_ASK)
-        done = ok & ~more
-        record(part[done], c[done], e[done], near[done], cand[done])
-        if more.any():
-            record(part[more], *_ties(x[part[more]], y, tree_y, bound, MAX_NEIGHBOURS, workers))
-        left.append(part[~ok])
-    return np.concatenate(left) if left else np.zeros(0, dtype=np.int64)
-
-
-def _ties(x: np.ndarray, y: np.ndarray, tree_y: cKDTree, bound: float, k: int, workers: int
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per point: equidistant and exactly-equidistant counts, nearest squared distance (inf if
-    none within `bound`) and the candidates sorted, from a query for k within `bound`."""
-    k = min(k, y.shape[0])
-    threads = workers if x.shape[0] >= _THREADED else 1     # threads cost more on small parts
-    _, cand = tree_y.query(x, k=k, distance_upper_bound=bound, workers=threads)
-    cand = np.ascontiguousarray(cand.reshape(x.shape[0], k), dtype=np.int64)
-    counts, exact, near = tie_rows(x, y, cand)
-    return counts, exact, near, cand
+def _grid_shape(y: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Origin, cell size and cells per axis of a grid with about CELLS_PER_POINT cells per point
+    over Y's bounding box (flat boxes count as a thousandth of their largest side)."""
+    lo = y.min(axis=0)
+    ext = y.max(axis=0) - lo
+    side = max(float(ext.max()), 1e-30)
+    h = (float(np.prod(np.maximum(ext, side * 1e-3))) / (CELLS_PER_POINT * y.shape[0])) ** (1 / 3)
+    h = max(h, side * 2.0 ** -20)   # at most 2^20 cells per axis
+    while True:
+        dims = (ext // h).astype(np.int64) + 1
+        if int(np.prod(dims)) <= 4 * CELLS_PER_POINT * y.shape[0] + 64:
+            return lo, h, dims
+        h *= 1.25
 
 
 @njit(cache=True, nogil=True)
-def tie_rows(x: np.ndarray, y: np.ndarray, cand: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sorts each row of `cand` (indices into Y; len(y) = none) by (squared distance, index) in
-    place and returns per row the number of equidistant neighbours (pc_error's chain within its
-    query size; 0 if the row is empty), how many of them are at exactly the nearest distance, and
-    that squared distance (inf if none). Kernel of `tie_rows_reference`."""
-    m, k = cand.shape
-    ny = y.shape[0]
-    counts = np.empty(m, dtype=np.int64)
-    exact = np.empty(m, dtype=np.int64)
+def _cell(v: float, lo: float, h: float) -> int:
+    c = math.floor((v - lo) / h)
+    return int(min(max(c, -2.0 ** 40), 2.0 ** 40))
+
+
+@njit(cache=True, nogil=True)
+def grid_cells(y: np.ndarray, lo: np.ndarray, h: float, dims: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Counting sort of Y into the grid's cells: cell c holds the points order[start[c]:
+    start[c+1]] (in index order), whose float32 coordinates are ys[start[c]:start[c+1]]."""
+    ncell = dims[0] * dims[1] * dims[2]
+    cell = np.empty(y.shape[0], dtype=np.int64)
+    start = np.zeros(ncell + 1, dtype=np.int32)
+    for j in range(y.shape[0]):
+        c0 = min(_cell(y[j, 0], lo[0], h), dims[0] - 1)
+        c1 = min(_cell(y[j, 1], lo[1], h), dims[1] - 1)
+        c2 = min(_cell(y[j, 2], lo[2], h), dims[2] - 1)
+        cell[j] = (c0 * dims[1] + c1) * dims[2] + c2
+        start[cell[j] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(y.shape[0], dtype=np.int64)
+    for j in range(y.shape[0]):
+        order[fill[cell[j]]] = j
+        fill[cell[j]] += 1
+    ys = np.empty((y.shape[0], 3), dtype=np.float32)
+    for p in range(y.shape[0]):
+        for a in range(3):
+            ys[p, a] = np.float32(y[order[p], a])
+    return start, order, ys
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def neighbour_rows(x: np.ndarray, ys: np.ndarray, lo: np.ndarray, h: float, dims: np.ndarray,
+                   start: np.ndarray, order: np.ndarray, rows: np.ndarray, keep: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each x[rows[i]]: its number of equidistant neighbours in Y (pc_error's chain within its
+    query size), how many of them are at exactly the nearest distance, that squared distance,
+    and the first `keep` of them by (distance, index) (len(y) pads). Kernel of
+    `neighbour_rows_reference`."""
+    m = rows.shape[0]
+    ny = ys.shape[0]
+    counts = np.zeros(m, dtype=np.int64)
+    exact = np.zeros(m, dtype=np.int64)
     near = np.full(m, np.inf)
-    d = np.empty(k)
-    for r in range(m):
-        n = 0
-        for c in range(k):
-            j = cand[r, c]
-            if j >= ny:
-                continue
-            s = 0.0
-            for a in range(3):
-                e = np.float64(np.float32(x[r, a]) - np.float32(y[j, a]))
-                s += e * e
-            # insertion sort by (distance, index)
-            p = n
-            while p > 0 and (d[p - 1] > s or (d[p - 1] == s and cand[r, p - 1] > j)):
-                d[p] = d[p - 1]
-                cand[r, p] = cand[r, p - 1]
-                p -= 1
-            d[p] = s
-            cand[r, p] = j
-            n += 1
-        for c in range(n, k):
-            cand[r, c] = ny
-        if n == 0:
-            counts[r] = exact[r] = 0
-            continue
-        near[r] = d[0]
-        e_n = 1
-        while e_n < n and d[e_n] == d[0]:
-            e_n += 1
-        ask = FIRST_ASK
-        if e_n >= FIRST_ASK:
-            ask = FIRST_ASK + STEP * ((e_n - FIRST_ASK) // STEP + 1)
-        ask = min(ask, MAX_NEIGHBOURS, k)
-        ch = 1
-        while ch < n and abs(d[ch] - d[ch - 1]) < SIMILAR:
-            ch += 1
-        counts[r] = min(ch, ask)
-        exact[r] = min(e_n, counts[r])
-    return counts, exact, near
+    first = np.full((m, keep), ny, dtype=np.int32)
+    for chunk in prange(_CHUNKS):
+        bd = np.empty(64)
+        bi = np.empty(64, dtype=np.int64)
+        for i in range(m * chunk // _CHUNKS, m * (chunk + 1) // _CHUNKS):
+            q = x[rows[i]]
+            nb, best, bd, bi = _candidates(q, ys, lo, h, dims, start, order, bd, bi)
+            c, e = _chain(bd, bi, nb)
+            counts[i], exact[i], near[i] = c, e, best
+            for k in range(min(c, keep)):
+                first[i, k] = bi[k]
+    return counts, exact, near, first
 
 
-def tie_rows_reference(x: np.ndarray, y: np.ndarray, cand: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`tie_rows` in plain numpy (for the tests): same in-place sort, same counts."""
-    m, k = cand.shape
-    valid = cand < y.shape[0]
-    d = np.full(cand.shape, np.inf)
-    d[valid] = squared_distances(np.repeat(x, valid.sum(axis=1), axis=0), y[cand[valid]])
+@njit(cache=True, nogil=True)
+def _candidates(q, ys, lo, h, dims, start, order, bd, bi):
+    """Every point of Y within MARGIN of q's nearest squared distance, in bd/bi[:nb] (grown as
+    needed), unsorted; returns (nb, nearest squared distance, bd, bi)."""
+    qf = np.empty(3, dtype=np.float32)
+    cq = np.empty(3, dtype=np.int64)
+    r0 = 0
+    for a in range(3):
+        qf[a] = np.float32(q[a])
+        cq[a] = _cell(q[a], lo[a], h)
+        r0 = max(r0, -cq[a], cq[a] - (dims[a] - 1))
+    best = np.inf
+    nb = 0
+    r = r0
+    while True:
+        for c0 in range(max(cq[0] - r, 0), min(cq[0] + r, dims[0] - 1) + 1):
+            edge0 = c0 == cq[0] - r or c0 == cq[0] + r
+            for c1 in range(max(cq[1] - r, 0), min(cq[1] + r, dims[1] - 1) + 1):
+                edge1 = edge0 or c1 == cq[1] - r or c1 == cq[1] + r
+                if edge1:       # on the ring's walls: the whole z range
+                    z0, z1, zstep = max(cq[2] - r, 0), min(cq[2] + r, dims[2] - 1), 1
+                else:           # inside them: only the two z faces
+                    z0, z1, zstep = cq[2] - r, cq[2] + r, 2 * r
+                for c2 in range(z0, z1 + 1, zstep):
+                    if c2 < 0 or c2 >= dims[2]:
+                        continue
+                    cell = (c0 * dims[1] + c1) * dims[2] + c2
+                    if start[cell] == start[cell + 1]:
+                        continue
+                    # skip cells whose box is farther than any candidate can be
+                    if _gap(q, lo, h, c0, c1, c2) * (1 - 1e-6) > best + MARGIN:
+                        continue
+                    for p in range(start[cell], start[cell + 1]):
+                        j = order[p]
+                        s = 0.0
+                        for a in range(3):
+                            e = np.float64(qf[a] - ys[p, a])
+                            s += e * e
+                        if s > best + MARGIN:
+                            continue
+                        if s < best:
+                            best = s
+                            kept = 0
+                            for t in range(nb):          # drop those now too far
+                                if bd[t] <= best + MARGIN:
+                                    bd[kept] = bd[t]
+                                    bi[kept] = bi[t]
+                                    kept += 1
+                            nb = kept
+                        if nb == bd.shape[0]:
+                            bd2 = np.empty(2 * nb)
+                            bi2 = np.empty(2 * nb, dtype=np.int64)
+                            bd2[:nb] = bd
+                            bi2[:nb] = bi
+                            bd, bi = bd2, bi2
+                        bd[nb] = s
+                        bi[nb] = j
+                        nb += 1
+        # Distance from q to the nearest unvisited cell that can hold points.
+        bound = np.inf
+        for a in range(3):
+            if cq[a] - r > 0:
+                bound = min(bound, q[a] - (lo[a] + (cq[a] - r) * h))
+            if cq[a] + r < dims[a] - 1:
+                bound = min(bound, lo[a] + (cq[a] + r + 1) * h - q[a])
+        if bound == np.inf:
+            break
+        # pc_error's distance may round below the true one by a few float32 ulps: keep a margin.
+        if bound > 0 and best < np.inf and bound * bound * (1 - 1e-6) > best + MARGIN:
+            break
+        r += 1
+    return nb, best, bd, bi
+
+
+@njit(cache=True, nogil=True)
+def _gap(q, lo, h, c0, c1, c2):
+    """Squared distance from q to the box of cell (c0, c1, c2)."""
+    s = 0.0
+    for a in range(3):
+        c = c0 if a == 0 else (c1 if a == 1 else c2)
+        g = max(lo[a] + c * h - q[a], q[a] - (lo[a] + (c + 1) * h), 0.0)
+        s += g * g
+    return s
+
+
+@njit(cache=True, nogil=True)
+def _chain(bd, bi, nb):
+    """Sorts bd/bi[:nb] by (distance, index) in place; returns pc_error's count of equidistant
+    neighbours and how many of them are at exactly the nearest distance."""
+    for t in range(1, nb):                 # insertion sort: rows are short
+        d, j = bd[t], bi[t]
+        p = t
+        while p > 0 and (bd[p - 1] > d or (bd[p - 1] == d and bi[p - 1] > j)):
+            bd[p] = bd[p - 1]
+            bi[p] = bi[p - 1]
+            p -= 1
+        bd[p] = d
+        bi[p] = j
+    if nb == 0:
+        return 0, 0
+    e_n = 1
+    while e_n < nb and bd[e_n] == bd[0]:
+        e_n += 1
+    ask = FIRST_ASK
+    if e_n >= FIRST_ASK:
+        ask = FIRST_ASK + STEP * ((e_n - FIRST_ASK) // STEP + 1)
+    ask = min(ask, MAX_NEIGHBOURS)
+    ch = 1
+    while ch < nb and abs(bd[ch] - bd[ch - 1]) < SIMILAR:
+        ch += 1
+    c = min(ch, ask)
+    return c, min(e_n, c)
+
+
+def neighbour_rows_reference(x: np.ndarray, y: np.ndarray, keep: int
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`neighbour_rows` over all rows by brute force in plain numpy (for the tests)."""
+    m, ny = x.shape[0], y.shape[0]
+    d = squared_distances(x[:, None, :], y[None, :, :])
+    cand = np.broadcast_to(np.arange(ny), (m, ny))
     order = np.lexsort((cand, d), axis=1)     # by distance, equal distances by index
     d = np.take_along_axis(d, order, axis=1)
-    cand[:] = np.take_along_axis(cand, order, axis=1)
-    cand[~np.isfinite(d)] = y.shape[0]
+    cand = np.take_along_axis(cand, order, axis=1)
     n_exact = np.cumprod(d == d[:, :1], axis=1).sum(axis=1)
     # pc_error's query size: 10, then +5 while the last asked for is still at the nearest distance.
     ask = np.where(n_exact >= FIRST_ASK, FIRST_ASK + STEP * ((n_exact - FIRST_ASK) // STEP + 1),
                    FIRST_ASK)
-    ask = np.minimum(np.minimum(ask, MAX_NEIGHBOURS), k)
-    chain = np.ones((m, k), dtype=bool)
-    with np.errstate(invalid="ignore"):          # inf − inf past the last candidate
-        chain[:, 1:] = np.cumprod(np.abs(d[:, 1:] - d[:, :-1]) < SIMILAR, axis=1).astype(bool)
-    empty = ~np.isfinite(d[:, 0])
-    counts = np.where(empty, 0, np.minimum(chain.sum(axis=1), ask))
-    return counts, np.where(empty, 0, np.minimum(n_exact, counts)), d[:, 0].copy()
+    ask = np.minimum(ask, MAX_NEIGHBOURS)
+    chain = np.ones((m, ny), dtype=bool)
+    chain[:, 1:] = np.cumprod(np.abs(d[:, 1:] - d[:, :-1]) < SIMILAR, axis=1).astype(bool)
+    counts = np.minimum(chain.sum(axis=1), ask)
+    first = np.full((m, keep), ny, dtype=np.int64)
+    w = min(keep, ny)
+    first[:, :w] = np.where(np.arange(w)[None, :] < counts[:, None], cand[:, :w], ny)
+    return counts, np.minimum(n_exact, counts), d[:, 0].copy(), first

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from .neighbours import Neighbours
 
 NORMAL_NEIGHBOURS = 12
-_CHUNK = 1 << 17
+_CHUNK = 1 << 15
 
 
 def estimate_normals(positions: np.ndarray, k: int = NORMAL_NEIGHBOURS,
@@ -26,13 +26,12 @@ def estimate_normals(positions: np.ndarray, k: int = NORMAL_NEIGHBOURS,
     n = pos.shape[0]
     k = min(k, n)
     tree = cKDTree(pos) if tree is None else tree
-    _, idx = tree.query(pos, k=k, workers=workers)
-    idx = idx.reshape(n, k)
     coords = [np.ascontiguousarray(pos[:, c]) for c in range(3)]
     out = np.empty((n, 3))
     for s in range(0, n, _CHUNK):      # chunks bound the k-neighbour temporaries
         e = min(n, s + _CHUNK)
-        xyz = [c[idx[s:e]] for c in coords]
+        _, idx = tree.query(pos[s:e], k=k, workers=workers)
+        xyz = [c[idx.reshape(e - s, k)] for c in coords]
         for c in xyz:
             c -= c.mean(axis=1, keepdims=True)
         cov = np.empty((e - s, 3, 3))
