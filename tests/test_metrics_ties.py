@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from pccodec.metrics import compute_metrics
+from pccodec.metrics.nanoflann_order import (build_tree, build_tree_reference, pc_error_rows,
+                                             pc_error_rows_reference)
 from pccodec.metrics.neighbours import (FIRST_ASK, MAX_NEIGHBOURS, _grid_shape, grid_cells,
                                         neighbour_rows, neighbour_rows_reference)
 
@@ -74,6 +76,20 @@ def test_duplicates_and_weights_in_the_tie_average(dropdups, neighbors_proc, mea
     assert m.points_b == (10 if dropdups == 0 else 8)
 
 
+def test_more_than_30_duplicates_keep_nanoflanns_30():
+    # 40 copies of the origin (dropdups 0 keeps them all, in file order), red 0..39. pc_error
+    # averages 30 of them, the ones nanoflann's tree meets first. Its build splits 40 equal
+    # points in the middle without swapping (20 + 20, then leaves of 10: 0-9, 10-19, 20-29,
+    # 30-39); a query at the split value goes to the second child first, so it meets 30-39,
+    # 20-29, 10-19, and at the 0-9 leaf the set is full at distance 0 and takes none.
+    # Mean red (10 + … + 39)/30 = 24.5 → 25 (the lowest 30 indices would give 14.5 → 15).
+    b = np.zeros((40, 3))
+    col = np.array([[k, 0, 0] for k in range(40)], np.uint8)
+    m = compute_metrics(np.zeros((1, 3)), b, colours_a=np.zeros((1, 3), np.uint8),
+                        colours_b=col, point_to_plane=False, dropdups=0)
+    assert m.a_to_b.y_mse == pytest.approx(y_of((25, 0, 0)) ** 2, rel=1e-6)
+
+
 def test_twelve_equidistant_points_are_all_averaged():
     # The 12 vertices of a cuboctahedron, all √2 from the origin: more than pc_error's first
     # query of 10, so it asks for 15 and averages all 12.
@@ -131,7 +147,7 @@ def test_neighbour_kernel_matches_brute_force(cell):
     rng = np.random.default_rng(11)
     y = rng.integers(0, 6, size=(150, 3)).astype(float)
     near_origin = [[1e-4, 0, 0], [0, 1.1e-4, 0], [0, 0, 1.2e-4], [1.3e-4, 0, 0]]  # a 1e-8 chain
-    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 14, axis=0),
+    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 33, axis=0),
                         y[:20] + rng.normal(scale=1e-5, size=(20, 3)), near_origin])
     x = np.concatenate([rng.integers(-6, 14, size=(300, 3)) * 0.5, [[0, 0, 0], [3, 3, 3]]])
     lo, h, dims = _grid_shape(y)
@@ -144,4 +160,25 @@ def test_neighbour_kernel_matches_brute_force(cell):
         want = neighbour_rows_reference(x, y, keep)
         for g, w in zip(got, want):
             assert np.array_equal(g, w)
-    assert (want[0] > FIRST_ASK).any() and (want[0] > want[1]).any()   # long rows and chains
+    counts, exact, _, tied, _ = want
+    assert (counts > FIRST_ASK).any() and (counts > exact).any() and tied.any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_nanoflann_kernels_match_their_transcription(seed):
+    # Grid points with runs of duplicates (and, for seed 2, all equal): the tree (permutation and
+    # nodes) and pc_error's query loop must agree with the recursive transcription.
+    rng = np.random.default_rng(seed)
+    y = rng.integers(0, 5, size=(300, 3)).astype(np.float32)
+    y = np.zeros((64, 3), np.float32) if seed == 2 else np.repeat(y[:60], 5, axis=0)
+    if seed == 1:
+        y = (y + rng.normal(scale=0.3, size=y.shape)).astype(np.float32)
+    x = (rng.integers(-2, 7, size=(40, 3)) * 0.5).astype(np.float32)
+    tree = build_tree(y)
+    vind, nodes, _ = build_tree_reference(y)
+    assert np.array_equal(tree[0], vind) and len(tree[1]) == len(nodes)
+    for c in range(1, 8):
+        assert np.array_equal(tree[c], [node[c - 1] for node in nodes])
+    for g, w in zip(pc_error_rows(tree, y, x, np.arange(len(x))),
+                    pc_error_rows_reference(y, x, np.arange(len(x)))):
+        assert np.array_equal(g, w)

@@ -10,9 +10,10 @@ decoded cloud uses the neighbours at exactly the nearest distance (first asking 
 
 Distances are computed as pc_error does: coordinate differences in float32, their squares summed in
 float64. The search is a uniform grid walked in rings of cells around the query until no unvisited
-cell can hold a candidate; its result does not depend on the grid, only on the distances. Beyond 30
-equidistant points, which ones pc_error keeps depends on nanoflann's internal order; we keep the 30
-with the lowest index (documented in docs/metrics.md).
+cell can hold a candidate; its result does not depend on the grid, only on the distances. Where more
+points tie with the last neighbour than pc_error's query holds (more than 30 duplicates at the
+nearest distance, with `--dropdups=0`), the ones kept are those nanoflann's search meets first:
+such points are settled again with nanoflann's tree (nanoflann_order.py).
 """
 from __future__ import annotations
 
@@ -23,11 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .nanoflann_order import build_tree, pc_error_rows
+
 MAX_NEIGHBOURS = 30         # pc_error's num_results_max
 FIRST_ASK = 10              # findMetric's first query
 STEP = 5                    # num_results_incr
 SIMILAR = 1e-8              # pc_error's similarPointThreshold on squared distances
-MARGIN = MAX_NEIGHBOURS * SIMILAR   # a chain of near-equal distances ends within this of the nearest
+MARGIN = MAX_NEIGHBOURS * SIMILAR   # a chain of near-equal distances ends within this
 CELLS_PER_POINT = 8         # grid size: about this many cells per point of the searched cloud
                             # (fastest on loot frames; 32 bytes per point)
 _CHUNKS = 64                # rows are searched in this many independent chunks (threads)
@@ -68,12 +71,22 @@ def equidistant_neighbours(x: np.ndarray, y: np.ndarray) -> Neighbours:
     # when two threads launch parallel kernels at once.
     with _SEARCH_LOCK:
         start, order, ys = grid_cells(y, lo, h, dims)
-        counts, exact, near, first = neighbour_rows(x, ys, lo, h, dims, start, order,
-                                                    np.arange(x.shape[0]), FIRST_ASK)
+        counts, exact, near, tied, first = neighbour_rows(x, ys, lo, h, dims, start, order,
+                                                          np.arange(x.shape[0]), FIRST_ASK)
         long_rows = np.flatnonzero(counts > FIRST_ASK)
         if long_rows.shape[0]:
-            _, _, _, rest = neighbour_rows(x, ys, lo, h, dims, start, order, long_rows,
-                                           MAX_NEIGHBOURS)
+            rest = neighbour_rows(x, ys, lo, h, dims, start, order, long_rows,
+                                  MAX_NEIGHBOURS)[-1]
+    tied_rows = np.flatnonzero(tied)
+    if tied_rows.shape[0]:
+        # More points tie with the last neighbour than pc_error asks for: take nanoflann's.
+        y32 = y.astype(np.float32)
+        found, nf_idx, _ = pc_error_rows(build_tree(y32), y32, x.astype(np.float32), tied_rows)
+        if np.any(found < counts[tied_rows]):
+            raise RuntimeError("nanoflann's order found fewer neighbours than the grid search")
+        first[tied_rows] = nf_idx[:, :FIRST_ASK]
+        long_tied = counts[tied_rows] > FIRST_ASK
+        rest[np.searchsorted(long_rows, tied_rows[long_tied])] = nf_idx[long_tied]
     ptr = np.zeros(x.shape[0] + 1, dtype=np.int64)
     np.cumsum(counts, out=ptr[1:])
     head = np.minimum(counts, FIRST_ASK)
@@ -137,16 +150,18 @@ def grid_cells(y: np.ndarray, lo: np.ndarray, h: float, dims: np.ndarray
 @njit(cache=True, nogil=True, parallel=True)
 def neighbour_rows(x: np.ndarray, ys: np.ndarray, lo: np.ndarray, h: float, dims: np.ndarray,
                    start: np.ndarray, order: np.ndarray, rows: np.ndarray, keep: int
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For each x[rows[i]]: its number of equidistant neighbours in Y (pc_error's chain within its
     query size), how many of them are at exactly the nearest distance, that squared distance,
-    and the first `keep` of them by (distance, index) (len(y) pads). Kernel of
-    `neighbour_rows_reference`."""
+    whether more points tie with the last of them (then which ones pc_error takes is
+    nanoflann's choice), and the first `keep` of them by (distance, index) (len(y) pads).
+    Kernel of `neighbour_rows_reference`."""
     m = rows.shape[0]
     ny = ys.shape[0]
     counts = np.zeros(m, dtype=np.int64)
     exact = np.zeros(m, dtype=np.int64)
     near = np.full(m, np.inf)
+    tied = np.zeros(m, dtype=np.bool_)
     first = np.full((m, keep), ny, dtype=np.int32)
     for chunk in prange(_CHUNKS):
         bd = np.empty(64)
@@ -156,9 +171,10 @@ def neighbour_rows(x: np.ndarray, ys: np.ndarray, lo: np.ndarray, h: float, dims
             nb, best, bd, bi = _candidates(q, ys, lo, h, dims, start, order, bd, bi)
             c, e = _chain(bd, bi, nb)
             counts[i], exact[i], near[i] = c, e, best
+            tied[i] = c < nb and bd[c - 1] == bd[c]
             for k in range(min(c, keep)):
                 first[i, k] = bi[k]
-    return counts, exact, near, first
+    return counts, exact, near, tied, first
 
 
 @njit(cache=True, nogil=True)
@@ -276,7 +292,8 @@ def _chain(bd, bi, nb):
 
 
 def neighbour_rows_reference(x: np.ndarray, y: np.ndarray, keep: int
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                        np.ndarray]:
     """`neighbour_rows` over all rows by brute force in plain numpy (for the tests)."""
     m, ny = x.shape[0], y.shape[0]
     d = squared_distances(x[:, None, :], y[None, :, :])
@@ -292,7 +309,9 @@ def neighbour_rows_reference(x: np.ndarray, y: np.ndarray, keep: int
     chain = np.ones((m, ny), dtype=bool)
     chain[:, 1:] = np.cumprod(np.abs(d[:, 1:] - d[:, :-1]) < SIMILAR, axis=1).astype(bool)
     counts = np.minimum(chain.sum(axis=1), ask)
+    after = np.concatenate([d, np.full((m, 1), np.inf)], axis=1)[np.arange(m), counts]
+    tied = after == d[np.arange(m), counts - 1]
     first = np.full((m, keep), ny, dtype=np.int64)
     w = min(keep, ny)
     first[:, :w] = np.where(np.arange(w)[None, :] < counts[:, None], cand[:, :w], ny)
-    return counts, np.minimum(n_exact, counts), d[:, 0].copy(), first
+    return counts, np.minimum(n_exact, counts), d[:, 0].copy(), tied, first
