@@ -2,8 +2,8 @@
 """Colour benchmark on the real loot frames: the colour payload alone, on the frames' own voxels.
 
 For each frame: lossless colour (bits per point, exactness, encode/decode seconds) and lossy
-colour at a list of qps (bits per point, Y/U/V PSNR with BT.709, peak 255, point by point against
-the input). Beside them: DracoPy's colour attribute on the same points (bytes with colour minus
+colour at a list of qps (bits per point, Y/U/V PSNR against the input as pc_error computes it:
+BT.709 in float, peak 255, point by point since the voxels are the same). Beside them: DracoPy's colour attribute on the same points (bytes with colour minus
 bytes without) and the TMC13 v23 anchors from ../shared/anchors/anchors.csv. For TMC13's lossy
 points the table also gives pccodec's colour bytes at the same Y-PSNR (log-linear interpolation
 between our qps) and the ratio to TMC13's; their geometry was coarser, so this compares colour
@@ -27,17 +27,18 @@ from pccodec.attributes.colour_encoder import (DEFAULT_CHROMA_QP_OFFSET, MAX_CHR
                                                encode_colours, merge_duplicate_colours)
 from pccodec.datasets import loot_frame
 from pccodec.errors import PccodecError
-from pccodec.metrics.colour import rgb_to_ycbcr_bt709
+from pccodec.metrics import compute_metrics
 from pccodec.ply import read_ply
 
 DEPTH = 10
 DEFAULT_QPS = "16,22,28,34,40,46,52"
 
 
-def yuv_psnr(a: np.ndarray, b: np.ndarray) -> list[float]:
-    err = rgb_to_ycbcr_bt709(a) - rgb_to_ycbcr_bt709(b)
-    mse = np.mean(err ** 2, axis=0)
-    return [float("inf") if m == 0 else float(10 * np.log10(255 ** 2 / m)) for m in mse]
+def yuv_psnr(vox: np.ndarray, a: np.ndarray, b: np.ndarray) -> list[float]:
+    """Y, U, V PSNR of colours b against a on the same voxels, as pc_error computes them (the
+    anchors' figures): float YCbCr, not rounded to 8 bits."""
+    m = compute_metrics(vox, vox, colours_a=a, colours_b=b, point_to_plane=False, colour=True)
+    return [m.colour_psnr(ch) for ch in "yuv"]
 
 
 def _timed(fn, *args, **kw):
@@ -58,7 +59,7 @@ def bench_frame(i: int, qps: list[int], chroma_offset: int | None, draco: bool) 
         payload, enc, enc_cpu = _timed(encode_colours, vox, col, DEPTH, qp=qp,
                                        chroma_qp_offset=chroma_offset)
         out, dec, dec_cpu = _timed(decode_colours, vox, payload, DEPTH)
-        y, u, v = yuv_psnr(col, out)
+        y, u, v = yuv_psnr(vox, col, out)
         rows.append({"frame": frame, "codec": "pccodec",
                      "setting": "lossless" if qp == 0 else f"qp {qp}",
                      "qp": qp, "points": n, "colour_bytes": len(payload),
