@@ -147,9 +147,10 @@ def test_neighbour_kernel_matches_brute_force(cell):
     rng = np.random.default_rng(11)
     y = rng.integers(0, 6, size=(150, 3)).astype(float)
     near_origin = [[1e-4, 0, 0], [0, 1.1e-4, 0], [0, 0, 1.2e-4], [1.3e-4, 0, 0]]  # a 1e-8 chain
-    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 33, axis=0),
+    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 70, axis=0),
                         y[:20] + rng.normal(scale=1e-5, size=(20, 3)), near_origin])
-    x = np.concatenate([rng.integers(-6, 14, size=(300, 3)) * 0.5, [[0, 0, 0], [3, 3, 3]]])
+    x = np.concatenate([rng.integers(-6, 14, size=(300, 3)) * 0.5, [[0, 0, 0], [3, 3, 3]],
+                        [[1e6, 2, 2], [-1e6, -1e6, 3], [2.5, 1e5, -7]]])      # far outside
     lo, h, dims = _grid_shape(y)
     if cell is not None:
         h = cell

@@ -269,6 +269,11 @@ def compute_metrics(positions_a: np.ndarray, positions_b: np.ndarray, *,
         if estimated is not None:
             a.normals = estimated.result()[a.source].astype(np.float32)
             label = f"estimated (PCA, {NORMAL_NEIGHBOURS} nearest)"
+    unmatched = ab.unmatched + ba.unmatched
+    if unmatched:
+        warnings.append(f"{unmatched} points have more tied neighbours than pc_error keeps and "
+                        "pc_error's own search would not find them all (coordinates too far "
+                        "apart for its float bounds); the lowest-index ones were used")
     normals_b = None if a.normals is None else transfer_normals(a.normals, ab, ba)
     return Metrics(
         a_to_b=_direction(a, b, ab, normals_b, use_colour),

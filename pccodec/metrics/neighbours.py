@@ -45,6 +45,7 @@ class Neighbours:
     idx: np.ndarray         # int64 indices into Y, nearest first
     exact: np.ndarray       # N int64: how many leading entries are at exactly the nearest distance
     d2: np.ndarray          # N float64: squared distance to the nearest point
+    unmatched: int = 0      # rows cut inside a tie that nanoflann's order could not settle
 
     @property
     def nearest(self) -> np.ndarray:
@@ -78,12 +79,17 @@ def equidistant_neighbours(x: np.ndarray, y: np.ndarray) -> Neighbours:
             rest = neighbour_rows(x, ys, lo, h, dims, start, order, long_rows,
                                   MAX_NEIGHBOURS)[-1]
     tied_rows = np.flatnonzero(tied)
+    short_rows = 0
     if tied_rows.shape[0]:
         # More points tie with the last neighbour than pc_error asks for: take nanoflann's.
         y32 = y.astype(np.float32)
         found, nf_idx, _ = pc_error_rows(build_tree(y32), y32, x.astype(np.float32), tied_rows)
-        if np.any(found < counts[tied_rows]):
-            raise RuntimeError("nanoflann's order found fewer neighbours than the grid search")
+        # Where nanoflann's search comes up short (coordinates so far apart that its float
+        # bounds overflow; pc_error then warns that neighbours could not be found) the rows keep
+        # the lowest indices, and the caller is told how many.
+        full = found >= counts[tied_rows]
+        short_rows = int((~full).sum())
+        tied_rows, nf_idx = tied_rows[full], nf_idx[full]
         first[tied_rows] = nf_idx[:, :FIRST_ASK]
         long_tied = counts[tied_rows] > FIRST_ASK
         rest[np.searchsorted(long_rows, tied_rows[long_tied])] = nf_idx[long_tied]
@@ -95,7 +101,7 @@ def equidistant_neighbours(x: np.ndarray, y: np.ndarray) -> Neighbours:
         tail = counts[long_rows] - FIRST_ASK
         more = rest[:, FIRST_ASK:][np.arange(MAX_NEIGHBOURS - FIRST_ASK)[None, :] < tail[:, None]]
         idx = np.insert(idx, np.repeat(np.cumsum(head)[long_rows], tail), more)
-    return Neighbours(ptr, idx, exact, near)
+    return Neighbours(ptr, idx, exact, near, short_rows)
 
 
 def _grid_shape(y: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
@@ -186,7 +192,9 @@ def _candidates(q, ys, lo, h, dims, start, order, bd, bi):
     r0 = 0
     for a in range(3):
         qf[a] = np.float32(q[a])
-        cq[a] = _cell(q[a], lo[a], h)
+        # a query outside the grid starts from the layer of cells just outside it, so that far
+        # queries take as few rings as near ones
+        cq[a] = min(max(_cell(q[a], lo[a], h), -1), dims[a])
         r0 = max(r0, -cq[a], cq[a] - (dims[a] - 1))
     best = np.inf
     nb = 0
@@ -266,7 +274,12 @@ def _gap(q, lo, h, c0, c1, c2):
 def _chain(bd, bi, nb):
     """Sorts bd/bi[:nb] by (distance, index) in place; returns pc_error's count of equidistant
     neighbours and how many of them are at exactly the nearest distance."""
-    for t in range(1, nb):                 # insertion sort: rows are short
+    if nb > 64:         # long rows (many duplicates): by index, then stably by distance
+        o = np.argsort(bi[:nb], kind="mergesort")
+        d_o, i_o = bd[:nb][o], bi[:nb][o]
+        o = np.argsort(d_o, kind="mergesort")
+        bd[:nb], bi[:nb] = d_o[o], i_o[o]
+    for t in range(1, nb):                 # insertion sort: rows are short (or now sorted)
         d, j = bd[t], bi[t]
         p = t
         while p > 0 and (bd[p - 1] > d or (bd[p - 1] == d and bi[p - 1] > j)):
