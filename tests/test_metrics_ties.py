@@ -183,3 +183,12 @@ def test_nanoflann_kernels_match_their_transcription(seed):
     for g, w in zip(pc_error_rows(tree, y, x, np.arange(len(x))),
                     pc_error_rows_reference(y, x, np.arange(len(x)))):
         assert np.array_equal(g, w)
+
+
+def test_ties_nanoflann_cannot_settle_are_reported():
+    # A point 1e30 away from a row of 1000: in float32 every distance is the same, so all 1000
+    # tie; nanoflann's float bound overflows and its search finds only the first leaf (pc_error
+    # warns that neighbours could not be found). We keep 30 and say so.
+    y = np.stack([np.arange(1000.0), np.zeros(1000), np.zeros(1000)], axis=1)
+    m = compute_metrics(np.array([[-1e30, 0.0, 0.0]]), y, point_to_plane=False)
+    assert len(m.warnings) == 1 and m.warnings[0].startswith("1 points have more tied")
