@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from pccodec.metrics import compute_metrics
-from pccodec.metrics.neighbours import tie_rows, tie_rows_reference
+from pccodec.metrics.nanoflann_order import (build_tree, build_tree_reference, pc_error_rows,
+                                             pc_error_rows_reference)
+from pccodec.metrics.neighbours import (FIRST_ASK, MAX_NEIGHBOURS, _grid_shape, grid_cells,
+                                        neighbour_rows, neighbour_rows_reference)
 
 from pc_error_reference import pc_error as reference_pc_error
 
@@ -73,6 +76,20 @@ def test_duplicates_and_weights_in_the_tie_average(dropdups, neighbors_proc, mea
     assert m.points_b == (10 if dropdups == 0 else 8)
 
 
+def test_more_than_30_duplicates_keep_nanoflanns_30():
+    # 40 copies of the origin (dropdups 0 keeps them all, in file order), red 0..39. pc_error
+    # averages 30 of them, the ones nanoflann's tree meets first. Its build splits 40 equal
+    # points in the middle without swapping (20 + 20, then leaves of 10: 0-9, 10-19, 20-29,
+    # 30-39); a query at the split value goes to the second child first, so it meets 30-39,
+    # 20-29, 10-19, and at the 0-9 leaf the set is full at distance 0 and takes none.
+    # Mean red (10 + … + 39)/30 = 24.5 → 25 (the lowest 30 indices would give 14.5 → 15).
+    b = np.zeros((40, 3))
+    col = np.array([[k, 0, 0] for k in range(40)], np.uint8)
+    m = compute_metrics(np.zeros((1, 3)), b, colours_a=np.zeros((1, 3), np.uint8),
+                        colours_b=col, point_to_plane=False, dropdups=0)
+    assert m.a_to_b.y_mse == pytest.approx(y_of((25, 0, 0)) ** 2, rel=1e-6)
+
+
 def test_twelve_equidistant_points_are_all_averaged():
     # The 12 vertices of a cuboctahedron, all √2 from the origin: more than pc_error's first
     # query of 10, so it asks for 15 and averages all 12.
@@ -123,16 +140,55 @@ def test_matches_brute_force_pc_error(seed, dropdups, neighbors_proc):
             assert getattr(ours, key) == pytest.approx(want, rel=1e-9, abs=1e-12), (name, key)
 
 
-def test_tie_kernel_matches_reference():
+@pytest.mark.parametrize("cell", [None, 0.3, 1.7, 50.0])
+def test_neighbour_kernel_matches_brute_force(cell):
+    # Grid points with duplicates, the same jittered (near-ties that chain within 1e-8 or
+    # not), and queries inside and outside Y's box; the grid's cell size must not matter.
     rng = np.random.default_rng(11)
-    y = rng.integers(0, 4, size=(200, 3)).astype(float) * 0.5
-    x = rng.integers(0, 8, size=(300, 3)).astype(float) * 0.25
-    for k in (1, 10, 30):
-        cand = np.stack([rng.permutation(len(y) + 20)[:k] for _ in range(len(x))])
-        cand = np.minimum(cand, len(y))            # indices ≥ len(y) stand for "none"
-        c1, c2 = cand.copy(), cand.copy()
-        got = tie_rows(x, y, c1)
-        want = tie_rows_reference(x, y, c2)
+    y = rng.integers(0, 6, size=(150, 3)).astype(float)
+    near_origin = [[1e-4, 0, 0], [0, 1.1e-4, 0], [0, 0, 1.2e-4], [1.3e-4, 0, 0]]  # a 1e-8 chain
+    y = np.concatenate([y, y[:40], y[:4], y[:4], np.repeat([[3.0, 3, 3]], 70, axis=0),
+                        y[:20] + rng.normal(scale=1e-5, size=(20, 3)), near_origin])
+    x = np.concatenate([rng.integers(-6, 14, size=(300, 3)) * 0.5, [[0, 0, 0], [3, 3, 3]],
+                        [[1e6, 2, 2], [-1e6, -1e6, 3], [2.5, 1e5, -7]]])      # far outside
+    lo, h, dims = _grid_shape(y)
+    if cell is not None:
+        h = cell
+        dims = ((y.max(axis=0) - lo) // h).astype(np.int64) + 1
+    start, order, ys = grid_cells(y, lo, h, dims)
+    for keep in (FIRST_ASK, MAX_NEIGHBOURS):
+        got = neighbour_rows(x, ys, lo, h, dims, start, order, np.arange(len(x)), keep)
+        want = neighbour_rows_reference(x, y, keep)
         for g, w in zip(got, want):
             assert np.array_equal(g, w)
-        assert np.array_equal(c1, c2)
+    counts, exact, _, tied, _ = want
+    assert (counts > FIRST_ASK).any() and (counts > exact).any() and tied.any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_nanoflann_kernels_match_their_transcription(seed):
+    # Grid points with runs of duplicates (and, for seed 2, all equal): the tree (permutation and
+    # nodes) and pc_error's query loop must agree with the recursive transcription.
+    rng = np.random.default_rng(seed)
+    y = rng.integers(0, 5, size=(300, 3)).astype(np.float32)
+    y = np.zeros((64, 3), np.float32) if seed == 2 else np.repeat(y[:60], 5, axis=0)
+    if seed == 1:
+        y = (y + rng.normal(scale=0.3, size=y.shape)).astype(np.float32)
+    x = (rng.integers(-2, 7, size=(40, 3)) * 0.5).astype(np.float32)
+    tree = build_tree(y)
+    vind, nodes, _ = build_tree_reference(y)
+    assert np.array_equal(tree[0], vind) and len(tree[1]) == len(nodes)
+    for c in range(1, 8):
+        assert np.array_equal(tree[c], [node[c - 1] for node in nodes])
+    for g, w in zip(pc_error_rows(tree, y, x, np.arange(len(x))),
+                    pc_error_rows_reference(y, x, np.arange(len(x)))):
+        assert np.array_equal(g, w)
+
+
+def test_ties_nanoflann_cannot_settle_are_reported():
+    # A point 1e30 away from a row of 1000: in float32 every distance is the same, so all 1000
+    # tie; nanoflann's float bound overflows and its search finds only the first leaf (pc_error
+    # warns that neighbours could not be found). We keep 30 and say so.
+    y = np.stack([np.arange(1000.0), np.zeros(1000), np.zeros(1000)], axis=1)
+    m = compute_metrics(np.array([[-1e30, 0.0, 0.0]]), y, point_to_plane=False)
+    assert len(m.warnings) == 1 and m.warnings[0].startswith("1 points have more tied")
