@@ -132,7 +132,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
            block_motion: bool | None = None, block_size: int | None = None,
            context_carry: bool | None = None, motion_steps: bool | None = None,
            prune: int | None = None, gop_threshold: float | None = None,
-           max_gop: int | None = None, threads: int = 1,
+           max_gop: int | None = None, profile: str | None = None, threads: int = 1,
            progress: Callable[..., None] | None = None,
            segment: Segment | None = None) -> EncodeSummary:
     """Encode a sequence of frames into a .spc file.
@@ -140,7 +140,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     preset: a name of pccodec.presets.PRESETS (default "balanced"): the coding-tool settings.
     The preset's options (`motion`, `reference`, `block_motion`, `block_size`,
-    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`; None: the preset's
+    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`, `profile`; None: the preset's
     value) override it when given; what each does: `spc-encode --help`; figures:
     docs/encoder-presets.md.
     colour: "lossless" or "lossy"; None: lossless unless `colour_qp` > 0 or a target moves it.
@@ -195,7 +195,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         target_bitrate is not None and (geometry_only or colour == "lossless"))
     tools = dict(motion=motion, reference=reference, block_motion=block_motion,
                  block_size=block_size, context_carry=context_carry, motion_steps=motion_steps,
-                 prune=prune, gop_threshold=gop_threshold, max_gop=max_gop)
+                 prune=prune, gop_threshold=gop_threshold, max_gop=max_gop, profile=profile)
     res = resolve(preset, tools, lossy_geometry=lossy_geometry,
                   lossy_colour=bool(qp) or target_y is not None, target=targets.any())
     st = res.tools
@@ -227,6 +227,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     if targets.any() and segment is not None:
         raise InputError("a rate or quality target plans the whole sequence: it cannot be used "
                          "with --segment, --workers or --scheduler")
+    if targets.any() and st.profile == "fast":
+        # The rate controller's estimates are the default profile's coders.
+        raise InputError("a rate or quality target is for the default profile: with --profile "
+                         "fast give --colour-qp and --tolerance instead")
     if targets.any():
         control = RateController(targets, len(clouds), fps_q[0] / fps_q[1], st.max_gop)
         plan = control.probe([c.positions for c in clouds],
@@ -251,7 +255,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
                           else st.block_size.bit_length() - 1,
                           gop_threshold=st.gop_threshold, max_gop=st.max_gop,
                           reference=res.reference, context_carry=st.context_carry,
-                          motion_steps=st.motion_steps,
+                          motion_steps=st.motion_steps, fast=st.profile == "fast",
                           threads=threads,
                           tolerance_tool=control is not None and control.plan.geometry is not None,
                           keep_decoded=control is not None and (target_d1 is not None
@@ -345,6 +349,8 @@ def _check_tools(st, reference: str, tolerance: float, lossy_geometry: bool) -> 
         raise InputError("prune >= 0, max_gop >= 1 and gop_threshold >= 0 are required")
     if st.block_size not in (None, 8, 16, 32):
         raise InputError("block_size must be 8, 16 or 32 voxels")
+    if st.profile not in ("default", "fast"):
+        raise InputError("profile must be 'default' or 'fast'")
 
 
 def _input_colours(vox: np.ndarray, report, colours: np.ndarray | None) -> np.ndarray | None:

@@ -28,6 +28,8 @@ class ToolSettings:
     gop_threshold: float = 0.98
     max_gop: int = 32
     lossless_only: bool = False          # refuse a tolerance, lossy colour or a target
+    profile: str = "default"             # "default" | "fast": the fast-decoding profile's
+                                         # geometry and colour coding (docs/fast-profile.md)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -19,6 +19,7 @@ import numpy as np
 from .attributes import colour_syntax
 from .attributes.carry import carry_colours
 from .attributes.colour_decoder import decode_colours
+from .attributes.fast_colour_decoder import decode_fast_colours
 from .bitstream import ids
 from .bitstream.container import Chunk, ChunkReader
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
@@ -27,6 +28,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
 from .errors import (BitstreamError, CorruptStreamError, InputError, LimitExceededError,
                      PccodecError, TruncatedStreamError)
 from .geometry.octree_common import GeometryState
+from .geometry.fast_decoder import decode_fast_geometry
 from .geometry.octree_decoder import decode_geometry
 from .motion.block_motion import apply_block_motion, block_index
 from .motion.motion_syntax import read_block_motion, read_bone_motion, read_key_skeleton
@@ -42,6 +44,26 @@ def _check_budget(fh: FrameHeader, geometry_bytes: int, prediction_points: int) 
         raise LimitExceededError(f"frame announces {fh.num_points} points; its {geometry_bytes}-"
                                  f"byte geometry allows at most {budget}", chunk="GEOM",
                                  frame=fh.frame_index)
+
+
+def _geometry(seq: SequenceHeader, payload: bytes, num_points: int,
+              max_depth: int | None = None, prediction: np.ndarray | None = None,
+              state: GeometryState | None = None) -> np.ndarray:
+    """A GEOM payload's voxels, by the stream's geometry coding (fast-profile.md §2 with
+    TOOL_FAST_CODING, geometry-coding.md otherwise)."""
+    if seq.tools & ids.TOOL_FAST_CODING:
+        return decode_fast_geometry(payload, seq.grid_bits, num_points, prediction=prediction,
+                                    max_depth=max_depth)
+    return decode_geometry(payload, seq.grid_bits, num_points, max_depth=max_depth,
+                           prediction=prediction, state=state)
+
+
+def _colours(seq: SequenceHeader, voxels: np.ndarray, payload: bytes,
+             reference: np.ndarray | None = None, minor: int = ids.VERSION_MINOR) -> np.ndarray:
+    """A COLR payload's colours (fast-profile.md §3 with TOOL_FAST_CODING)."""
+    if seq.tools & ids.TOOL_FAST_CODING:
+        return decode_fast_colours(voxels, payload, seq.grid_bits, reference=reference)
+    return decode_colours(voxels, payload, seq.grid_bits, reference=reference, minor=minor)
 
 
 def _parse_metadata(payload: bytes) -> dict:
@@ -332,12 +354,12 @@ class SpcReader:
 
         def decode() -> tuple[np.ndarray, np.ndarray | None, ReferencePredictor | None]:
             gstate = GeometryState() if carry else None
-            voxels = decode_geometry(g.payload, seq.grid_bits, fh.num_points,
-                                     max_depth=None if full else self.max_depth, state=gstate)
+            voxels = _geometry(seq, g.payload, fh.num_points,
+                               max_depth=None if full else self.max_depth, state=gstate)
             colours = None
             if seq.has_colour and full:
-                colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
-                                         seq.grid_bits, minor=self.version[1])
+                colours = _colours(seq, voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
+                                   minor=self.version[1])
             predictor = None
             if seq.tools & ids.TOOL_PREDICTED_FRAMES:
                 predictor = ReferencePredictor(voxels, colours, joints, seq.grid_bits, gstate)
@@ -397,13 +419,13 @@ class SpcReader:
             _check_budget(fh, len(fc.chunks[ids.CHUNK_GEOMETRY].payload), len(pred_voxels))
             # TOOL_CONTEXT_CARRY: the coder goes on from where the reference's payload ended.
             gstate = predictor.start_state() if seq.tools & ids.TOOL_CONTEXT_CARRY else None
-            voxels = decode_geometry(fc.chunks[ids.CHUNK_GEOMETRY].payload, seq.grid_bits,
-                                     fh.num_points, prediction=pred_voxels, state=gstate)
+            voxels = _geometry(seq, fc.chunks[ids.CHUNK_GEOMETRY].payload, fh.num_points,
+                               prediction=pred_voxels, state=gstate)
             colours = None
             if seq.has_colour:
                 ref = carry_colours(voxels, pred_voxels, pred_colours)
-                colours = decode_colours(voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
-                                         seq.grid_bits, reference=ref, minor=self.version[1])
+                colours = _colours(seq, voxels, fc.chunks[ids.CHUNK_COLOUR].payload,
+                                   reference=ref, minor=self.version[1])
             # With TOOL_PREVIOUS_REFERENCE this frame, with its own skeleton, may be the next
             # frame's reference.
             return (voxels, colours, ReferencePredictor(voxels, colours, joints, seq.grid_bits,

@@ -14,6 +14,8 @@ import numpy as np
 
 from .attributes.carry import carry_colours
 from .attributes.colour_encoder import encode_colours, payload_method
+from .attributes.fast_colour_decoder import decode_fast_colours
+from .attributes.fast_colour_encoder import encode_fast_colours
 from .attributes.colour_syntax import METHOD_MIN_MINOR, read_skip_levels
 from .bitstream import ids
 from .bitstream.container import ChunkWriter
@@ -21,6 +23,7 @@ from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHead
                                write_end, write_frame_header, write_frame_index,
                                write_sequence_header)
 from .geometry.octree_common import GeometryState, morton_order
+from .geometry.fast_encoder import encode_fast_geometry
 from .geometry.octree_encoder import encode_geometry
 from .geometry.tolerance import apply_tolerance
 from .motion.block_motion import apply_block_motion
@@ -73,6 +76,8 @@ class EncoderOptions:
     tolerance_tool: bool = False        # announce the tolerance tool even while tolerance is 0
                                         # (a rate controller may raise it later)
     keep_decoded: bool = False          # FrameReport.decoded holds what the decoder will have
+    fast: bool = False                  # the fast-decoding profile (TOOL_FAST_CODING): its
+                                        # geometry and colour coding, no context carry
 
 
 @dataclass
@@ -145,8 +150,10 @@ class SequenceEncoder:
                     if predicted and options.reference in ("previous", "interleaved") else 0)
                  | (ids.TOOL_INTERLEAVED_REFERENCE
                     if predicted and options.reference == "interleaved" else 0)
-                 | (ids.TOOL_CONTEXT_CARRY if predicted and options.context_carry else 0)
-                 | (ids.TOOL_MOTION_STEPS if use_skeleton and options.motion_steps else 0))
+                 | (ids.TOOL_CONTEXT_CARRY
+                    if predicted and options.context_carry and not options.fast else 0)
+                 | (ids.TOOL_MOTION_STEPS if use_skeleton and options.motion_steps else 0)
+                 | (ids.TOOL_FAST_CODING if options.fast else 0))
         self.seq = SequenceHeader(frame_count, fps[0], fps[1], grid.bits, grid.origin,
                                   grid.voxel_size,
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
@@ -266,6 +273,9 @@ class SequenceEncoder:
         """A colour payload. Lossy, a frame reuses the last frame's skipped levels, and every
         SKIP_SEARCH_INTERVAL frames searches again from them (each step of that search is a
         whole trial coding)."""
+        if self.opt.fast:
+            return encode_fast_colours(voxels, colours, self.seq.grid_bits, self.opt.colour_qp,
+                                       reference=ref)
         search = self._n % SKIP_SEARCH_INTERVAL == 0
         payload = encode_colours(voxels, colours, self.seq.grid_bits, qp=self.opt.colour_qp,
                                  reference=ref, skip_hint=self._skips, skip_search=search)
@@ -277,9 +287,20 @@ class SequenceEncoder:
         """The colours the decoder will have for a frame whose chunks are `chunks`."""
         if colours is None or not self.opt.colour_qp:
             return colours
-        from .attributes.colour_decoder import decode_colours
         payload = next(p for c, p in chunks if c == ids.CHUNK_COLOUR)
+        return self._decode_colours(voxels, payload, ref)
+
+    def _decode_colours(self, voxels, payload, ref):
+        if self.opt.fast:
+            return decode_fast_colours(voxels, payload, self.seq.grid_bits, reference=ref)
+        from .attributes.colour_decoder import decode_colours
         return decode_colours(voxels, payload, self.seq.grid_bits, reference=ref)
+
+    def _encode_geometry(self, voxels, prediction=None, state=None, fresh=False):
+        if self.opt.fast:
+            return encode_fast_geometry(voxels, self.seq.grid_bits, prediction=prediction)
+        return encode_geometry(voxels, self.seq.grid_bits, prediction=prediction, state=state,
+                               fresh=fresh)
 
     # --- frame decisions ----------------------------------------------------------------------
     def add_frame(self, voxels: np.ndarray, colours: np.ndarray | None,
@@ -307,7 +328,7 @@ class SequenceEncoder:
     def _code_key(self, i, voxels, colours, npts):
         seq = self.seq
         gstate = GeometryState() if self._carry else None
-        payload, order = encode_geometry(voxels, seq.grid_bits, state=gstate)
+        payload, order = self._encode_geometry(voxels, state=gstate)
         _check_budget(i, len(voxels), len(payload), 0)
         voxels = voxels[order]
         chunks = [(ids.CHUNK_FRAME_HEADER,
@@ -325,8 +346,7 @@ class SequenceEncoder:
             # Predict from what the decoder will have: lossy colour must be decoded colour.
             dec_colours = colours
             if colours is not None and self.opt.colour_qp:
-                from .attributes.colour_decoder import decode_colours
-                dec_colours = decode_colours(voxels, cpay, seq.grid_bits)
+                dec_colours = self._decode_colours(voxels, cpay, None)
             self._key = _Key(i, {i: self._reference(i, voxels, dec_colours, joints, gstate)},
                              report.shape_bytes / max(len(voxels), 1))
         if self.opt.keep_decoded:
@@ -403,15 +423,14 @@ class SequenceEncoder:
                             ) -> tuple[bytes, np.ndarray, GeometryState | None]:
         """The GEOM payload of the target against the prediction, its Morton order and the
         coder state it ends with (context carry: it starts from the reference's)."""
-        depth = self.seq.grid_bits
         gstate = pred.predictor.start_state() if self._carry else None
-        payload, order = encode_geometry(target, depth, prediction=pred.voxels, state=gstate)
+        payload, order = self._encode_geometry(target, prediction=pred.voxels, state=gstate)
         if gstate is not None and len(target) < FRESH_TRIAL_POINTS:
             # A small frame (a coarse grid, few coded bits) may do better from a fresh state
             # than from one its reference's much larger payload tuned: keep the smaller.
             fresh = GeometryState()
-            alt, alt_order = encode_geometry(target, depth, prediction=pred.voxels, state=fresh,
-                                             fresh=True)
+            alt, alt_order = self._encode_geometry(target, prediction=pred.voxels, state=fresh,
+                                                   fresh=True)
             if len(alt) < len(payload):
                 payload, order, gstate = alt, alt_order, fresh
         _check_budget(i, len(target), len(payload), len(pred.voxels))
@@ -435,8 +454,7 @@ class SequenceEncoder:
         ref = carry_colours(target, pred.voxels, pred.colours)
         payload = self._colours(target, colours, ref)
         if (self._chained or self.opt.keep_decoded) and self.opt.colour_qp:
-            from .attributes.colour_decoder import decode_colours
-            colours = decode_colours(target, payload, self.seq.grid_bits, reference=ref)
+            colours = self._decode_colours(target, payload, ref)
         return payload, colours
 
     def _keep_reference(self, key: _Key, i: int, voxels: np.ndarray,

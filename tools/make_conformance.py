@@ -573,6 +573,86 @@ FEATURES += [
 ]
 
 
+# The fast-decoding profile (TOOL_FAST_CODING, docs/fast-profile.md).
+VERSION_V18 = "1.8"
+BASE_STREAM_V18 = "fast-predicted-lossy"
+FEATURES += [
+    Feature("fast-intra-lossless", "Two key frames in the fast profile, lossless colour: "
+            "level-sliced octree and Morton Haar with every step 1.",
+            lambda: _seq(2, voxel_size=1.0, intra_only=True, profile="fast"), version="1.8"),
+    Feature(BASE_STREAM_V18, "A GOP of three frames in the fast profile with skeleton and "
+            "block motion, colour qp 34: predicted occupancy in the geometry contexts, colour "
+            "coded against the carried colours where smaller.",
+            lambda: _seq(3, voxel_size=1.0, gop_threshold=1.0, colour="lossy", colour_qp=34,
+                         profile="fast"), same_frames=False, version="1.8"),
+    Feature("fast-geometry-previous", "Four geometry-only frames in the fast profile, each "
+            "predicted from the frame before.",
+            lambda: (geometry_only(_seq(4, voxel_size=1.0)[0]),
+                     {**_seq(4, voxel_size=1.0)[1], "gop_threshold": 1.0,
+                      "reference": "previous", "profile": "fast"}), version="1.8"),
+    Feature("fast-lod", "Two key frames in the fast profile decoded at level of detail 3: only "
+            "the level data of levels 0-2 is read.",
+            lambda: (_positions_frames()[0], {**_positions_frames()[1], "profile": "fast"}),
+            {"max_depth": 3, "frames": None}, positions=True, version="1.8"),
+]
+
+
+def _fast_level_sizes(p: bytes, edit: Callable[[list], list], depth: int) -> bytes:
+    """A fast GEOM payload with its level table (depth u32) edited; the data as it was."""
+    sizes = list(struct.unpack_from(f"<{depth}I", p, 0))
+    return struct.pack(f"<{depth}I", *edit(sizes)) + p[4 * depth:]
+
+
+def _fast_cut_last_level(p: bytes, depth: int) -> bytes:
+    sizes = list(struct.unpack_from(f"<{depth}I", p, 0))
+    cut = sizes[-1] // 2
+    sizes[-1] -= cut
+    return struct.pack(f"<{depth}I", *sizes) + p[4 * depth:len(p) - cut]
+
+
+def invalid_streams_v18(fast: bytes) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.8 streams; `fast` is
+    the fast-profile GOP of three frames."""
+    depth = _shdr(fast)[12]
+    return [
+        ("fast-tool-in-v1.6", "CorruptStreamError", "the stream is labelled version 1.6 but "
+         "its sequence header sets TOOL_FAST_CODING, which version 1.8 added",
+         lambda: _relabel_minor(fast, 6)),
+        ("fast-with-context-carry", "CorruptStreamError", "TOOL_FAST_CODING with "
+         "TOOL_CONTEXT_CARRY (the fast profile carries nothing between frames)",
+         lambda: _patched(fast, b"SHDR", sm.SHDR, "tools",
+                          _tools(fast) | ids.TOOL_CONTEXT_CARRY)),
+        ("fast-level-size-past-payload", "CorruptStreamError", "key frame 0's GEOM level "
+         "table says one byte more for its last level than the payload holds",
+         lambda: _payload_edit(fast, b"GEOM", lambda p: _fast_level_sizes(
+             p, lambda s: s[:-1] + [s[-1] + 1], depth))),
+        ("fast-level-cut", "CorruptStreamError", "key frame 0's GEOM last level cut to half, "
+         "its size in the table with it (the range decoder runs out of bytes)",
+         lambda: _payload_edit(fast, b"GEOM", lambda p: _fast_cut_last_level(p, depth),
+                               fix_index=True)),
+        ("fast-too-many-nodes", "CorruptStreamError", "key frame 0's frame header announces "
+         "half its points: a level of its octree holds more nodes than that",
+         lambda: _patched_count(fast, -(struct.unpack_from("<I", _fhdr0(fast), 12)[0] // 2))),
+        ("fast-colr-levels", "CorruptStreamError", "key frame 0's COLR says one Haar level "
+         "more than its points need", lambda: _payload_edit(
+             fast, b"COLR", lambda p: p[:1] + bytes([p[1] + 1]) + p[2:])),
+        ("fast-colr-ref-mode-2", "CorruptStreamError", "key frame 0's COLR says ref_mode 2 "
+         "(only 0 and 1 exist)", lambda: _payload_edit(fast, b"COLR",
+                                                       lambda p: bytes([2]) + p[1:])),
+        ("fast-colr-ref-on-key-frame", "CorruptStreamError", "key frame 0's COLR says ref_mode "
+         "1, but a key frame has no reference colours", lambda: _payload_edit(
+             fast, b"COLR", lambda p: bytes([1]) + p[1:])),
+        ("fast-colr-cut", "CorruptStreamError", "key frame 0's COLR cut to its header and "
+         "four bytes of body (CRC and index updated)", lambda: _payload_edit(
+             fast, b"COLR", lambda p: p[:2 + 4 * p[1] + 6 + 4], fix_index=True)),
+    ]
+
+
+def _fhdr0(data: bytes) -> bytes:
+    _, chunks = sm.split(data)
+    return chunks[sm.find(chunks, b"FHDR")].payload
+
+
 def encode_feature(feature: Feature) -> bytes:
     frames, kw = feature.make()
     kw = {k: v for k, v in kw.items() if v is not None}
@@ -1289,6 +1369,11 @@ def main(argv: list[str] | None = None) -> int:
                                     for k in ("short", "point", "blk", "mix")))
     todo += [(name, error, description, make, *rule_bases[base])
              for name, base, error, description, make in rules]
+    fast = valid_dir / f"v{VERSION_V18}-{BASE_STREAM_V18}.spc"
+    if not fast.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {fast.name}")
+        return 1
+    todo += [(*t, fast, VERSION_V18) for t in invalid_streams_v18(fast.read_bytes())]
     for name, error, description, make, src, version in todo:
         if not wanted(name):
             continue

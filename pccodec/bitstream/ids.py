@@ -5,7 +5,7 @@ reuse one; add new identifiers instead and bump the minor (compatible) or major 
 """
 MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
 VERSION_MAJOR = 1
-VERSION_MINOR = 6                  # the newest minor this code writes
+VERSION_MINOR = 8                  # the newest minor this code writes
 MINOR_BASE = 0                     # streams that use none of the later additions stay 1.0
 MINOR_COLOUR_RAHT_LOD = 1          # first minor with colour method 2 (lossy RAHT, skipped levels)
 MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2, mixed zero flags)
@@ -13,6 +13,7 @@ MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk B
 MINOR_PREVIOUS_REFERENCE = 4       # first minor with TOOL_PREVIOUS_REFERENCE
 MINOR_CONTEXT_CARRY = 5            # first minor with TOOL_CONTEXT_CARRY
 MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS, TOOL_INTERLEAVED_REFERENCE
+MINOR_FAST_CODING = 8              # first minor with TOOL_FAST_CODING (docs/fast-profile.md)
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*
@@ -60,14 +61,16 @@ TOOL_CONTEXT_CARRY = 1 << 6       # a predicted frame's geometry coder starts fr
                                   # reference frame's geometry payload ended with (from minor 5)
 TOOL_MOTION_STEPS = 1 << 7        # bone motion on encoder-chosen steps, w derived (from minor 6)
 TOOL_INTERLEAVED_REFERENCE = 1 << 8   # with bit 5: also the frame two before (from minor 6)
+TOOL_FAST_CODING = 1 << 9         # the fast profile's GEOM and COLR coding (from minor 8)
 TOOLS_KNOWN = (TOOL_COLOUR | TOOL_PREDICTED_FRAMES | TOOL_SKELETON_MOTION | TOOL_GEOMETRY_TOLERANCE
                | TOOL_BLOCK_MOTION | TOOL_PREVIOUS_REFERENCE | TOOL_CONTEXT_CARRY
-               | TOOL_MOTION_STEPS | TOOL_INTERLEAVED_REFERENCE)
+               | TOOL_MOTION_STEPS | TOOL_INTERLEAVED_REFERENCE | TOOL_FAST_CODING)
 TOOL_MIN_MINOR = {TOOL_BLOCK_MOTION: MINOR_BLOCK_MOTION,      # tools legal only from a minor
                   TOOL_PREVIOUS_REFERENCE: MINOR_PREVIOUS_REFERENCE,
                   TOOL_CONTEXT_CARRY: MINOR_CONTEXT_CARRY,
                   TOOL_MOTION_STEPS: MINOR_MOTION_STEPS,
-                  TOOL_INTERLEAVED_REFERENCE: MINOR_MOTION_STEPS}
+                  TOOL_INTERLEAVED_REFERENCE: MINOR_MOTION_STEPS,
+                  TOOL_FAST_CODING: MINOR_FAST_CODING}
 
 # sequence_header.skeleton_model.
 SKELETON_NONE = 0

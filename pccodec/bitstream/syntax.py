@@ -114,7 +114,8 @@ def read_sequence_header(payload: bytes, offset: int = 0,
                 and not tools & ids.TOOL_PREDICTED_FRAMES)
             or (tools & ids.TOOL_MOTION_STEPS and not tools & ids.TOOL_SKELETON_MOTION)
             or (tools & ids.TOOL_INTERLEAVED_REFERENCE
-                and not tools & ids.TOOL_PREVIOUS_REFERENCE)):
+                and not tools & ids.TOOL_PREVIOUS_REFERENCE)
+            or (tools & ids.TOOL_FAST_CODING and tools & ids.TOOL_CONTEXT_CARRY)):
         raise CorruptStreamError(f"sequence header tools 0x{tools:x} disagree with colour_format "
                                  f"{colour_format} / skeleton_model {skeleton_model}", **where)
     if not all(math.isfinite(c) for c in origin) or not (math.isfinite(voxel_size)

@@ -110,6 +110,10 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--motion-steps", choices=("on", "off"),
                    help="send the bone motion on steps fitted to the grid instead of at full "
                         "precision (bitstream 1.6; 'off' for older decoders)")
+    k.add_argument("--profile", choices=("default", "fast"),
+                   help="'fast': the fast-decoding profile (bitstream 1.8, docs/fast-profile.md): "
+                        "geometry and colour coders chosen for decoding speed, more bytes; "
+                        "'default' compresses best")
     k.add_argument("--gop-threshold", type=float, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's; R >= 1: only "
@@ -137,7 +141,7 @@ def body(a: argparse.Namespace) -> int:
                    tolerance=a.tolerance, target_bitrate=a.target_bitrate,
                    target_d1=a.target_d1, target_y=a.target_y, peak=a.peak,
                    threads=a.threads, progress=prog, motion=a.motion, prune=a.prune,
-                   block_size=a.block_size, reference=a.reference,
+                   block_size=a.block_size, reference=a.reference, profile=a.profile,
                    gop_threshold=a.gop_threshold, max_gop=a.max_gop, **flag)
     finally:
         prog.close()
