@@ -19,7 +19,7 @@ import numpy as np
 from .attributes import colour_syntax
 from .attributes.carry import carry_colours
 from .attributes.colour_decoder import decode_colours
-from .attributes.fast_colour_decoder import decode_fast_colours
+from .attributes.fast_colour_decoder import decode_fast_colours, fast_colour_description
 from .bitstream import ids
 from .bitstream.container import Chunk, ChunkReader
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
@@ -636,7 +636,9 @@ class SpcReader:
                 "pts": fc.header.pts, "points": fc.header.num_points,
                 "ref": fc.header.ref_index, "offset": fc.offset, "bytes": fc.size,
                 **{f"{k}_bytes": v for k, v in fc.component_bytes().items()},
-                "colour_coding": None if colr is None else colour_syntax.describe(colr.payload)}
+                "colour_coding": None if colr is None else
+                fast_colour_description(colr.payload) if self.header.tools & ids.TOOL_FAST_CODING
+                else colour_syntax.describe(colr.payload)}
 
     def close(self) -> None:
         if self._owned:

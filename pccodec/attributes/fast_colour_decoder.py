@@ -119,6 +119,13 @@ def read_fast_colour_header(payload: bytes, n: int
     return ref_mode, steps[:, 0].copy(), steps[:, 1].copy(), dc, body
 
 
+def fast_colour_description(payload: bytes) -> str:
+    """One line from the header alone, e.g. 'haar 20 levels +ref'; 'unknown' if unreadable."""
+    if len(payload) < fc.HEADER_FIXED or payload[0] not in (fc.REF_INTRA, fc.REF_CARRIED):
+        return "unknown"
+    return f"haar {payload[1]} levels" + (" +ref" if payload[0] == fc.REF_CARRIED else "")
+
+
 def decode_fast_colours(voxels: np.ndarray, payload: bytes, depth: int,
                         reference: np.ndarray | None = None) -> np.ndarray:
     """N×3 uint8 RGB for `voxels` (as encoded); `reference`: the colours carried from the

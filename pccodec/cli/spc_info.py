@@ -24,7 +24,8 @@ TOOL_NAMES = {ids.TOOL_COLOUR: "colour", ids.TOOL_PREDICTED_FRAMES: "predicted-f
               ids.TOOL_BLOCK_MOTION: "block-motion",
               ids.TOOL_PREVIOUS_REFERENCE: "previous-reference",
               ids.TOOL_CONTEXT_CARRY: "context-carry", ids.TOOL_MOTION_STEPS: "motion-steps",
-              ids.TOOL_INTERLEAVED_REFERENCE: "interleaved-reference"}
+              ids.TOOL_INTERLEAVED_REFERENCE: "interleaved-reference",
+              ids.TOOL_FAST_CODING: "fast-coding"}
 
 
 def parser() -> argparse.ArgumentParser:
