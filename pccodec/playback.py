@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+from .byte_source import open_source
 from .errors import InputError
 from .sequence_common import DecodedFrame
 from .stream_decoder import StreamDecoder
@@ -68,10 +69,7 @@ class Player:
                  threads: int = 1, clock: Callable[[], float] = time.perf_counter) -> None:
         if not speed > 0:
             raise InputError("--speed must be > 0")
-        try:
-            self._f = open(path, "rb")
-        except OSError as e:
-            raise InputError(f"{path}: cannot open: {e.strerror}") from None
+        self._f = open_source(path)                 # a file, or an http(s) URL
         self._present, self._idle, self._clock = present, idle, clock
         self.loop, self.speed, self.paused = loop, speed, False
         self.dec = StreamDecoder(max_depth=max_depth, threads=threads)

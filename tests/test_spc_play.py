@@ -145,3 +145,38 @@ def test_help(capsys):
     assert e.value.code == 0
     out = capsys.readouterr().out
     assert "usage:" in out and "--headless" in out and "keys:" in out
+
+
+@pytest.fixture
+def http_dir():
+    """A local HTTP server (the standard library's, which ignores Range) over the conformance
+    streams."""
+    import functools
+    import http.server
+    import threading
+
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+    srv = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), functools.partial(Quiet, directory=str(GOPS.parent)))
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{srv.server_port}/"
+    srv.shutdown()
+    srv.server_close()
+
+
+def test_plays_a_url_as_it_arrives(capsys, http_dir):
+    from pccodec.byte_source import UrlSource
+    assert spc_play.main([http_dir + GOPS.name, "--headless", "--json", "--threads", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    import pccodec
+    with pccodec.open(GOPS) as r:
+        assert out["frames_decoded"] == len(r)
+    src = UrlSource(http_dir + GOPS.name)
+    src.seek(100)                                   # a server without Range: bytes skipped
+    assert src.read(10) == GOPS.read_bytes()[100:110]
+    src.close()
+    assert spc_play.main([http_dir + "missing.spc", "--headless"]) != 0
+    err = capsys.readouterr().err
+    assert "missing.spc" in err and len(err.strip().splitlines()) == 1

@@ -34,13 +34,15 @@ examples:
   spc-play seq.spc --skeleton --loop
   spc-play seq.spc --headless --json
   spc-play seq.spc --max-depth 8          # decode a coarser level of detail
+  spc-play http://host:8000/seq.spc --headless --json
 """
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spc-play", description=DESCRIPTION, epilog=EPILOG,
                                 formatter_class=formatter)
-    p.add_argument("input", metavar="IN.spc")
+    p.add_argument("input", metavar="IN.spc",
+                   help="a .spc file, or an http(s) URL read as it arrives")
     p.add_argument("--headless", action="store_true", help="no window: play to the end")
     p.add_argument("--json", action="store_true", help="print the playback figures as JSON")
     p.add_argument("--loop", action="store_true", help="start again at the end (window)")
