@@ -108,6 +108,35 @@ def playback_pass(path: Path, threads: int) -> dict:
             "cpu_per_frame_s": cpu / n, "fps_from_cpu_2_cores": 2 * n / cpu}
 
 
+def y_psnr(path: Path, sources: list[Path]) -> float | None:
+    """Luma PSNR (BT.709, 0..255) of the sequence on the coded points: the decoded colour of
+    each voxel against its input colour (duplicates merged), frames whose voxels are the
+    input's (lossless geometry); None when no frame is."""
+    import numpy as np
+
+    from pccodec.metrics.colour import rgb_to_ycbcr_bt709
+    from pccodec.morton import morton_codes
+    from pccodec.ply import read_ply
+    from pccodec.voxelize import merge_duplicates
+    mses = []
+    with pccodec.open(path) as r:
+        h = r.header
+        for f, src in zip(r, sources):
+            pc = read_ply(src)
+            vox = np.rint((pc.positions - np.array(h.origin)) / h.voxel_size).astype(np.int64)
+            vox, col = merge_duplicates(vox, pc.colours)
+            a, b = morton_codes(vox), morton_codes(f.voxels)
+            oa = np.argsort(a)
+            if f.colours is None or not np.array_equal(a[oa], np.sort(b)):
+                continue
+            d = (rgb_to_ycbcr_bt709(col[oa])[:, 0]
+                 - rgb_to_ycbcr_bt709(f.colours[np.argsort(b)])[:, 0])
+            mses.append(float(np.mean(d * d)))
+    if not mses:
+        return None
+    return 10 * np.log10(255.0 ** 2 / max(np.mean(mses), 1e-12))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 epilog=__doc__.split("\n\n", 1)[1],
@@ -116,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--baseline", type=Path, help="the same frames in the default profile")
     p.add_argument("--threads", type=int, default=2, help="frame threads (default 2)")
     p.add_argument("--no-stages", action="store_true", help="skip the per-stage pass")
+    p.add_argument("--source", metavar="DIR",
+                   help="the input PLY frames (a directory, natural order): also report the "
+                        "luma PSNR on the coded points of lossless-geometry streams")
     p.add_argument("--json", metavar="FILE", help="also write the results as JSON ('-': stdout)")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the JSON")
     a = p.parse_args(argv)
@@ -127,13 +159,17 @@ def main(argv: list[str] | None = None) -> int:
         if not a.no_stages:
             row.update(stage_pass(s))
         row.update(playback_pass(s, a.threads))
+        if a.source:
+            from pccodec.sequence_input import resolve_input
+            row["y_psnr"] = y_psnr(s, [Path(x) for x in resolve_input(a.source, None, None)])
         rows.append(row)
     if not a.quiet:
         print_table(rows, [("stream", "stream", "s"), ("bytes", "bytes", ",d"),
                            ("vs_baseline", "vs default", ".3f"), ("fps", "f/s", ".2f"),
                            ("fps_from_cpu_2_cores", "f/s (2 cores, from CPU)", ".2f"),
                            ("first_frame_s", "first frame s", ".2f"),
-                           ("cpu_per_frame_s", "CPU s/frame", ".3f")])
+                           ("cpu_per_frame_s", "CPU s/frame", ".3f"),
+                           ("y_psnr", "Y-PSNR dB", ".2f")])
         if not a.no_stages:
             print("\nCPU ms per frame by stage (threads=1):")
             print_table([{"stream": r["stream"], **{k: 1000 * v for k, v in r["stages"].items()}}
