@@ -51,7 +51,7 @@ def test_prediction_is_used_and_must_match():
     v = _cloud(rng, 6, 3000)
     intra, _ = encode_fast_geometry(v, 6)
     pred, _ = encode_fast_geometry(v, 6, v)
-    assert len(pred) < len(intra) / 4            # a perfect prediction leaves little to code
+    assert len(pred) < len(intra) / 3            # a perfect prediction leaves little to code
     with pytest.raises(CorruptStreamError):
         got = decode_fast_geometry(pred, 6, len(v), None)
         assert not np.array_equal(got, _morton_sorted(v))

@@ -6,13 +6,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-N_GEOM_CONTEXTS = 3 * 3 * 4 * 8 * 8 * 8
+N_GEOM_CONTEXTS = 3 * 3 * 4 * 8 * 8 * 8 * 8
 LEVEL_SIZE_BYTES = 4                  # level_size[d]: u32 little endian
 
 # POPCOUNT[b], RANK[b, c]: set bits of byte b, and set bits of b below bit c.
 POPCOUNT = np.array([bin(b).count("1") for b in range(256)], dtype=np.int64)
 RANK = np.array([[bin(b & ((1 << c) - 1)).count("1") for c in range(8)] for b in range(256)],
                 dtype=np.int64)
+
+
+# FACE[a]: the children of a node on its +a face (c & (4 >> a)), which touch the node after it.
+FACE = np.array([sum(1 << c for c in range(8) if c & (4 >> a)) for a in range(3)], dtype=np.int64)
 
 
 def level_class(d: int, depth: int) -> int:
@@ -24,6 +28,7 @@ def bit_context(c, o8, occ, nb, j, lvc, p):
     """Context of bit c of node j's byte (bits below c decoded into o8), §2."""
     lo = 0
     hi = 0
+    f = 0
     for a in range(3):
         ba = 4 >> a
         if c & ba:
@@ -34,11 +39,14 @@ def bit_context(c, o8, occ, nb, j, lvc, p):
             m = nb[j, 2 * a]
             if m >= 0:
                 lo |= ((np.int64(occ[m]) >> (c + ba)) & 1) << a
+                f += POPCOUNT[np.int64(occ[m]) & FACE[a]]
             hi |= 1 << a
+    if f > 7:
+        f = 7
     n = POPCOUNT[o8]
     if n > 3:
         n = 3
-    return ((((p * 3 + lvc) * 4 + n) * 8 + hi) * 8 + lo) * 8 + c
+    return (((((p * 3 + lvc) * 4 + n) * 8 + hi) * 8 + lo) * 8 + c) * 8 + f
 
 
 @njit(cache=True, nogil=True)

@@ -28,7 +28,7 @@ def _levels(voxels, depth):
 
 
 def _context(c, o8, node, occ_d, lvc, p):
-    lo = hi = 0
+    lo = hi = f = 0
     for a in range(3):
         ba = 4 >> a
         step = [0, 0, 0]
@@ -43,9 +43,10 @@ def _context(c, o8, node, occ_d, lvc, p):
             down = (node[0] + step[0], node[1] + step[1], node[2] + step[2])
             if down in occ_d:
                 lo |= ((occ_d[down] >> (c + ba)) & 1) << a
+                f += sum((occ_d[down] >> k) & 1 for k in range(8) if k & ba)
             hi |= 1 << a
     n = min(bin(o8).count("1"), 3)
-    return ((((p * 3 + lvc) * 4 + n) * 8 + hi) * 8 + lo) * 8 + c
+    return (((((p * 3 + lvc) * 4 + n) * 8 + hi) * 8 + lo) * 8 + c) * 8 + min(f, 7)
 
 
 def _bits(depth, occ, order, pocc, coder, model):
