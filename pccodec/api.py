@@ -5,7 +5,7 @@ import builtins
 import math
 import numbers
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Callable, Sequence, Union
@@ -140,9 +140,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     preset: a name of pccodec.presets.PRESETS (default "balanced"): the coding-tool settings.
     The preset's options (`motion`, `reference`, `block_motion`, `block_size`,
-    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`, `profile`; None: the preset's
-    value) override it when given; what each does: `spc-encode --help`; figures:
-    docs/encoder-presets.md.
+    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`, `profile`; None: the
+    preset's value) override it when given; what each does: `spc-encode --help`; figures:
+    docs/encoder-presets.md. `profile="fast"`: the fast-decoding profile (docs/fast-profile.md),
+    which has no context carry.
     colour: "lossless" or "lossy"; None: lossless unless `colour_qp` > 0 or a target moves it.
     skeleton: a skeleton JSON path or `SkeletonSequence` (per-frame joints in input units); with
     none, predicted frames use skeletons the encoder extracts itself.
@@ -198,6 +199,11 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
                  prune=prune, gop_threshold=gop_threshold, max_gop=max_gop, profile=profile)
     res = resolve(preset, tools, lossy_geometry=lossy_geometry,
                   lossy_colour=bool(qp) or target_y is not None, target=targets.any())
+    if res.tools.profile == "fast":
+        if context_carry:
+            raise InputError("--context-carry is not a tool of --profile fast (each frame's "
+                             "coders start fresh there): drop it")
+        res = replace(res, tools=replace(res.tools, context_carry=False))
     st = res.tools
     _check_tools(st, res.reference, tol, lossy_geometry)
     if not 1 <= threads <= 64:

@@ -52,10 +52,11 @@ def test_prediction_is_used_and_must_match():
     intra, _ = encode_fast_geometry(v, 6)
     pred, _ = encode_fast_geometry(v, 6, v)
     assert len(pred) < len(intra) / 3            # a perfect prediction leaves little to code
-    with pytest.raises(CorruptStreamError):
+    try:                                         # without the prediction: wrong, or caught
         got = decode_fast_geometry(pred, 6, len(v), None)
-        assert not np.array_equal(got, _morton_sorted(v))
-        raise CorruptStreamError("decoded, but wrongly")
+    except CorruptStreamError:
+        got = None
+    assert got is None or not np.array_equal(got, _morton_sorted(v))
 
 
 def test_level_of_detail_reads_only_its_levels():
@@ -165,3 +166,12 @@ def test_default_profile_is_unchanged(small_walk, tmp_path):
     s = pccodec.encode(small_walk.ply_paths[:1], tmp_path / "d.spc", intra_only=True)
     with pccodec.open(s.path) as r:
         assert not r.header.tools & ids.TOOL_FAST_CODING and r.version[1] < 7
+
+
+def test_context_carry_is_not_a_fast_tool(fast_stream, tmp_path):
+    from pccodec.errors import InputError
+    with pccodec.open(fast_stream[0]) as r:
+        assert r.metadata["settings"]["profile"] == "fast"
+        assert r.metadata["settings"]["context_carry"] is False
+    with pytest.raises(InputError, match="context-carry"):
+        pccodec.encode([np.zeros((1, 3))], tmp_path / "x.spc", profile="fast", context_carry=True)

@@ -101,7 +101,8 @@ def prediction_tree(prediction: np.ndarray | None, depth: int
     return occ, first, start, True
 
 
-def split_levels(payload: bytes, depth: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def split_levels(payload: bytes, depth: int, stop: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The payload as bytes and each level's (start, end) (§2: size table, then levels)."""
     data = np.frombuffer(bytes(payload), dtype=np.uint8)
     table = LEVEL_SIZE_BYTES * depth

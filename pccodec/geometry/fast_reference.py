@@ -21,7 +21,8 @@ def _levels(voxels, depth):
         for d in range(depth):
             s = depth - d
             node = (v[0] >> s, v[1] >> s, v[2] >> s)
-            c = (((v[0] >> (s - 1)) & 1) << 2) | (((v[1] >> (s - 1)) & 1) << 1) | ((v[2] >> (s - 1)) & 1)
+            c = ((((v[0] >> (s - 1)) & 1) << 2) | (((v[1] >> (s - 1)) & 1) << 1)
+                 | ((v[2] >> (s - 1)) & 1))
             occ[d][node] = occ[d].get(node, 0) | (1 << c)
     order = [sorted(o, key=lambda p, d=d: _morton(*p, d)) for d, o in enumerate(occ)]
     return occ, order
