@@ -32,6 +32,7 @@ class EncodeSummary:
     notes: list[str] = field(default_factory=list)
     settings: dict = field(default_factory=dict)        # the preset and tool settings used
     rate_control: dict | None = None                     # targets, choices, where it landed
+    warnings: list[str] = field(default_factory=list)   # a stage that missed (a rate target)
 
     @property
     def bits_per_point(self) -> float:
@@ -310,8 +311,9 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     summary.bytes = path.stat().st_size
     summary.seconds = time.perf_counter() - t0
     if control is not None:
+        control.finish(summary.bytes)
         summary.rate_control = control.summary()
-        summary.notes.extend(control.check_landing())
+        summary.warnings.extend(control.check_landing())
     return summary
 
 

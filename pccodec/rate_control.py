@@ -37,15 +37,24 @@ _RATIO_COARSE = ((0, 0.85), (1, 0.38), (1.8, 0.24), (2.5, 0.15), (8, 0.04))
 _MSE_FINE = ((0, 0.0), (1, 0.284), (1.5, 0.350), (2, 0.4165), (2.5, 0.498), (3, 0.563),
              (4, 0.654), (8, 1.3))
 _MSE_COARSE_FACTOR = ((0, 1.0), (1, 1.5), (1.8, 1.74), (2.5, 2.1), (8, 4.0))
+# A predicted frame's cost at a fixed tolerance against its distance d from its key frame
+# (_Growth): the priors' bytes (and D1 error) × exp(a + c·[d = 1] + b·(ln d − GROWTH_MID)),
+# GROWTH_MID the mean ln d of the 10-frame GOP the priors above come from. The (c, b) priors
+# were measured on loot 1–15 at tolerances 2 and 3 (the frame after the key frame costs e^−1.1
+# of the others' bytes and e^−0.35 of their error; no steady growth further on), each worth
+# GROWTH_WEIGHT frames (docs/encoder-presets.md, "How it decides").
+GROWTH_MID = math.log(math.factorial(9)) / 9
+GROWTH_BYTES, GROWTH_MSE = (-1.1, 0.0), (-0.35, 0.0)     # (c, b) priors of _Growth
+GROWTH_WEIGHT = 4.0
+LEVEL_BAND = 0.02          # the level moves only when the landing it predicts is this far off
 QP_RANGE = (1, 63)
 PROBE_QPS = (16, 34)
 LANDING = 0.05            # the bitrate target is met within ±5 %
 SMOOTHING = 0.5           # weight of the newest frame in each model's scale
 SCALE_LIMIT = 3.0         # a model's scale stays within 1/3..3 of the prior
-# A frame moves its tolerance by at most this many TOLERANCES steps and its qp by at most
-# QP_STEP: the cost of a predicted frame grows with its distance from the key frame, which one
-# scale cannot follow, so a cheap frame must not swing the next one to the other extreme.
-TOLERANCE_STEP, QP_STEP = 2, 4
+# A frame moves its qp by at most QP_STEP, so a cheap frame does not swing the next one to the
+# other extreme.
+QP_STEP = 4
 
 
 def _interp(table, x: float, log: bool = True) -> float:
@@ -100,6 +109,53 @@ class _Scale:
         return math.exp(self.log)
 
 
+class _Growth:
+    """log(observed / prior) of the predicted frames coded = a + c·[d = 1] + b·(ln d − MID),
+    d a frame's distance from its key frame: least squares, with c and b pulled towards their
+    priors by GROWTH_WEIGHT frames' worth of evidence. a is the scale of the whole sequence
+    (every frame counts the same: one frame's luck does not swing the next frame's choice),
+    c says the frame after a key frame is cheaper, b how the cost grows further on."""
+
+    def __init__(self, c0: float, b0: float) -> None:
+        self.prior = np.array([0.0, c0, b0])
+        self.coef = self.prior.copy()
+        self.rows: list[np.ndarray] = []
+        self.ys: list[float] = []
+
+    @staticmethod
+    def features(d: int) -> np.ndarray:
+        return np.array([1.0, float(d == 1), math.log(max(d, 1)) - GROWTH_MID])
+
+    def update(self, d: int, observed: float, predicted: float) -> None:
+        if observed <= 0 or predicted <= 0:
+            return
+        self.rows.append(self.features(d))
+        self.ys.append(min(max(math.log(observed / predicted), -math.log(SCALE_LIMIT)),
+                           math.log(SCALE_LIMIT)))
+        x, y = np.array(self.rows), np.array(self.ys)
+        w = np.diag([1e-6, GROWTH_WEIGHT, GROWTH_WEIGHT])
+        self.coef = np.linalg.solve(x.T @ x + w, x.T @ y + w @ self.prior)
+
+    def factor(self, d: int) -> float:
+        return math.exp(float(self.features(d) @ self.coef))
+
+
+def _bracket(values: list[float], want: float) -> tuple[int, int, float]:
+    """Where `want` falls on `values` (one a tolerance of TOLERANCES, monotone): the two
+    neighbouring tolerances and the share of frames the first must take, in the quantity's
+    own (linear) units, so that the frames average `want`."""
+    sign = 1.0 if values[-1] >= values[0] else -1.0
+    v = [sign * x for x in values]
+    w = sign * want
+    if w <= v[0]:
+        return 0, 0, 1.0
+    if w >= v[-1]:
+        return len(v) - 1, len(v) - 1, 1.0
+    i = next(j for j in range(1, len(v)) if v[j] >= w) - 1
+    span = v[i + 1] - v[i]
+    return i, i + 1, 1.0 if span <= 0 else (v[i + 1] - w) / span
+
+
 @dataclass
 class Plan:
     """What the probe decided before the first frame is coded."""
@@ -129,8 +185,12 @@ class RateController:
         self._key_bytes = 0.0       # geometry bytes of a key frame on the chosen grid (probe)
         self._key_mse = 0.0         # its D1 error (quantisation only)
         self._fine = True
-        self._geo_scale = _Scale()  # predicted geometry bytes
-        self._mse_scale = _Scale()  # predicted D1 error
+        self._growth = _Growth(*GROWTH_BYTES)      # predicted geometry bytes against the prior
+        self._mse_growth = _Growth(*GROWTH_MSE)    # predicted D1 error against the prior
+        self._gop_key = 0           # index of the current GOP's key frame
+        self._gop_key_bytes = 0.0   # its geometry bytes (the probe's until it is coded)
+        self._dither = 0.0          # share of frames owed to the lower of two tolerances
+        self._level: float | None = None   # what each predicted frame is to cost (model units)
         self._colour = {True: _Scale(), False: _Scale()}   # colour bytes, key / predicted
         self._ymse = {True: _Scale(), False: _Scale()}
         self._c16 = self._kappa = 0.0   # colour bytes at qp 16, qp per halving
@@ -139,6 +199,7 @@ class RateController:
         self.qp = 0
         self._last_predicted = 0.0
         self.history: list[tuple[float, int]] = []
+        self.file_bytes: int | None = None  # the stream's size, once written (finish())
 
     # --- the probe --------------------------------------------------------------------------
     def probe(self, frames: list[np.ndarray], colours: np.ndarray | None, *, intra_only: bool,
@@ -284,9 +345,15 @@ class RateController:
     # --- models (raw: the prior; the scales say how far what was coded is from it) -----------
     def _seq_bytes(self, key: float, tol: float, fine: bool) -> float:
         """Mean geometry bytes per frame with one key frame a GOP, the others at `tol`."""
-        keys = math.ceil(self.n / self.max_gop)
         ratio = _interp(_RATIO_FINE if fine else _RATIO_COARSE, tol)
-        return key * (keys + (self.n - keys) * ratio) / self.n
+        prior = _Growth(*GROWTH_BYTES)
+        growth = sum(prior.factor(d) for d in self._distances(0, 0) if d)
+        return key * (math.ceil(self.n / self.max_gop) + growth * ratio) / self.n
+
+    def _distances(self, start: int, key: int) -> list[int]:
+        """Distance from its key frame of each frame from `start` on (0: a key frame), the
+        current GOP's key at `key` and the next ones every max_gop frames."""
+        return [(j - key) % self.max_gop for j in range(start, self.n)]
 
     def _seq_mse(self, frame_mse: float, key_mse: float) -> float:
         keys = math.ceil(self.n / self.max_gop)
@@ -297,8 +364,11 @@ class RateController:
             return max(_interp(_MSE_FINE, tol, log=False) * s * s, key_mse)
         return key_mse * _interp(_MSE_COARSE_FACTOR, tol)
 
+    def _ratio(self, tol: float) -> float:
+        return _interp(_RATIO_FINE if self._fine else _RATIO_COARSE, tol)
+
     def _geometry_raw(self, tol: float) -> float:
-        return self._key_bytes * _interp(_RATIO_FINE if self._fine else _RATIO_COARSE, tol)
+        return self._key_bytes * self._ratio(tol)
 
     def _colour_raw(self, qp: int) -> float:
         return self._c16 * 2 ** (-(qp - PROBE_QPS[0]) / self._kappa)
@@ -316,8 +386,7 @@ class RateController:
     def _rest_geometry(self) -> float:
         """Geometry bytes the frames left will take, at what the last frames took."""
         keys = self._keys_left()
-        pred = self._last_predicted if self._last_predicted else (
-            self._geometry_raw(0.0) * self._geo_scale.factor)
+        pred = self._last_predicted if self._last_predicted else self._geometry_raw(0.0)
         return keys * self._key_bytes + (self._left() - keys) * pred
 
     def _rest_colour(self, qp: int) -> float:
@@ -338,10 +407,6 @@ class RateController:
         return self._near(tuple(range(QP_RANGE[0], QP_RANGE[1] + 1)), self.qp, QP_STEP,
                           self.k == 0)
 
-    def _candidates(self) -> list[float]:
-        first = not any(t for t, _ in self.history)
-        return self._near(TOLERANCES, self.tolerance, TOLERANCE_STEP, first)
-
     def _near(self, values, current, step: int, first: bool):
         """The candidates within `step` of the current choice (all of them for the first)."""
         if first:
@@ -349,14 +414,38 @@ class RateController:
         i = min(range(len(values)), key=lambda j: abs(values[j] - current))
         return list(values[max(i - step, 0):i + step + 1])
 
+    def _tolerance(self, per_tolerance, want_total: float, growth: _Growth) -> float:
+        """The tolerance of the next frame, so that the predicted frames left, each at what
+        `per_tolerance` gives times its position's growth, sum to `want_total`: one level for
+        them all (constant quality costs fewer bits than a swinging one), between two
+        neighbouring tolerances, the frames alternating between them in the share it asks."""
+        dist = self._distances(self.k, self._gop_key)
+        weight = max(sum(growth.factor(d) for d in dist if d), 1e-9)
+        if self._level is None or abs(self._level * weight / want_total - 1) > LEVEL_BAND:
+            self._level = want_total / weight
+        lo, hi, p = _bracket([per_tolerance(t) for t in TOLERANCES], self._level)
+        if lo == hi:
+            return TOLERANCES[lo]
+        self._dither += p
+        if self._dither >= 0.5:
+            self._dither -= 1.0
+            return TOLERANCES[lo]
+        return TOLERANCES[hi]
+
     def _tolerance_for_rest(self) -> float:
-        keys = self._keys_left()
+        keys = sum(1 for d in self._distances(self.k, self._gop_key) if d == 0)
         colour = self.colour_bytes / self.k if self.k else 0.0
-        pred_left = self._left() - keys
-        want = (self.budget - self.bytes - keys * self._key_bytes - colour * self._left())
-        want = max(want / max(pred_left, 1), 1.0)
-        return min(self._candidates(), key=lambda tol: abs(
-            math.log(self._geometry_raw(tol) * self._geo_scale.factor / want)))
+        want = self.budget - self.bytes - keys * self._key_bytes - colour * self._left()
+        key = self._gop_key_bytes or self._key_bytes
+        return self._tolerance(lambda t: key * self._ratio(t), max(want, 1.0), self._growth)
+
+    def _tolerance_for_d1(self) -> float:
+        keys = sum(1 for d in self._distances(self.k, self._gop_key) if d == 0)
+        want = (_mse_for_psnr(self.t.d1, self.t.peak, True) * self.n - self.d1_sse
+                - keys * self._key_mse)
+        return self._tolerance(lambda t: self._frame_mse(t, self._fine, self._key_mse,
+                                                         self._vs), max(want, 1e-9),
+                               self._mse_growth)
 
     def _qp_for_error(self, want: float, key: bool) -> int:
         scale = self._scale(self._ymse, key)
@@ -373,15 +462,10 @@ class RateController:
     def before(self, opts) -> None:
         """Set `opts.tolerance` and `opts.colour_qp` for the next frame."""
         plan = self.plan
-        key = self.k % self.max_gop == 0
+        key = (self.k - self._gop_key) % self.max_gop == 0
         if plan.geometry is not None and not key:
             if plan.geometry == "d1":
-                want = (_mse_for_psnr(self.t.d1, self.t.peak, True) * self.n
-                        - self.d1_sse) / self._left()
-                scale = self._mse_scale.factor
-                self.tolerance = min(self._candidates(), key=lambda tol: abs(math.log(
-                    max(self._frame_mse(tol, self._fine, self._key_mse, self._vs) * scale, 1e-9)
-                    / max(want, 1e-9))))
+                self.tolerance = self._tolerance_for_d1()
             else:
                 self.tolerance = self._tolerance_for_rest()
             opts.tolerance = self.tolerance
@@ -406,8 +490,12 @@ class RateController:
         col = report.bytes.get("colour", 0)
         geo = report.total_bytes - col
         plan = self.plan
-        if plan.geometry is not None and not key:
-            self._geo_scale.update(geo, self._geometry_raw(self.tolerance))
+        d = self.k - self._gop_key
+        if key:
+            self._gop_key, self._gop_key_bytes, d = self.k, float(geo), 0
+            self._key_bytes = float(geo)
+        elif plan.geometry is not None:
+            self._growth.update(d, geo, self._gop_key_bytes * self._ratio(self.tolerance))
         if not key:
             self._last_predicted = geo
         if plan.colour is not None and col:
@@ -415,8 +503,8 @@ class RateController:
         if plan.geometry == "d1":
             mse = _d1_mse(positions, _centres(grid, report.decoded[0]))
             if not key:
-                self._mse_scale.update(mse, self._frame_mse(self.tolerance, self._fine,
-                                                            self._key_mse, self._vs))
+                self._mse_growth.update(d, mse, self._frame_mse(self.tolerance, self._fine,
+                                                                self._key_mse, self._vs))
             self.d1_sse += mse
         if plan.colour == "y":
             mse = _y_mse(colours, report.decoded[1])
@@ -428,9 +516,14 @@ class RateController:
         self.k += 1
 
     # --- reporting ----------------------------------------------------------------------------
+    def finish(self, file_bytes: int) -> None:
+        """The stream is written: check the landing on its real size, not the running count."""
+        self.file_bytes = file_bytes
+
     def running(self) -> dict:
         """The running figures and how far they are from the targets (progress, summary)."""
-        out = {"mbit_per_s": self._mbit(self.bytes / max(self.k, 1))}
+        done = self.bytes if self.file_bytes is None else self.file_bytes
+        out = {"mbit_per_s": self._mbit(done / max(self.k, 1))}
         if self.t.bitrate is not None:
             out["bitrate_off"] = out["mbit_per_s"] / self.t.bitrate - 1
         if self.plan.geometry == "d1" and self.k:
@@ -458,10 +551,11 @@ class RateController:
                 "geometry_by": plan.geometry, "colour_by": plan.colour,
                 "tolerances": [h[0] for h in self.history] if plan.geometry else None,
                 "colour_qps": [h[1] for h in self.history] if plan.colour else None,
-                "landed": self.running()}
+                "landed": self.running(), "missed": self.check_landing()}
 
     def check_landing(self) -> list[str]:
-        """Warnings when the whole stream missed a target (nothing fails silently)."""
+        """One line for each target the whole stream missed by more than its tolerance (±5 %
+        of a bitrate, 0.3 dB of a quality): the encoder says so, nothing fails silently."""
         r, out = self.running(), []
         if "bitrate_off" in r and abs(r["bitrate_off"]) > LANDING:
             out.append(f"rate control missed --target-bitrate {self.t.bitrate:g} by "

@@ -87,3 +87,30 @@ def test_targets_it_cannot_meet_are_errors(small_walk, tmp_path, kw, needle):
 def test_rate_prior_falls_with_the_tolerance():
     ratios = [_interp(_RATIO_FINE, t) for t in TOLERANCES]
     assert all(a > b for a, b in zip(ratios, ratios[1:]))
+
+
+def test_a_missed_target_says_so_in_one_line_and_in_json(small_walk, tmp_path, monkeypatch,
+                                                         capsys):
+    import json
+
+    from pccodec import rate_control
+    from pccodec.cli import spc_encode
+    args = [str(small_walk.ply_paths[0].parent),
+            "-o", str(tmp_path / "m.spc"), "--skeleton", str(small_walk.skeleton_path),
+            "--intra-only", "--target-bitrate", "2", "--json"]
+    assert spc_encode.main(args) == 0
+    landed = json.loads(capsys.readouterr().out)
+    off = landed["rate_control"]["landed"]["bitrate_off"]
+    real = landed["bytes"] * 8 * 30 / 4 / 1e6 / 2 - 1        # the file's own rate
+    assert off == pytest.approx(real, abs=1e-9)              # checked on the file, not a count
+    if abs(off) <= rate_control.LANDING:
+        assert landed["rate_control"]["missed"] == [] and landed["warnings"] == []
+    # the same run with no tolerance at all for the landing: any miss must be reported
+    monkeypatch.setattr(rate_control, "LANDING", abs(off) / 2)
+    assert spc_encode.main(args) == 0
+    out, err = capsys.readouterr()
+    missed = json.loads(out)["rate_control"]["missed"]
+    assert len(missed) == 1 and "missed --target-bitrate 2" in missed[0]
+    assert json.loads(out)["warnings"] == missed
+    assert [line for line in err.splitlines() if "warning" in line] == [
+        f"spc-encode: warning: {missed[0]}"]

@@ -80,6 +80,7 @@ def run(files, clouds, path: Path, fps: float, peak: float, kw: dict) -> dict:
     colour = not kw.get("geometry_only")
     row = {"bytes": s.bytes, "mbit_per_s": s.bytes * 8 * fps / len(files) / 1e6,
            "cpu_s": cpu, "rate_control": s.rate_control, "notes": s.notes,
+           "warnings": s.warnings,
            **quality(path, clouds, peak, colour)}
     return row
 
@@ -127,6 +128,8 @@ def main(argv=None) -> int:
     p.add_argument("--anchors", action="store_true", help="also the fixed-setting encodes")
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--peak", type=float, default=1023.0, help="D1 peak (default 1023)")
+    p.add_argument("--threads", type=int, default=1, help="encoder threads (the same "
+                   "stream with any number; default 1)")
     p.add_argument("--json", metavar="FILE", help="write every figure here")
     p.add_argument("--quiet", action="store_true", help="no table")
     a = p.parse_args(argv)
@@ -143,7 +146,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for spec in a.target:
-            kw = {**parse_target(spec), "skeleton": skel, "threads": 2}
+            kw = {**parse_target(spec), "skeleton": skel, "threads": a.threads}
             try:
                 row = {"target": spec, **run(files, clouds, Path(tmp) / "t.spc", a.fps, a.peak,
                                              kw)}
@@ -186,6 +189,8 @@ def _print(row: dict) -> None:
           f"tolerances {rc['tolerances']}, qps {rc['colour_qps']}; CPU {row['cpu_s']:.0f} s")
     for n in row["notes"]:
         print(f"  note: {n}")
+    for w in row["warnings"]:
+        print(f"  warning: {w}")
     for fx in row.get("anchors", []):
         print(f"  fixed {fx['setting']}: {fx['mbit_per_s']:.3f} Mbit/s, D1 {fx['d1_db']:.2f} dB"
               + (f", Y {fx['y_db']:.2f} dB" if "y_db" in fx else ""))

@@ -142,6 +142,8 @@ def body(a: argparse.Namespace) -> int:
     finally:
         prog.close()
     comp = s.component_bytes()
+    for w in s.warnings:        # even with --json or --quiet: a missed target is not silent
+        print(f"spc-encode: warning: {w}", file=sys.stderr)
     if a.json:
         print_json({"output": str(s.path), "frames": len(s.reports), "bytes": s.bytes,
                     "input_points": s.input_points, "bits_per_point": s.bits_per_point,
@@ -151,7 +153,7 @@ def body(a: argparse.Namespace) -> int:
                         "bits": s.grid.bits, "reason": s.grid.reason},
                     "gop": [FRAME_TYPE_NAMES[r.frame_type][0].upper() for r in s.reports],
                     "settings": s.settings, "rate_control": s.rate_control,
-                    "notes": s.notes, **scaleout_fields(s)})
+                    "notes": s.notes, "warnings": s.warnings, **scaleout_fields(s)})
     elif not a.quiet:
         err = sys.stderr
         print(f"grid: {s.grid.reason} (origin {tuple(round(c, 6) for c in s.grid.origin)}, "
