@@ -11,7 +11,7 @@ at the same final rate. Prints a table; --json writes every figure.
 
 examples:
   tools/bench_rate_control.py --loot 1:11 --skeleton s.json --target bitrate=5,geometry_only
-  tools/bench_rate_control.py --loot 1:31 --skeleton s.json --anchors \\
+  tools/bench_rate_control.py --loot 1:31 --skeleton s.json --anchors --split 15 \\
       --target bitrate=5,geometry_only --target d1=68,geometry_only --target bitrate=30 \\
       --target y=40 --json rc.json
 """
@@ -53,7 +53,8 @@ def parse_target(spec: str) -> dict:
 
 
 def quality(path: Path, clouds, peak: float, colour: bool) -> dict:
-    """Sequence D1 and Y PSNR (of the mean per-frame MSE) of a stream against its input."""
+    """Sequence D1 and Y PSNR (of the mean per-frame MSE) of a stream against its input, and
+    the per-frame MSEs (for --split)."""
     d1, y = [], []
     with pccodec.open(path) as r:
         for f, c in zip(r, clouds):
@@ -63,9 +64,20 @@ def quality(path: Path, clouds, peak: float, colour: bool) -> dict:
             d1.append(m.d1_mse)
             if colour:
                 y.append(max(m.a_to_b.y_mse, m.b_to_a.y_mse))
-    out = {"d1_db": _psnr(np.mean(d1), 3 * peak * peak)}
+    out = {"d1_db": _psnr(np.mean(d1), 3 * peak * peak), "frame_d1_mse": d1}
     if colour:
         out["y_db"] = _psnr(np.mean(y), 255.0 ** 2)
+        out["frame_y_mse"] = y
+    return out
+
+
+def part(row: dict, lo: int, hi: int, fps: float, peak: float) -> dict:
+    """The figures of frames lo..hi-1 of a stream: rate from their own bytes (no headers),
+    quality from their MSEs."""
+    out = {"mbit_per_s": sum(row["frame_bytes"][lo:hi]) * 8 * fps / (hi - lo) / 1e6,
+           "d1_db": _psnr(np.mean(row["frame_d1_mse"][lo:hi]), 3 * peak * peak)}
+    if "frame_y_mse" in row:
+        out["y_db"] = _psnr(np.mean(row["frame_y_mse"][lo:hi]), 255.0 ** 2)
     return out
 
 
@@ -80,7 +92,7 @@ def run(files, clouds, path: Path, fps: float, peak: float, kw: dict) -> dict:
     colour = not kw.get("geometry_only")
     row = {"bytes": s.bytes, "mbit_per_s": s.bytes * 8 * fps / len(files) / 1e6,
            "cpu_s": cpu, "rate_control": s.rate_control, "notes": s.notes,
-           "warnings": s.warnings,
+           "warnings": s.warnings, "frame_bytes": [r.total_bytes for r in s.reports],
            **quality(path, clouds, peak, colour)}
     return row
 
@@ -128,6 +140,9 @@ def main(argv=None) -> int:
     p.add_argument("--anchors", action="store_true", help="also the fixed-setting encodes")
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--peak", type=float, default=1023.0, help="D1 peak (default 1023)")
+    p.add_argument("--split", type=int, metavar="K", help="also the figures (landing, cost) "
+                   "of the first K frames and of the rest, from the same encodes (e.g. the "
+                   "frames the priors were tuned on and the held-out ones)")
     p.add_argument("--threads", type=int, default=1, help="encoder threads (the same "
                    "stream with any number; default 1)")
     p.add_argument("--json", metavar="FILE", help="write every figure here")
@@ -171,6 +186,18 @@ def main(argv=None) -> int:
                 key = "y_db" if rc["colour_by"] is not None else "d1_db"
                 row["anchors"] = fixed
                 row["cost_vs_fixed"] = cost(row, fixed, key)
+                if a.split:
+                    row["split"] = {}
+                    for name, lo, hi in (("first", 0, a.split), ("rest", a.split, len(files))):
+                        r = part(row, lo, hi, a.fps, a.peak)
+                        r["cost_vs_fixed"] = cost(r, [part(f, lo, hi, a.fps, a.peak)
+                                                      for f in fixed], key)
+                        for k, col in (("target_bitrate", "mbit_per_s"), ("target_d1", "d1_db"),
+                                       ("target_y", "y_db")):
+                            if k in kw:
+                                r[f"off_{k[7:]}"] = (r[col] / kw[k] - 1 if k == "target_bitrate"
+                                                     else r[col] - kw[k])
+                        row["split"][f"{name} {lo + 1}-{hi}"] = r
             rows.append(row)
             if not a.quiet:
                 _print(row)
@@ -197,6 +224,12 @@ def _print(row: dict) -> None:
     if row.get("cost_vs_fixed") is not None:
         print(f"  cost against the fixed settings at the same quality: "
               f"{100 * row['cost_vs_fixed']:+.2f} %")
+    for name, r in row.get("split", {}).items():
+        c = r["cost_vs_fixed"]
+        print(f"  frames {name}: {r['mbit_per_s']:.3f} Mbit/s, D1 {r['d1_db']:.2f} dB"
+              + (f", Y {r['y_db']:.2f} dB" if "y_db" in r else "") + "; off: "
+              + ", ".join(f"{k[4:]} {v:+.4f}" for k, v in r.items() if k.startswith("off_"))
+              + ("" if c is None else f"; cost {100 * c:+.2f} %"))
     sys.stdout.flush()
 
 
