@@ -46,6 +46,9 @@ _MSE_COARSE_FACTOR = ((0, 1.0), (1, 1.5), (1.8, 1.74), (2.5, 2.1), (8, 4.0))
 GROWTH_MID = math.log(math.factorial(9)) / 9
 GROWTH_BYTES, GROWTH_MSE = (-1.1, 0.0), (-0.35, 0.0)     # (c, b) priors of _Growth
 GROWTH_WEIGHT = 4.0
+# The scale a is pulled towards the priors by this many frames' worth, so that the first
+# predicted frames do not set the level alone (best of 0, 1, 3 on the loot 1–15 replay).
+SCALE_WEIGHT = 3.0
 LEVEL_BAND = 0.02          # the level moves only when the landing it predicts is this far off
 QP_RANGE = (1, 63)
 PROBE_QPS = (16, 34)
@@ -112,8 +115,9 @@ class _Scale:
 class _Growth:
     """log(observed / prior) of the predicted frames coded = a + c·[d = 1] + b·(ln d − MID),
     d a frame's distance from its key frame: least squares, with c and b pulled towards their
-    priors by GROWTH_WEIGHT frames' worth of evidence. a is the scale of the whole sequence
-    (every frame counts the same: one frame's luck does not swing the next frame's choice),
+    priors by GROWTH_WEIGHT frames' worth of evidence (a by SCALE_WEIGHT towards 0). a is the
+    scale of the whole sequence (every frame counts the same: one frame's luck does not swing
+    the next frame's choice),
     c says the frame after a key frame is cheaper, b how the cost grows further on."""
 
     def __init__(self, c0: float, b0: float) -> None:
@@ -133,7 +137,7 @@ class _Growth:
         self.ys.append(min(max(math.log(observed / predicted), -math.log(SCALE_LIMIT)),
                            math.log(SCALE_LIMIT)))
         x, y = np.array(self.rows), np.array(self.ys)
-        w = np.diag([1e-6, GROWTH_WEIGHT, GROWTH_WEIGHT])
+        w = np.diag([SCALE_WEIGHT, GROWTH_WEIGHT, GROWTH_WEIGHT])
         self.coef = np.linalg.solve(x.T @ x + w, x.T @ y + w @ self.prior)
 
     def factor(self, d: int) -> float:
