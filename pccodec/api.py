@@ -131,6 +131,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
            motion: str | None = None, reference: str | None = None,
            block_motion: bool | None = None, block_size: int | None = None,
            context_carry: bool | None = None, motion_steps: bool | None = None,
+           colour_inter: bool | None = None,
            prune: int | None = None, gop_threshold: float | None = None,
            max_gop: int | None = None, threads: int = 1,
            progress: Callable[..., None] | None = None,
@@ -140,7 +141,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
     frames: PLY paths, `PointCloud`s, N×3 position arrays, or (positions, uint8 colours) pairs.
     preset: a name of pccodec.presets.PRESETS (default "balanced"): the coding-tool settings.
     The preset's options (`motion`, `reference`, `block_motion`, `block_size`,
-    `context_carry`, `motion_steps`, `prune`, `gop_threshold`, `max_gop`; None: the preset's
+    `context_carry`, `motion_steps`, `colour_inter`, `prune`, `gop_threshold`, `max_gop`; None: the preset's
     value) override it when given; what each does: `spc-encode --help`; figures:
     docs/encoder-presets.md.
     colour: "lossless" or "lossy"; None: lossless unless `colour_qp` > 0 or a target moves it.
@@ -195,6 +196,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         target_bitrate is not None and (geometry_only or colour == "lossless"))
     tools = dict(motion=motion, reference=reference, block_motion=block_motion,
                  block_size=block_size, context_carry=context_carry, motion_steps=motion_steps,
+                 colour_inter=colour_inter,
                  prune=prune, gop_threshold=gop_threshold, max_gop=max_gop)
     res = resolve(preset, tools, lossy_geometry=lossy_geometry,
                   lossy_colour=bool(qp) or target_y is not None, target=targets.any())
@@ -251,7 +253,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
                           else st.block_size.bit_length() - 1,
                           gop_threshold=st.gop_threshold, max_gop=st.max_gop,
                           reference=res.reference, context_carry=st.context_carry,
-                          motion_steps=st.motion_steps,
+                          motion_steps=st.motion_steps, colour_inter=st.colour_inter,
                           threads=threads,
                           tolerance_tool=control is not None and control.plan.geometry is not None,
                           keep_decoded=control is not None and (target_d1 is not None

@@ -23,6 +23,7 @@ class ToolSettings:
     block_size: int | None = None        # None: 32 lossless, 16 with a tolerance
     context_carry: bool = True
     motion_steps: bool = True
+    colour_inter: bool = True            # lossy predicted colour: inter RAHT (bitstream 1.7)
     motion: str = "skeleton"             # "skeleton" | "none"
     prune: int = 4
     gop_threshold: float = 0.98

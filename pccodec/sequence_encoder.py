@@ -14,7 +14,7 @@ import numpy as np
 
 from .attributes.carry import carry_colours
 from .attributes.colour_encoder import encode_colours, payload_method
-from .attributes.colour_syntax import METHOD_MIN_MINOR, read_skip_levels
+from .attributes.colour_syntax import METHOD_MIN_MINOR, METHOD_RAHT_MIX, read_skip_levels
 from .bitstream import ids
 from .bitstream.container import ChunkWriter
 from .bitstream.syntax import (FrameHeader, FrameIndex, IndexEntry, SequenceHeader,
@@ -69,6 +69,7 @@ class EncoderOptions:
     context_carry: bool = _BALANCED.context_carry  # predicted geometry starts from its
                                         # reference's coder state
     motion_steps: bool = _BALANCED.motion_steps   # bone motion on grid-fitted steps, w derived
+    colour_inter: bool = _BALANCED.colour_inter   # lossy predicted colour may use inter RAHT
     threads: int = 1                    # > 1: motion searches of later frames run meanwhile
     tolerance_tool: bool = False        # announce the tolerance tool even while tolerance is 0
                                         # (a rate controller may raise it later)
@@ -152,8 +153,10 @@ class SequenceEncoder:
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
                                   ids.SKELETON_STC20 if use_skeleton else ids.SKELETON_NONE)
         self._joints = skeleton_joints if use_skeleton else None
-        self._w = ChunkWriter(f, stream_minor(
-            tools, payload_method(options.colour_qp) if has_colour else None))
+        minor = stream_minor(tools, payload_method(options.colour_qp) if has_colour else None,
+                             options.colour_inter)
+        self._inter_colour = minor >= ids.MINOR_COLOUR_INTER
+        self._w = ChunkWriter(f, minor)
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
         if (frame_names or settings) and not first_frame:
             # informative only (docs/bitstream.md, `meta`): spc-decode's names, spc-info's
@@ -268,7 +271,8 @@ class SequenceEncoder:
         whole trial coding)."""
         search = self._n % SKIP_SEARCH_INTERVAL == 0
         payload = encode_colours(voxels, colours, self.seq.grid_bits, qp=self.opt.colour_qp,
-                                 reference=ref, skip_hint=self._skips, skip_search=search)
+                                 reference=ref, skip_hint=self._skips, skip_search=search,
+                                 inter_raht=self._inter_colour)
         if self.opt.colour_qp:
             self._skips = read_skip_levels(payload, payload[1], self.seq.grid_bits)
         return payload
@@ -464,12 +468,15 @@ class SequenceEncoder:
         self._refs.clear()
 
 
-def stream_minor(tools: int, colour_method: int | None) -> int:
+def stream_minor(tools: int, colour_method: int | None, colour_inter: bool = True) -> int:
     """The oldest minor version (bitstream.md §2.1) that allows these tools and this colour
-    method (None: no colour), from the tables of the minor each first appeared in."""
+    method (None: no colour), from the tables of the minor each first appeared in;
+    `colour_inter`: lossy predicted colour may use inter RAHT."""
     needs = [m for tool, m in ids.TOOL_MIN_MINOR.items() if tools & tool]
     if colour_method is not None:
         needs.append(METHOD_MIN_MINOR[colour_method])
+        if colour_inter and colour_method == METHOD_RAHT_MIX and tools & ids.TOOL_PREDICTED_FRAMES:
+            needs.append(ids.MINOR_COLOUR_INTER)     # lossy predicted colour: inter RAHT
     return max([ids.MINOR_BASE, *needs])
 
 

@@ -9,8 +9,7 @@ from pccodec.attributes import raht_mixing as mixing
 from pccodec.attributes import raht_common as raht
 from pccodec.attributes import reference as ref
 from pccodec.attributes.colour_decoder import decode_colours, decode_raht_kernel
-from pccodec.attributes.colour_encoder import (RDO_LAMBDA, _encode_raht, encode_colours,
-                                               raht_forward)
+from pccodec.attributes.colour_encoder import RDO_LAMBDA, _encode_raht, encode_colours
 from pccodec.entropy import rangecoder as rc
 from pccodec.metrics.colour import rgb_to_ycbcr_bt709
 
@@ -45,7 +44,7 @@ def test_raht_kernels_match_reference(seed):
     ref_pairs = ref.raht_pairs(codes.tolist(), depth)
     levels = np.repeat(np.arange(3 * depth), np.diff(level_start))
     assert [(int(b), *map(int, p)) for b, p in zip(levels, pairs)] == ref_pairs
-    h, dc = raht_forward(values, pairs)
+    h, dc = raht.raht_forward(values, pairs)
     rh, rdc = ref.raht_forward(values.tolist(), ref_pairs)
     assert h.tolist() == rh and dc.tolist() == rdc
     # method 1 (no skipped levels, no previous-pair contexts), method 2, then method 3
@@ -62,7 +61,7 @@ def test_raht_kernels_match_reference(seed):
         out, overrun, ok = decode_raht_kernel(np.frombuffer(body, np.uint8), 0, codes, pairs,
                                               level_start, sy, sc, np.array(skip), method != m1,
                                               method == m3, rc.new_model(mixing.N_MODEL_RAHT_MIX),
-                                              mixing.raht_mixer())
+                                              mixing.raht_mixer(), np.zeros((0, 3), np.int64))
         assert ok and overrun <= 8
         assert out.tolist() == ref.decode_raht(body, codes.tolist(), depth, sy, sc, skip, method)
         assert mean.tolist() == out.tolist()      # the encoder knows the decoder's values

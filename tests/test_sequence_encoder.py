@@ -17,6 +17,9 @@ def test_stream_minor_is_the_newest_addition_in_use():
     assert stream_minor(ids.TOOL_CONTEXT_CARRY | ids.TOOL_BLOCK_MOTION, METHOD_PREDICTIVE) == 5
     assert stream_minor(ids.TOOL_INTERLEAVED_REFERENCE, None) == 6
     assert stream_minor(ids.TOOL_MOTION_STEPS | ids.TOOL_CONTEXT_CARRY, METHOD_RAHT_MIX) == 6
+    predicted = ids.TOOL_COLOUR | ids.TOOL_PREDICTED_FRAMES
+    assert stream_minor(predicted, METHOD_RAHT_MIX) == ids.MINOR_COLOUR_INTER
+    assert stream_minor(predicted, METHOD_RAHT_MIX, colour_inter=False) == 2
 
 
 def test_frame_chunks_are_checked_against_the_layout():

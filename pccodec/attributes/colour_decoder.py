@@ -18,6 +18,7 @@ from . import raht_mixing as mixing
 from . import neighbour_search as ns
 from . import predictive_common as pc
 from . import raht_common as raht
+from . import raht_inter as inter
 
 
 @njit(cache=True, inline="always")
@@ -102,12 +103,13 @@ def dec_coef_tail(st, data, model, mctx, ch):
 
 @njit(cache=True, nogil=True)
 def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, skip, nbstate,
-                       mixmode, model, weights):
+                       mixmode, model, weights, href):
     """Decode DC and coefficients top-down (level by level, Morton order within a level) and
     synthesise the leaf values as they come. Channel ch of levels b < skip[ch] carries no
     coefficient: its difference is the prediction alone; nbstate (methods 2, 3) enables the
     previous-pair contexts and mixmode (method 3) mixes the zero and one flags' probabilities
-    with `weights`.
+    with `weights`. A non-empty `href` (inter RAHT, §6.7: the reference's coefficients per
+    pair) blends each level's prediction towards it by a weight decoded before the level.
 
     Returns (values N×3 int64 with FRAC_BITS fraction bits, overrun, ok).
     """
@@ -136,6 +138,13 @@ def decode_raht_kernel(data, start, codes, pairs, level_start, step_y, step_c, s
             continue
         raht.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
                               par, aq, hcurv, hnst, mixmode)
+        if href.shape[0] > 0:
+            for ch in range(3):
+                d = rc.dec_uint(st, data, model, inter.weight_context(ch),
+                                inter.WEIGHT_PREFIX_CTX, inter.WEIGHT_MAX_BITS)
+                if d < 0 or d > inter.MAX_WEIGHT:
+                    return mean, st[4], False
+                inter.blend_level(hpred, href, ps, pe, ch, inter.MAX_WEIGHT - d)
         for p in range(ps, pe):
             s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
             w1 = mid - s
@@ -230,12 +239,16 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
     else:
         skip = cs.skip_array(*cs.read_skip_levels(payload, method, depth))
         pairs, level_start = raht.raht_pairs(codes, depth)
+        href = inter.no_reference()
+        if ref_mode == cs.REF_INTER:
+            href, _ = raht.raht_forward(raht.rgb_to_yuv_fixed(cc.in_decode_order(ref, order)),
+                                        pairs)
         sig, overrun, ok = decode_raht_kernel(data, cs.body_start(method), codes, pairs,
                                               level_start, raht.qp_step(qp), raht.qp_step(qp_chroma),
                                               skip, method != cs.METHOD_RAHT,
                                               method == cs.METHOD_RAHT_MIX,
-                                              rc.new_model(mixing.N_MODEL_RAHT_MIX),
-                                              mixing.raht_mixer())
+                                              rc.new_model(inter.N_MODEL_RAHT_INTER),
+                                              mixing.raht_mixer(), href)
     if not ok:
         raise CorruptStreamError("colour value out of range", chunk="COLR")
     if overrun > OVERRUN_SLACK:
@@ -248,7 +261,7 @@ def decode_colours(voxels: np.ndarray, payload: bytes, depth: int,
         if not ok:
             raise CorruptStreamError("lossless colour decodes outside 0..255", chunk="COLR")
     else:
-        if ref_mode != cs.REF_NONE:
+        if ref_mode == cs.REF_DIRECT:
             sig = sig + raht.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
         rgb = raht.yuv_fixed_to_rgb(sig)
     return cc.from_decode_order(rgb, order)

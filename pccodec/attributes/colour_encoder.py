@@ -20,6 +20,7 @@ from . import raht_mixing as mixing
 from . import neighbour_search as ns
 from . import predictive_common as pc
 from . import raht_common as raht
+from . import raht_inter as inter
 
 
 # Most places one point's three residuals can take in the record (zero, sign, unary, tail).
@@ -96,28 +97,6 @@ def _encode_predictive(sig: np.ndarray, nb: np.ndarray, nd: np.ndarray, ref_mode
     return _run_coder(encode_predictive_kernel, sig, nb, nd, use_nb, default, pc.N_MODEL_DPCM)
 
 
-@njit(cache=True, nogil=True)
-def raht_forward(sig, pairs):
-    """Bottom-up RAHT analysis: per pair, h = mean(right) − mean(left); the parent keeps the
-    weighted mean. Returns (h (N-1)×3, dc 3)."""
-    mean = sig.copy()
-    h = np.zeros((pairs.shape[0], 3), dtype=np.int64)
-    for p in range(pairs.shape[0]):
-        s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
-        w1 = mid - s
-        w2 = e - mid
-        w = e - s
-        for ch in range(3):
-            a = mean[s, ch]
-            b = mean[mid, ch]
-            h[p, ch] = b - a
-            mean[s, ch] = (w1 * a + w2 * b + (w >> 1)) // w
-    dc = np.zeros(3, dtype=np.int64)
-    if sig.shape[0] > 0:
-        dc[:] = mean[0]
-    return h, dc
-
-
 @njit(cache=True, inline="always")
 def enc_coef_tail(probs, bits, t, model, mctx, ch, a):
     """Binarise a magnitude a ≥ 2 after its one flag: unary bins, Exp-Golomb (§6.4), recorded
@@ -166,13 +145,33 @@ def _coef_cost(model, pnz, pone, mctx, a):
 
 
 @njit(cache=True, nogil=True)
+def choose_weight(h, href, hpred, ps, pe, ch, cstep, coded):
+    """The encoder's inter weight (§6.7) of channel ch of a level: the k in 0..8 of least
+    estimated cost over the level's pairs, x = |h − blended prediction| / step each: coded,
+    log2(1 + x²) (about the bits of a large residual, the distortion of a small one); skipped,
+    x² (distortion alone)."""
+    j = np.zeros(inter.MAX_WEIGHT + 1)
+    for p in range(ps, pe):
+        hi = hpred[p - ps, ch]
+        d = href[p, ch] - hi
+        r = h[p, ch] - hi
+        inv = 1.0 / cstep[p - ps]
+        for k in range(inter.MAX_WEIGHT + 1):
+            x = (r - ((k * d + (inter.MAX_WEIGHT >> 1)) >> inter.WEIGHT_SHIFT)) * inv
+            j[k] += np.log2(1.0 + x * x) if coded else x * x
+    return np.argmin(j)
+
+
+@njit(cache=True, nogil=True)
 def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, nbstate, mixmode,
-                       lam, model, weights, st, buf):
+                       lam, href, model, weights, st, buf):
     """Top-down, as the decoder: predict each level from decoded means, quantise the residual
     h − prediction, code q, reconstruct; channel ch of levels b < skip[ch] codes nothing,
     nbstate (methods 2, 3) enables the previous-pair contexts and mixmode (method 3) mixes the
     zero and one flags' probabilities with `weights`.
-    Returns (bytes needed, the decoder's leaf values).
+    A non-empty `href` (inter RAHT, §6.7) blends each level's prediction towards the
+    reference's coefficients by a weight the encoder chooses (choose_weight) and codes first.
+    Returns (bytes needed, the decoder's leaf values, the weights: levels × 3, 0 unless inter).
 
     The quantiser picks, among round-to-nearest and the two levels below it, the q with least
     (r/step − q)² + lam · bits, the bits estimated from the live context model (a rate-distortion
@@ -192,6 +191,8 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
     os_ = np.zeros(mixing.N_MIX_ONE + 1, dtype=np.int64)
     probs = np.empty(rc.RECORD_BLOCK, dtype=np.uint16)
     bits = np.empty(rc.RECORD_BLOCK, dtype=np.uint8)
+    chosen = np.zeros((levels, 3), dtype=np.int64)
+    cstep = np.zeros(n if href.shape[0] > 0 else 0, dtype=np.float64)
     t = 0
     for b in range(levels - 1, -1, -1):
         ps = level_start[b]
@@ -200,6 +201,20 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
             continue
         raht.raht_level_predict(codes, nodes, ncodes, m, b, levels, pairs, ps, pe, mean, hpred,
                               par, aq, hcurv, hnst, mixmode)
+        if href.shape[0] > 0:
+            if t > rc.RECORD_BLOCK - 3 * rc.RECORD_UINT_MAX:
+                rc.enc_run(st, buf, probs, bits, t)
+                t = 0
+            for ch in range(3):
+                stp = step_y if ch == 0 else step_c
+                for p in range(ps, pe):
+                    cstep[p - ps] = raht.coef_step(stp, raht.step_ratio(pairs[p, 1] - pairs[p, 0],
+                                                                        pairs[p, 2] - pairs[p, 1]))
+                k = choose_weight(h, href, hpred, ps, pe, ch, cstep, b >= skip[ch])
+                chosen[b, ch] = k
+                t = rc.record_uint(probs, bits, t, model, inter.weight_context(ch),
+                                   inter.WEIGHT_PREFIX_CTX, inter.MAX_WEIGHT - k)
+                inter.blend_level(hpred, href, ps, pe, ch, k)
         for p in range(ps, pe):
             if t > rc.RECORD_BLOCK - _PAIR_PLACES:
                 rc.enc_run(st, buf, probs, bits, t)
@@ -268,7 +283,7 @@ def encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip, n
             par[mid] = p
         m = raht.raht_split_nodes(codes, nodes, ncodes, m, pairs, ps, pe, tmp)
     rc.enc_run(st, buf, probs, bits, t)
-    return rc.enc_finish(st, buf), mean
+    return rc.enc_finish(st, buf), mean, chosen
 
 
 # Chroma qp = luma qp + 6 by default, rising to + 12 from luma qp 40 on: the loot chroma is
@@ -287,8 +302,8 @@ def default_chroma_qp_offset(qp: int) -> int:
 # A predicted frame's colour modes (intra, reference, reference + neighbours) are screened
 # before one is coded in full, and only those within 3 % of the best are. Lossless each is
 # coded on the first 1/16 of the points in decode order (on loot intra won by 19-27 % in every
-# frame measured, with or without a tolerance, on the prefix as in full); lossy by the size at
-# the skip search's first point, over all points (on a prefix the wrong mode won at qp 40:
+# frame measured, with or without a tolerance, on the prefix as in full); lossy by J at the
+# skip search's first point, over all points (on a prefix the wrong mode won at qp 40:
 # coarse levels, which a prefix does not have, dominate at low rates).
 SCREEN_FRACTION = 16
 SCREEN_MIN_POINTS = 4096
@@ -297,19 +312,21 @@ RDO_LAMBDA = 0.1                  # bits → step² units in the quantiser's cho
 
 
 def _encode_raht(sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray, level_start: np.ndarray,
-                 step_y: int, step_c: int, skip: np.ndarray,
-                 method: int = cs.METHOD_RAHT_MIX) -> tuple[bytes, np.ndarray]:
-    """(body, decoded leaf values) of RAHT method 1, 2 or 3 with the given skipped levels (all
-    zero for method 1)."""
-    h, dc = raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
+                 step_y: int, step_c: int, skip: np.ndarray, method: int = cs.METHOD_RAHT_MIX,
+                 href: np.ndarray | None = None) -> tuple[bytes, np.ndarray]:
+    """(body, decoded leaf values) of RAHT method 1, 2 or 3 with the given
+    skipped levels (all zero for method 1); with `href`, the reference's coefficients, inter
+    RAHT (§6.7, method 3 only)."""
+    h, dc = raht.raht_forward(np.ascontiguousarray(sig, dtype=np.int64), pairs)
     size = 64 + 4 * sig.shape[0] * 3
     while True:
         buf = np.zeros(size, dtype=np.uint8)
-        need, mean = encode_raht_kernel(h, dc, codes, pairs, level_start, step_y, step_c, skip,
-                                        method != cs.METHOD_RAHT, method == cs.METHOD_RAHT_MIX,
-                                        RDO_LAMBDA, rc.new_model(mixing.N_MODEL_RAHT_MIX),
-                                        mixing.raht_mixer(),
-                                        rc.new_encoder_state(), buf)
+        need, mean, _ = encode_raht_kernel(
+            h, dc, codes, pairs, level_start, step_y, step_c, skip, method != cs.METHOD_RAHT,
+            method == cs.METHOD_RAHT_MIX, RDO_LAMBDA,
+            inter.no_reference() if href is None else href,
+            rc.new_model(inter.N_MODEL_RAHT_INTER), mixing.raht_mixer(), rc.new_encoder_state(),
+            buf)
         if need <= size:
             return bytes(buf[:need]), mean
         size = int(need)
@@ -335,8 +352,10 @@ class _SkipSearch:
 
     def __init__(self, sig: np.ndarray, codes: np.ndarray, pairs: np.ndarray,
                  level_start: np.ndarray, step_y: int, step_c: int, qp: int, depth: int,
-                 hint: tuple[int, int] | None = None, search: bool = True):
+                 hint: tuple[int, int] | None = None, search: bool = True,
+                 href: np.ndarray | None = None):
         self.sig = np.ascontiguousarray(sig, dtype=np.int64)
+        self.href = href
         self.args = (codes, pairs, level_start, step_y, step_c)
         self.w = np.array([1.0 / step_y ** 2, 1.0 / step_c ** 2, 1.0 / step_c ** 2])
         self.top = 3 * depth
@@ -351,15 +370,15 @@ class _SkipSearch:
 
     def cost(self, sy: int, sc: int) -> float:
         if (sy, sc) not in self.memo:
-            body, mean = _encode_raht(self.sig, *self.args, cs.skip_array(sy, sc))
+            body, mean = _encode_raht(self.sig, *self.args, cs.skip_array(sy, sc),
+                                      href=self.href)
             d = (((mean - self.sig).astype(np.float64) ** 2).sum(axis=0) * self.w).sum()
             self.memo[sy, sc] = (d + RDO_LAMBDA * 8 * len(body), body)
         return self.memo[sy, sc][0]
 
-    def start(self) -> int:
-        """Bytes at the descent's first point (candidates are finally compared by bytes)."""
-        self.cost(*self.first)
-        return len(self.memo[self.first][1])
+    def start(self) -> float:
+        """J at the descent's first point (the modes are finally compared by J)."""
+        return self.cost(*self.first)
 
     def run(self) -> tuple[int, int, bytes]:
         def descend(at: int, f) -> int:
@@ -416,7 +435,7 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
                    reference: np.ndarray | None = None,
                    chroma_qp_offset: int | None = None,
                    skip_hint: tuple[int, int] | None = None,
-                   skip_search: bool = True) -> bytes:
+                   skip_search: bool = True, inter_raht: bool = True) -> bytes:
     """Colour payload for N voxels (N×3 int, any order) with N×3 uint8 RGB colours.
 
     qp 0 is lossless; 1..63 is lossy (the step doubles every 6 qp, §6). `reference`, N×3 uint8, is
@@ -425,7 +444,8 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
     qp of the lossy method (clamped to 1..63; default: `default_chroma_qp_offset(qp)`).
     `skip_hint`, lossy only: the (luma, chroma) skipped levels of the previous frame, where the
     search for this frame's starts; with `skip_search=False` they are used as they are (one
-    trial coding per mode instead of three or more).
+    trial coding per mode instead of three or more). `inter_raht`, lossy with a reference:
+    also try inter RAHT (ref_mode 3, stream version 1.7; False for older streams).
     """
     v = cc.check_voxels(voxels, depth)
     n = v.shape[0]
@@ -457,22 +477,34 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
         qp_c = min(qp + chroma_qp_offset, cs.MAX_QP) if qp + chroma_qp_offset > 0 else 1
         pairs, level_start = raht.raht_pairs(codes, depth)
         yuv = raht.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
-        modes = [cs.REF_NONE] if ref is None else [cs.REF_NONE, cs.REF_DIRECT]
-        ref_yuv = None if ref is None else raht.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
-        searches = {m: _SkipSearch(yuv if m == cs.REF_NONE else yuv - ref_yuv, codes, pairs,
+        # Inter RAHT replaces the residual against the reference: its weight 8 is about that
+        # residual, and it had the smaller J in every loot frame measured.
+        modes = [cs.REF_NONE] if ref is None else [cs.REF_NONE,
+                                                   cs.REF_INTER if inter_raht else cs.REF_DIRECT]
+        href = ref_yuv = None
+        if ref is not None:
+            ref_yuv = raht.rgb_to_yuv_fixed(cc.in_decode_order(ref, order))
+            if inter_raht:
+                href = raht.raht_forward(ref_yuv, pairs)[0]
+        searches = {m: _SkipSearch(yuv - ref_yuv if m == cs.REF_DIRECT else yuv, codes, pairs,
                                    level_start, raht.qp_step(qp), raht.qp_step(qp_c), qp, depth,
-                                   skip_hint, skip_search)
+                                   skip_hint, skip_search, href if m == cs.REF_INTER else None)
                     for m in modes}
         if len(modes) > 1 and n >= SCREEN_MIN_POINTS:
             modes = _screened({m: searches[m].start() for m in modes})
+        costs = []
         for mode in modes:
             sy, sc, body = searches[mode].run()
+            costs.append(searches[mode].cost(sy, sc))
             candidates.append(cs.write_header(payload_method(qp), qp, qp_c, mode, n)
                               + bytes([sy, sc]) + body)
+        # Lossy modes differ in distortion too (a residual against the reference decodes
+        # worse than intra coding at the same qp): keep the least J, not the fewest bytes.
+        return candidates[int(np.argmin(costs))]
     return min(candidates, key=len)
 
 
-def _screened(costs: dict[int, int]) -> list[int]:
+def _screened(costs: dict[int, float]) -> list[int]:
     """The candidate modes worth coding in full: those whose screening cost is within
     SCREEN_MARGIN of the best (in their original order)."""
     best = min(costs.values())

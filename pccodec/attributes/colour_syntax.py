@@ -23,6 +23,9 @@ LOD_FIELDS_SIZE = 2               # methods 2, 3: skip_luma, skip_chroma (u8 eac
 REF_NONE = 0                      # intra: no reference colours
 REF_DIRECT = 1                    # code colour - reference
 REF_DPCM = 2                      # code colour - reference, predicted from neighbours' residuals
+REF_INTER = 3                     # method 3, v1.7: RAHT predicted from the reference's RAHT
+REF_MIN_MINOR = {REF_NONE: ids.MINOR_BASE, REF_DIRECT: ids.MINOR_BASE, REF_DPCM: ids.MINOR_BASE,
+                 REF_INTER: ids.MINOR_COLOUR_INTER}
 MAX_QP = 63
 
 
@@ -46,7 +49,8 @@ def read_header(payload: bytes, n_points: int,
         if q > MAX_QP or (lossless and q != 0) or (not lossless and q == 0):
             raise CorruptStreamError(f"colour qp {q} not legal with method {method}",
                                      chunk="COLR", offset=off)
-    if ref_mode not in (REF_NONE, REF_DIRECT, REF_DPCM) or (not lossless and ref_mode == REF_DPCM):
+    if (REF_MIN_MINOR.get(ref_mode, 256) > minor or (not lossless and ref_mode == REF_DPCM)
+            or (ref_mode == REF_INTER and method != METHOD_RAHT_MIX)):
         raise CorruptStreamError(f"colour reference mode {ref_mode} not legal", chunk="COLR",
                                  offset=4)
     if reserved != 0:
@@ -60,7 +64,7 @@ def read_header(payload: bytes, n_points: int,
 
 METHOD_NAMES = {METHOD_PREDICTIVE: "lossless", METHOD_RAHT: "raht", METHOD_RAHT_LOD: "raht-lod",
                 METHOD_RAHT_MIX: "raht-mix"}
-REF_NAMES = {REF_NONE: "", REF_DIRECT: " +ref", REF_DPCM: " +ref-dpcm"}
+REF_NAMES = {REF_NONE: "", REF_DIRECT: " +ref", REF_DPCM: " +ref-dpcm", REF_INTER: " +inter"}
 
 
 def describe(payload: bytes) -> str:

@@ -105,6 +105,28 @@ def raht_pairs(codes, depth):
 
 
 @njit(cache=True, nogil=True)
+def raht_forward(sig, pairs):
+    """Bottom-up RAHT analysis: per pair, h = mean(right) − mean(left); the parent keeps the
+    weighted mean. Returns (h (N-1)×3, dc 3)."""
+    mean = sig.copy()
+    h = np.zeros((pairs.shape[0], 3), dtype=np.int64)
+    for p in range(pairs.shape[0]):
+        s, mid, e = pairs[p, 0], pairs[p, 1], pairs[p, 2]
+        w1 = mid - s
+        w2 = e - mid
+        w = e - s
+        for ch in range(3):
+            a = mean[s, ch]
+            b = mean[mid, ch]
+            h[p, ch] = b - a
+            mean[s, ch] = (w1 * a + w2 * b + (w >> 1)) // w
+    dc = np.zeros(3, dtype=np.int64)
+    if sig.shape[0] > 0:
+        dc[:] = mean[0]
+    return h, dc
+
+
+@njit(cache=True, nogil=True)
 def isqrt(x):
     """floor(sqrt(x)) for 0 <= x < 2^62, exact (the float guess is corrected in integers)."""
     if x <= 0:

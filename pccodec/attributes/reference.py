@@ -11,6 +11,7 @@ from . import raht_mixing as mixing
 from . import neighbour_search as ns
 from . import predictive_common as pc
 from . import raht_common as raht
+from . import raht_inter as inter
 
 
 def morton_code(x: int, y: int, z: int, depth: int) -> int:
@@ -233,13 +234,15 @@ def _mix_inputs(ctx, ch, b, curv, nst, pstate, near, prev2, hp, step):
     return zero, one, ch * raht.N_PSTATE + pstate
 
 
-def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, coef):
+def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, coef,
+               href=None, weight=None):
     """The top-down process shared by the reference encoder and decoder: for each level, predict,
     then per pair and channel call coef(p, ch, hp, step, ctx, mctx, sctx, mixin) → q (q = 0
     without a call in the levels b < skip[ch]), and reconstruct. ctx is the (zero, one) flag
     pair; with nbstate (methods 2, 3) a zero parent and a nonzero previous pair of the level
     select their own; with `mixed` (method 3) mixin is the flags' (zero rows, one rows, weight
-    set), else None."""
+    set), else None. With href (inter RAHT, §6.7: the reference's coefficients per pair)
+    weight(ch) → k is called per channel before each level, and blends its predictions."""
     n = len(codes)
     mean = [[0, 0, 0] for _ in range(n)]
     if n:
@@ -253,6 +256,12 @@ def _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, nbstate, mixed, co
             continue
         preds = _level_predictions(codes, depth, b, [pr for _, pr in level], nodes, mean,
                                    parent, absq)
+        if href is not None:
+            for ch in range(3):
+                k = weight(ch)
+                for (p, _), row in zip(level, preds):
+                    hp, curv, nst = row[ch]
+                    row[ch] = (hp + ((k * (href[p][ch] - hp) + 4) >> 3), curv, nst)
         for k, ((p, (_, s, mid, e)), hrow) in enumerate(zip(level, preds)):
             w1, w2, w = mid - s, e - mid, e - s
             pp = parent.get(s)
@@ -352,13 +361,14 @@ def _coef_cost(model, pnz, pone, mctx, a):
 
 
 def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
-                method=cs.METHOD_RAHT) -> bytes:
+                method=cs.METHOD_RAHT, reference=None, weights=None) -> bytes:
     """Range-coded body of RAHT method 1, 2 or 3 for fixed-point values in decode order, with
     the encoder's rate-distortion choice of each level (round to nearest or up to two below);
-    channel ch of the levels b < skip[ch] codes nothing."""
+    channel ch of the levels b < skip[ch] codes nothing. With `reference` (fixed-point values,
+    inter RAHT §6.7) weights[b][ch] is the blend weight of level b (the encoder's choice)."""
     pairs = raht_pairs(codes, depth)
     h, dc = raht_forward(values, [pr for pr in pairs])
-    enc, model = RefEncoder(), RefModel(mixing.N_MODEL_RAHT_MIX)
+    enc, model = RefEncoder(), RefModel(inter.N_MODEL_RAHT_INTER)
     flags = _Flags(model)
     for ch in range(3):
         enc.uint(model, raht.RCTX_DC + ch * 24, 24, 2 * dc[ch] if dc[ch] >= 0 else -2 * dc[ch] - 1)
@@ -380,15 +390,28 @@ def encode_raht(values, codes, depth, step_y, step_c, lam, skip=(0, 0, 0),
             if a > 1:
                 _encode_tail(enc, model, mctx, ch, a)
         return a if r >= 0 else -a
+    href, weight = None, None
+    if reference is not None:
+        href = raht_forward(reference, pairs)[0]
+        levels = iter(sorted({pr[0] for pr in pairs}, reverse=True))
+        ks = []
+
+        def weight(ch):
+            if ch == 0:
+                ks[:] = weights[next(levels)]
+            enc.uint(model, inter.RCTX_WEIGHT + ch * inter.WEIGHT_PREFIX_CTX,
+                     inter.WEIGHT_PREFIX_CTX, inter.MAX_WEIGHT - ks[ch])
+            return ks[ch]
     _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cs.METHOD_RAHT,
-               method == cs.METHOD_RAHT_MIX, coef)
+               method == cs.METHOD_RAHT_MIX, coef, href, weight)
     return enc.finish()
 
 
 def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
-                method=cs.METHOD_RAHT) -> list[list[int]]:
-    """Leaf values (FRAC_BITS fixed point) of a RAHT body; assumes a well-formed stream."""
-    dec, model = RefDecoder(data), RefModel(mixing.N_MODEL_RAHT_MIX)
+                method=cs.METHOD_RAHT, reference=None) -> list[list[int]]:
+    """Leaf values (FRAC_BITS fixed point) of a RAHT body, inter RAHT (§6.7) with the
+    `reference` values; assumes a well-formed stream."""
+    dec, model = RefDecoder(data), RefModel(inter.N_MODEL_RAHT_INTER)
     flags = _Flags(model)
     dc = []
     for ch in range(3):
@@ -408,5 +431,10 @@ def decode_raht(data: bytes, codes, depth, step_y, step_c, skip=(0, 0, 0),
         flags.learn(1, ctx, state, big)
         a = _decode_tail(dec, model, mctx, ch) if big else 1
         return -a if neg else a
+
+    def weight(ch):
+        return inter.MAX_WEIGHT - dec.uint(model, inter.RCTX_WEIGHT + ch * inter.WEIGHT_PREFIX_CTX,
+                                           inter.WEIGHT_PREFIX_CTX)
+    href = None if reference is None else raht_forward(reference, pairs)[0]
     return _raht_walk(codes, depth, pairs, dc, step_y, step_c, skip, method != cs.METHOD_RAHT,
-                      method == cs.METHOD_RAHT_MIX, coef)
+                      method == cs.METHOD_RAHT_MIX, coef, href, weight)

@@ -5,7 +5,7 @@ reuse one; add new identifiers instead and bump the minor (compatible) or major 
 """
 MAGIC = b"\x89SPC\r\n\x1a\n"      # PNG-style: catches text-mode and 7-bit transfer damage
 VERSION_MAJOR = 1
-VERSION_MINOR = 6                  # the newest minor this code writes
+VERSION_MINOR = 7                  # the newest minor this code writes
 MINOR_BASE = 0                     # streams that use none of the later additions stay 1.0
 MINOR_COLOUR_RAHT_LOD = 1          # first minor with colour method 2 (lossy RAHT, skipped levels)
 MINOR_COLOUR_RAHT_MIX = 2          # first minor with colour method 3 (method 2, mixed zero flags)
@@ -13,6 +13,7 @@ MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk B
 MINOR_PREVIOUS_REFERENCE = 4       # first minor with TOOL_PREVIOUS_REFERENCE
 MINOR_CONTEXT_CARRY = 5            # first minor with TOOL_CONTEXT_CARRY
 MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS, TOOL_INTERLEAVED_REFERENCE
+MINOR_COLOUR_INTER = 7             # first minor with colour ref_mode 3 (inter RAHT)
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 
 # Chunk types: four ASCII letters. As in PNG, an upper-case first letter marks a *critical*

@@ -110,6 +110,10 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--motion-steps", choices=("on", "off"),
                    help="send the bone motion on steps fitted to the grid instead of at full "
                         "precision (bitstream 1.6; 'off' for older decoders)")
+    k.add_argument("--colour-inter", choices=("on", "off"),
+                   help="lossy colour of predicted frames may be predicted from the transformed "
+                        "prediction's colours (inter RAHT, bitstream 1.7; 'off' for older "
+                        "decoders)")
     k.add_argument("--gop-threshold", type=float, metavar="R",
                    help="start a new key frame when a predicted frame's geometry and side "
                         "information would cost more than R times a key frame's; R >= 1: only "
@@ -128,7 +132,7 @@ def body(a: argparse.Namespace) -> int:
     files = resolve_input(a.input, a.first, a.count)
     prog = Progress(a.quiet or a.json)
     flag = {k: None if getattr(a, k) is None else _on_off(getattr(a, k))
-            for k in ("block_motion", "context_carry", "motion_steps")}
+            for k in ("block_motion", "context_carry", "motion_steps", "colour_inter")}
     encode = scaleout(a)            # api.encode, or the segmented run of the same options
     try:
         s = encode(files, a.output, preset=a.preset, voxel_size=a.voxel_size, bits=a.bits,
