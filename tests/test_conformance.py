@@ -157,7 +157,7 @@ def test_canonical_form_is_morton_ordered_little_endian():
 LOSSY = {"colour-lossy", "predicted-tolerance", "colour-lossy-lod", "predicted-lossy-colour",
          "colour-lossy-mix", "predicted-tolerance-blocks", "predicted-previous-lossy-colour",
          "predicted-tolerance-context-carry", "predicted-context-carry-fresh",
-         "predicted-tolerance-motion-steps"}
+         "predicted-tolerance-motion-steps", "predicted-colour-inter"}
 
 
 def _input_md5s(frames, summary, max_depth):

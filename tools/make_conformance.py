@@ -397,7 +397,8 @@ def _recode_motion(stream: bytes, steps: tuple[int, int]) -> bytes:
 # Features whose stream is the encoder's output edited where the encoder has no option for
 # what the stream must show (a 0-bit grid, a colour method and reference mode it never picks,
 # a flag it never sets on a key frame). The edits go through pccodec's own writers.
-OLD_TOOLS = {"block_motion": False, "context_carry": False, "motion_steps": False}
+OLD_TOOLS = {"block_motion": False, "context_carry": False, "motion_steps": False,
+             "colour_inter": False}
 
 
 @contextmanager
@@ -570,6 +571,12 @@ FEATURES += [
             lambda: _seq(8, voxel_size=1.0, gop_threshold=1.0, max_gop=8,
                          reference="interleaved"), {"max_depth": None, "frames": [6, 8]},
             version="1.6"),
+    Feature("predicted-colour-inter", "A key frame and a predicted frame with skeleton motion "
+            "and lossy colour (colour_qp 28) whose predicted frame's colour uses ref_mode 3: "
+            "inter RAHT, each level's prediction blended with the carried colours' RAHT "
+            "coefficients by a coded weight (colour-coding.md §6.7).",
+            lambda: _seq(2, n=800, voxel_size=1.0, gop_threshold=1.0, colour="lossy",
+                         colour_qp=28), version="1.7"),
 ]
 
 
@@ -1061,6 +1068,55 @@ def invalid_streams_v16(steps: bytes, nomo: bytes, inter: bytes
     ]
 
 
+# --- version 1.7: inter RAHT (colour ref_mode 3, issue 26) ---------------------------------
+BASE_STREAM_V17 = "predicted-colour-inter"
+VERSION_V17 = "1.7"
+
+
+def _inter_frame(stream: bytes, nth: int = 1):
+    """(voxels, colours, reference colours, depth) of frame nth as decoded."""
+    f = _decoded(stream)[nth]
+    return f.voxels, f.colours, _colour_references(stream)[nth], f.level
+
+
+def _forged_inter_weight(stream: bytes) -> bytes:
+    """Frame 1's COLR re-coded (plain-Python reference encoder) with the luma weight of the
+    first level −1, i.e. d = 9: a prefix its max_bits 3 still parses."""
+    from pccodec.attributes import colour_common as cc, colour_syntax as cs
+    from pccodec.attributes import raht_common as rc, reference as ref
+    from pccodec.attributes.colour_encoder import RDO_LAMBDA
+    vox, col, refc, depth = _inter_frame(stream)
+    order, codes = cc.decode_order(vox, depth)
+    yuv = rc.rgb_to_yuv_fixed(cc.in_decode_order(col, order)).tolist()
+    ryuv = rc.rgb_to_yuv_fixed(cc.in_decode_order(refc, order)).tolist()
+    weights = [[-1, 8, 8]] * (3 * depth)
+    body = ref.encode_raht(yuv, codes.tolist(), depth, rc.qp_step(28), rc.qp_step(34),
+                           RDO_LAMBDA, (0, 0, 0), cs.METHOD_RAHT_MIX, ryuv, weights)
+    payload = cs.write_header(cs.METHOD_RAHT_MIX, 28, 34, cs.REF_INTER, len(vox)) \
+        + bytes([0, 0]) + body
+    return _set_colour(stream, 1, payload)
+
+
+def invalid_streams_v17(inter: bytes) -> list[tuple[str, str, str, Callable[[], bytes]]]:
+    """(name, error class, description, () -> stream) of the invalid 1.7 streams; `inter` is
+    a key frame and a predicted frame whose lossy colour uses ref_mode 3."""
+    return [
+        ("colr-inter-in-v1.6", "CorruptStreamError", "the stream is labelled version 1.6 but "
+         "frame 1's COLR payload uses ref_mode 3 (inter RAHT), which version 1.7 added",
+         lambda: _relabel_minor(inter, 6)),
+        ("colr-inter-method-2", "CorruptStreamError", "frame 1's COLR payload says method 2 "
+         "with ref_mode 3 (inter RAHT is method 3 only)",
+         lambda: _payload_edit(inter, b"COLR", lambda p: _colr_field(p, 1, 2), nth=1)),
+        ("colr-inter-past-payload", "CorruptStreamError", "frame 1's COLR payload (ref_mode 3) "
+         "cut to two thirds of its length: its residual runs past the payload (CRC and index "
+         "updated)", lambda: _payload_edit(inter, b"COLR", lambda p: p[:2 * len(p) // 3],
+                                           nth=1, fix_index=True)),
+        ("colr-inter-weight-9", "CorruptStreamError", "frame 1's COLR payload (ref_mode 3) "
+         "codes the first level's luma weight as d = 9 (8 − d = −1; d must be at most 8)",
+         lambda: _forged_inter_weight(inter)),
+    ]
+
+
 # Invalid streams that pin rules the first ones left unstated (issue 28), by base stream.
 def _blocked_budget(blk: bytes) -> bytes:
     """Frame 1's BLKM forged to one 256³ block moved by (-15, 0, 0), which drops the voxels
@@ -1281,6 +1337,11 @@ def main(argv: list[str] | None = None) -> int:
     todo += [(*t, src16.get(t[0], inter if t[0].startswith("interleaved") else steps),
               VERSION_V16) for t in invalid_streams_v16(steps.read_bytes(), nomo.read_bytes(),
                                                         inter.read_bytes())]
+    cinter = valid_dir / f"v{VERSION_V17}-{BASE_STREAM_V17}.spc"
+    if not cinter.exists():
+        print(f"invalid/: NOT GENERATED: base stream missing: {cinter.name}")
+        return 1
+    todo += [(*t, cinter, VERSION_V17) for t in invalid_streams_v17(cinter.read_bytes())]
     rule_bases = {"short": (short, VERSION), "point": (valid_dir / f"v{VERSION}-single-point.spc",
                                                        VERSION),
                   "short15": (short, VERSION_V15), "blk": (blk, VERSION_V13),
