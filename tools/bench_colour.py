@@ -9,7 +9,16 @@ points the table also gives pccodec's colour bytes at the same Y-PSNR (log-linea
 between our qps) and the ratio to TMC13's; their geometry was coarser, so this compares colour
 bytes at equal luma quality, not equal point sets (docs/colour-coding.md, "Results").
 
-Needs ../shared (the loot frames). Example: tools/bench_colour.py --frames 1:4 --json out.json
+--sequence codes the frames as one stream instead (the default GOP settings, lossy colour at
+each of --qps) against the same frames coded intra (--intra-only), and prints per qp: colour
+bytes of key and predicted frames, the sequence Y-PSNR (of the mean MSE over the frames), the
+ratio of colour bytes to intra, and the colour coder's CPU seconds per frame, encoding and
+decoding, key and predicted frames apart (colour ref_mode 3, inter RAHT, is what predicted
+frames gain, docs/colour-coding.md §6.7). --seq-dir DIR takes a generated sequence
+(tools/make_sequence.py) instead of loot frames.
+
+Needs ../shared (the loot frames). Examples: tools/bench_colour.py --frames 1:4 --json out.json;
+tools/bench_colour.py --sequence --frames 11:31 --qps 40,30
 """
 from __future__ import annotations
 
@@ -108,6 +117,96 @@ def tmc13_rows(frames: list[str], ours: list[dict]) -> list[dict]:
     return rows
 
 
+class _ColourTimer:
+    """CPU seconds spent in the sequence pipeline's colour encoder and decoder, per frame type
+    (a predicted frame's payload has ref_mode ≠ 0 or a reference given)."""
+
+    def __init__(self) -> None:
+        self.cpu = {"enc key": [], "enc predicted": [], "dec key": [], "dec predicted": []}
+        self._saved = []
+
+    def __enter__(self):
+        from pccodec import sequence_decoder, sequence_encoder
+        for mod, name, side in ((sequence_encoder, "encode_colours", "enc"),
+                                (sequence_decoder, "decode_colours", "dec")):
+            fn = getattr(mod, name)
+            self._saved.append((mod, name, fn))
+            setattr(mod, name, self._wrap(fn, side))
+        return self
+
+    def _wrap(self, fn, side):
+        def timed(*args, **kw):
+            c0 = time.process_time()
+            out = fn(*args, **kw)
+            kind = "predicted" if kw.get("reference") is not None else "key"
+            self.cpu[f"{side} {kind}"].append(time.process_time() - c0)
+            return out
+        return timed
+
+    def __exit__(self, *exc):
+        for mod, name, fn in self._saved:
+            setattr(mod, name, fn)
+
+
+def _sorted_colours(voxels: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    return colours[np.lexsort(voxels.T[::-1])]
+
+
+def bench_sequence(files: list, qps: list[int], tmp: str, quiet: bool) -> list[dict]:
+    """Rows of the --sequence mode: per qp, intra-only and the default (predicted) stream."""
+    import pccodec
+    inputs = []
+    for f in files:
+        pc = read_ply(f)
+        vox, col = merge_duplicate_colours(np.rint(pc.positions).astype(np.int64), pc.colours)
+        inputs.append(rgb_to_ycbcr_bt709(_sorted_colours(vox, col))[:, 0])
+    rows = []
+    for qp in qps:
+        for name, opts in (("intra", {"intra_only": True}), ("predicted (default)", {})):
+            path = f"{tmp}/s.spc"
+            with _ColourTimer() as enc_t:
+                s = pccodec.encode(files, path, colour="lossy", colour_qp=qp, **opts)
+            mse = []
+            with _ColourTimer() as dec_t, pccodec.open(path) as r:
+                for f, y in zip(r, inputs):
+                    got = rgb_to_ycbcr_bt709(_sorted_colours(f.voxels, f.colours))[:, 0]
+                    if got.shape != y.shape:
+                        raise SystemExit("bench_colour: decoded points differ from the input")
+                    mse.append(float(np.mean((got - y) ** 2)))
+            key = [r.bytes.get("colour", 0) for r in s.reports if r.frame_type == 0]
+            pred = [r.bytes.get("colour", 0) for r in s.reports if r.frame_type != 0]
+            row = {"qp": qp, "config": name, "frames": len(files),
+                   "gop": "".join("K" if r.frame_type == 0 else "p" for r in s.reports),
+                   "colour_bytes": sum(key) + sum(pred), "key_bytes": sum(key),
+                   "pred_bytes": sum(pred),
+                   "key_per_frame": sum(key) / max(len(key), 1),
+                   "pred_per_frame": sum(pred) / len(pred) if pred else None,
+                   "y_psnr": float(10 * np.log10(255 ** 2 / np.mean(mse))),
+                   "points": s.input_points}
+            for k in enc_t.cpu:
+                v = (enc_t if k.startswith("enc") else dec_t).cpu[k]
+                row[k.replace(" ", "_") + "_cpu"] = float(np.mean(v)) if v else None
+            rows.append(row)
+            if not quiet:
+                print(f"  qp {qp} {name}: {row['colour_bytes']:,} colour B, "
+                      f"{row['y_psnr']:.2f} dB, GOPs {row['gop']}", file=sys.stderr)
+        intra = rows[-2]
+        rows[-1]["vs_intra"] = rows[-1]["colour_bytes"] / intra["colour_bytes"]
+        rows[-1]["pred_vs_intra"] = (rows[-1]["pred_per_frame"] / intra["key_per_frame"]
+                                     if rows[-1]["pred_per_frame"] else None)
+    return rows
+
+
+SEQUENCE_COLUMNS = [("qp", "qp", "d"), ("config", "config", "s"), ("gop", "GOPs", "s"),
+                    ("colour_bytes", "colour B", "d"), ("key_per_frame", "key B/fr", ".0f"),
+                    ("pred_per_frame", "pred B/fr", ".0f"), ("y_psnr", "Y dB", ".2f"),
+                    ("vs_intra", "vs intra", ".3f"), ("pred_vs_intra", "pred/intra fr", ".3f"),
+                    ("enc_key_cpu", "enc K cpu s", ".2f"),
+                    ("enc_predicted_cpu", "enc P cpu s", ".2f"),
+                    ("dec_key_cpu", "dec K cpu s", ".2f"),
+                    ("dec_predicted_cpu", "dec P cpu s", ".2f")]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_colour", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -119,6 +218,12 @@ def main(argv: list[str] | None = None) -> int:
                          f"{DEFAULT_CHROMA_QP_OFFSET} up to qp 28 rising to "
                          f"{MAX_CHROMA_QP_OFFSET} at qp 40)")
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
+    ap.add_argument("--sequence", action="store_true",
+                    help="code the frames as a stream (default GOPs) against intra-only, at "
+                         "each of --qps (e.g. 40,30: about 33 and 38 dB on loot)")
+    ap.add_argument("--seq-dir", metavar="DIR",
+                    help="with --sequence: a generated sequence folder (frame_*.ply) instead "
+                         "of loot frames")
     ap.add_argument("--json", metavar="FILE", help="write all rows as JSON")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
@@ -128,6 +233,26 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"bench_colour: error: bad --frames or --qps ({e})", file=sys.stderr)
         return 2
+    if a.sequence:
+        import tempfile
+        from pathlib import Path
+        files = (sorted(Path(a.seq_dir).glob("frame_*.ply")) if a.seq_dir
+                 else [loot_frame(i) for i in frames])
+        if not files or any(f is None for f in files):
+            print("bench_colour: error: no frames (loot not available or empty --seq-dir)",
+                  file=sys.stderr)
+            return 2
+        try:
+            with tempfile.TemporaryDirectory() as td:
+                rows = bench_sequence(files, qps, td, a.quiet)
+        except PccodecError as e:
+            print(f"bench_colour: error: {e}", file=sys.stderr)
+            return 1
+        print(f"{a.seq_dir or 'loot ' + a.frames}: {len(files)} frames, "
+              f"command: {' '.join(sys.argv)}")
+        print_table(rows, SEQUENCE_COLUMNS)
+        dump_json(rows, a.json)
+        return 0
     if loot_frame(frames[0]) is None:
         print("bench_colour: error: the shared loot frames are not available", file=sys.stderr)
         return 2
