@@ -10,15 +10,15 @@ between our qps) and the ratio to TMC13's; their geometry was coarser, so this c
 bytes at equal luma quality, not equal point sets (docs/colour-coding.md, "Results").
 
 --sequence codes the frames as one stream instead (the default GOP settings, lossy colour at
-each of --qps) against the same frames coded intra (--intra-only), and prints per qp: colour
-bytes of key and predicted frames, the sequence Y-PSNR (of the mean MSE over the frames), the
+each of --qps, qp 0 lossless) against the same frames coded intra (--intra-only), and prints
+per qp: colour bytes of key and predicted frames, the sequence Y-PSNR (of the mean MSE over the frames), the
 ratio of colour bytes to intra, and the colour coder's CPU seconds per frame, encoding and
 decoding, key and predicted frames apart (colour ref_mode 3, inter RAHT, is what predicted
 frames gain, docs/colour-coding.md §6.7). --seq-dir DIR takes a generated sequence
 (tools/make_sequence.py) instead of loot frames.
 
 Needs ../shared (the loot frames). Examples: tools/bench_colour.py --frames 1:4 --json out.json;
-tools/bench_colour.py --sequence --frames 11:31 --qps 40,30
+tools/bench_colour.py --sequence --frames 11:31 --qps 38,26
 """
 from __future__ import annotations
 
@@ -165,7 +165,8 @@ def bench_sequence(files: list, qps: list[int], tmp: str, quiet: bool) -> list[d
         for name, opts in (("intra", {"intra_only": True}), ("predicted (default)", {})):
             path = f"{tmp}/s.spc"
             with _ColourTimer() as enc_t:
-                s = pccodec.encode(files, path, colour="lossy", colour_qp=qp, **opts)
+                s = pccodec.encode(files, path, colour="lossy" if qp else "lossless",
+                                   colour_qp=qp, **opts)
             mse = []
             with _ColourTimer() as dec_t, pccodec.open(path) as r:
                 for f, y in zip(r, inputs):
@@ -181,7 +182,8 @@ def bench_sequence(files: list, qps: list[int], tmp: str, quiet: bool) -> list[d
                    "pred_bytes": sum(pred),
                    "key_per_frame": sum(key) / max(len(key), 1),
                    "pred_per_frame": sum(pred) / len(pred) if pred else None,
-                   "y_psnr": float(10 * np.log10(255 ** 2 / np.mean(mse))),
+                   "y_psnr": (float(10 * np.log10(255 ** 2 / np.mean(mse))) if np.mean(mse)
+                              else float("inf")),
                    "points": s.input_points}
             for k in enc_t.cpu:
                 v = (enc_t if k.startswith("enc") else dec_t).cpu[k]
@@ -220,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-draco", action="store_true", help="skip DracoPy")
     ap.add_argument("--sequence", action="store_true",
                     help="code the frames as a stream (default GOPs) against intra-only, at "
-                         "each of --qps (e.g. 40,30: about 33 and 38 dB on loot)")
+                         "each of --qps (e.g. 38,26: about 33 and 38 dB on loot; 0: lossless)")
     ap.add_argument("--seq-dir", metavar="DIR",
                     help="with --sequence: a generated sequence folder (frame_*.ply) instead "
                          "of loot frames")

@@ -478,7 +478,8 @@ def encode_colours(voxels: np.ndarray, colours: np.ndarray, depth: int, qp: int 
         pairs, level_start = raht.raht_pairs(codes, depth)
         yuv = raht.rgb_to_yuv_fixed(cc.in_decode_order(c, order))
         # Inter RAHT replaces the residual against the reference: its weight 8 is about that
-        # residual, and it had the smaller J in every loot frame measured.
+        # residual, and it had the smaller J in each of loot frames 2-6 at qp 34 (the residual
+        # decoded 0.5-1.2 dB worse, docs/colour-coding.md §8 "Predicted frames").
         modes = [cs.REF_NONE] if ref is None else [cs.REF_NONE,
                                                    cs.REF_INTER if inter_raht else cs.REF_DIRECT]
         href = ref_yuv = None
