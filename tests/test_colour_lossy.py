@@ -87,10 +87,12 @@ def test_lossy_reference_mode_helps_when_the_reference_is_close():
     rng = np.random.default_rng(4)
     near = np.clip(col.astype(int) + rng.integers(-1, 2, size=col.shape), 0, 255).astype(np.uint8)
     intra = encode_colours(vox, col, 7, qp=22)
-    inter = encode_colours(vox, col, 7, qp=22, reference=near)
-    assert cs.read_header(inter, len(vox))[3] == cs.REF_DIRECT
-    assert len(inter) < len(intra)
-    assert _y_psnr(col, decode_colours(vox, inter, 7, reference=near)) > 38
+    # ref_mode 3 (inter RAHT, v1.7) by default, ref_mode 1 for older streams
+    for inter_raht, mode in ((True, cs.REF_INTER), (False, cs.REF_DIRECT)):
+        inter = encode_colours(vox, col, 7, qp=22, reference=near, inter_raht=inter_raht)
+        assert cs.read_header(inter, len(vox))[3] == mode
+        assert len(inter) < len(intra)
+        assert _y_psnr(col, decode_colours(vox, inter, 7, reference=near)) > 38
 
 
 def _psnrs(a, b):

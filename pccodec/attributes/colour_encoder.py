@@ -3,8 +3,10 @@
 qp 0 codes losslessly (neighbour prediction, context-coded residuals); qp > 0 codes a fixed-point
 RAHT with quantised coefficients (method 3: the encoder also chooses, by a rate-distortion
 search, how many of the finest levels carry no coefficients, and the zero and one flags'
-probabilities are mixed from several models). With `reference` colours (a predicted frame) the encoder tries
-coding against them and keeps whichever mode is smallest, signalled in the header.
+probabilities are mixed from several models). With `reference` colours (a predicted frame) the
+encoder also codes against them (lossless: the residual; lossy: inter RAHT, the reference's
+coefficients predicting the frame's) and keeps the best mode, signalled in the header: the
+smallest lossless, the least rate-distortion cost J lossy.
 """
 from __future__ import annotations
 
@@ -299,7 +301,8 @@ def default_chroma_qp_offset(qp: int) -> int:
     return min(MAX_CHROMA_QP_OFFSET, DEFAULT_CHROMA_QP_OFFSET + max(0, (qp - 28) // 2))
 
 
-# A predicted frame's colour modes (intra, reference, reference + neighbours) are screened
+# A predicted frame's colour modes (lossless: intra, reference, reference + neighbours; lossy:
+# intra, inter RAHT) are screened
 # before one is coded in full, and only those within 3 % of the best are. Lossless each is
 # coded on the first 1/16 of the points in decode order (on loot intra won by 19-27 % in every
 # frame measured, with or without a tolerance, on the prefix as in full); lossy by J at the
