@@ -13,6 +13,7 @@ MINOR_BLOCK_MOTION = 3             # first minor with TOOL_BLOCK_MOTION (chunk B
 MINOR_PREVIOUS_REFERENCE = 4       # first minor with TOOL_PREVIOUS_REFERENCE
 MINOR_CONTEXT_CARRY = 5            # first minor with TOOL_CONTEXT_CARRY
 MINOR_MOTION_STEPS = 6             # first minor with TOOL_MOTION_STEPS, TOOL_INTERLEAVED_REFERENCE
+MINOR_COLOUR_INTER = 7             # first minor with colour ref_mode 3 (inter RAHT)
 MINOR_FAST_CODING = 8              # first minor with TOOL_FAST_CODING (docs/fast-profile.md)
 FILE_HEADER_SIZE = 12              # magic(8) major(1) minor(1) reserved(2)
 

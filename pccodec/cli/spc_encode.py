@@ -110,6 +110,10 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--motion-steps", choices=("on", "off"),
                    help="send the bone motion on steps fitted to the grid instead of at full "
                         "precision (bitstream 1.6; 'off' for older decoders)")
+    k.add_argument("--colour-inter", choices=("on", "off"),
+                   help="lossy colour of predicted frames may be predicted from the transformed "
+                        "prediction's colours (inter RAHT, bitstream 1.7; 'off' for older "
+                        "decoders)")
     k.add_argument("--profile", choices=("default", "fast"),
                    help="'fast': the fast-decoding profile (bitstream 1.8, docs/fast-profile.md): "
                         "geometry and colour coders chosen for decoding speed, more bytes; "
@@ -132,7 +136,7 @@ def body(a: argparse.Namespace) -> int:
     files = resolve_input(a.input, a.first, a.count)
     prog = Progress(a.quiet or a.json)
     flag = {k: None if getattr(a, k) is None else _on_off(getattr(a, k))
-            for k in ("block_motion", "context_carry", "motion_steps")}
+            for k in ("block_motion", "context_carry", "motion_steps", "colour_inter")}
     encode = scaleout(a)            # api.encode, or the segmented run of the same options
     try:
         s = encode(files, a.output, preset=a.preset, voxel_size=a.voxel_size, bits=a.bits,
