@@ -239,9 +239,10 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
             qp = plan.qp
     grid = (choose_grid([c.positions for c in clouds], voxel_size, bits) if segment is None
             else segment.grid)
-    joints_fn = None
+    joints_fn, still = None, frozenset()
     if not intra_only and st.motion == "skeleton" and frame_count > 1:
-        joints_fn = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
+        joints_fn, still = _skeleton_joints(skeleton, clouds, grid, notes, _frame_names(frames))
+        still = frozenset(i + first for i in still)
         if joints_fn is not None and first:
             local = joints_fn
             joints_fn = lambda i: local(i - first)  # noqa: E731 (the encoder counts from first)
@@ -267,7 +268,7 @@ def encode(frames: Sequence[FrameLike], path: str | Path, *, preset: str | None 
         raise InputError(f"{path}: cannot write: {e.strerror}") from None
     with out:
         enc = SequenceEncoder(out, grid, frame_count, fps_q, has_colour, opts,
-                              joints_fn, names, meta, first)
+                              joints_fn, names, meta, first, still_frames=still)
         if control is not None:     # the headers written, and the frame index to come
             control.bytes = out.tell() + INDEX_BYTES_PER_FRAME * len(clouds)
 
@@ -377,17 +378,22 @@ def _status(done: int, seconds: float, coded: int, fps: tuple[int, int], control
 
 
 def _skeleton_joints(skeleton, clouds, grid, notes, names):
-    """Per-frame joints in voxel units, from a file/SkeletonSequence or extracted."""
+    """Per-frame joints in voxel units (a function of the frame index), from a
+    file/SkeletonSequence or extracted, and the frames whose extracted skeleton the self-check
+    found unusable (coded without skeletal deformation)."""
     from .motion.skeleton_io import SkeletonSequence, read_skeleton_json
+    still: list[int] = []
     if skeleton is None:
-        from .skeleton import extract_skeletons
+        from .skeleton import extract_skeletons, selfcheck
         try:
             seq, warns = extract_skeletons([c.positions for c in clouds])
         except PccodecError as e:
             notes.append(f"no skeleton could be extracted ({e}): predicted frames use the key "
                          "frame without deformation")
-            return None
+            return None, still
         notes.extend(str(w) for w in warns)
+        still = [i for i, s in enumerate(seq.extra.get("self_check", []))
+                 if s < selfcheck.UNUSABLE]
     elif isinstance(skeleton, SkeletonSequence):
         seq = skeleton
     elif isinstance(skeleton, (str, Path)):
@@ -408,7 +414,7 @@ def _skeleton_joints(skeleton, clouds, grid, notes, names):
     elif len(seq) != len(clouds):
         raise InputError(f"skeleton has {len(seq)} frames, the sequence {len(clouds)}")
     vox = (pos - np.asarray(grid.origin)) / grid.voxel_size
-    return lambda i: vox[i]
+    return (lambda i: vox[i]), still
 
 
 def open(path: str | Path | bytes, max_depth: int | None = None,  # noqa: A001

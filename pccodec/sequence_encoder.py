@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import BinaryIO, Callable
+from typing import BinaryIO, Callable, Collection
 
 import numpy as np
 
@@ -124,13 +124,16 @@ class SequenceEncoder:
 
     first_frame > 0 codes a segment of a longer stream (pccodec.scaleout): frames from that
     index on, the first a key frame, nothing carried over from the frames before; the caller
-    stops with shutdown() instead of close(), and the join writes the index and end."""
+    stops with shutdown() instead of close(), and the join writes the index and end.
+    still_frames: frames (numbered as the stream numbers them) whose skeleton is unusable; they
+    are coded without skeletal deformation (or with the motion searched from the reference's
+    own skeleton, when that predicts them better), never with motion from their joints."""
 
     def __init__(self, f: BinaryIO, grid: Grid, frame_count: int, fps: tuple[int, int],
                  has_colour: bool, options: EncoderOptions,
                  skeleton_joints: Callable[[int], np.ndarray] | None = None,
                  frame_names: list[str] | None = None, settings: dict | None = None,
-                 first_frame: int = 0) -> None:
+                 first_frame: int = 0, still_frames: Collection[int] = ()) -> None:
         self.opt = options
         self.grid = grid
         predicted = not options.intra_only and frame_count > 1
@@ -152,6 +155,9 @@ class SequenceEncoder:
                                   ids.COLOUR_RGB8 if has_colour else ids.COLOUR_NONE, tools,
                                   ids.SKELETON_STC20 if use_skeleton else ids.SKELETON_NONE)
         self._joints = skeleton_joints if use_skeleton else None
+        # Frames whose skeleton was found unusable (no person-like shape): their motion is
+        # never taken from it.
+        self._still = frozenset(still_frames)
         self._w = ChunkWriter(f, stream_minor(
             tools, payload_method(options.colour_qp) if has_colour else None))
         self._w.chunk(ids.CHUNK_SEQUENCE_HEADER, write_sequence_header(self.seq))
@@ -243,9 +249,12 @@ class SequenceEncoder:
         """Frame i's bone motion against `ref` and, searched ahead in a block-motion stream, the
         block offsets of the prediction it gives (so a motion thread does that search too; on
         the coding thread they are searched once the prediction is made anyway)."""
-        motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
-                                 self.seq.grid_bits, skin=ref.skin, steps=self._steps)
-        motion = _no_worse_than_still(ref, motion, voxels, self.seq.grid_bits, self._steps)
+        if i in self._still:
+            motion = _without_skeleton(ref, voxels, self.seq.grid_bits, self._steps)
+        else:
+            motion = estimate_motion(ref.voxels, ref.joints_q, voxels, self._joints(i),
+                                     self.seq.grid_bits, skin=ref.skin, steps=self._steps)
+            motion = _no_worse_than_still(ref, motion, voxels, self.seq.grid_bits, self._steps)
         if not ahead or not self.seq.tools & ids.TOOL_BLOCK_MOTION:
             return motion, None
         return motion, self._block_offsets(ref.predict(motion)[0], voxels)
@@ -509,15 +518,23 @@ def _no_worse_than_still(ref: ReferencePredictor, motion: np.ndarray, target: np
     Then the better of no deformation and the motion searched from it (the reference's own
     skeleton taken for the frame's)."""
     codes = target_codes(target, depth)
-    still = identity_transforms()
-    best, best_count = motion, residual_count(ref.predict(motion)[0], codes)
-    still_count = residual_count(ref.predict(still)[0], codes)
-    if still_count >= best_count:
+    if residual_count(ref.predict(identity_transforms())[0], codes) >= residual_count(
+            ref.predict(motion)[0], codes):
         return motion
-    best, best_count = still, still_count
+    return _without_skeleton(ref, target, depth, steps, codes)
+
+
+def _without_skeleton(ref: ReferencePredictor, target: np.ndarray, depth: int,
+                      steps: tuple[int, int] | None, codes: np.ndarray | None = None
+                      ) -> np.ndarray:
+    """The better of no deformation and the motion searched from the reference's own skeleton
+    (taken for the frame's): a frame whose skeleton is unusable, or worse than none."""
+    codes = target_codes(target, depth) if codes is None else codes
+    still = identity_transforms()
     alt = estimate_motion(ref.voxels, ref.joints_q, target, ref.joints_q, depth, skin=ref.skin,
                           steps=steps)
-    return alt if residual_count(ref.predict(alt)[0], codes) < best_count else best
+    return alt if residual_count(ref.predict(alt)[0], codes) < residual_count(
+        ref.predict(still)[0], codes) else still
 
 
 def _block_motion(pred, colours, offsets, depth, block_log2):

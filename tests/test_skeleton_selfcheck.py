@@ -89,6 +89,15 @@ def test_frames_with_no_person_are_flagged_and_nothing_crashes(walk):
     assert len(line) == 1
     assert min(scores[1], scores[2]) < selfcheck.POOR <= min(scores[0], scores[4])
     assert "unusable" in line[0] or all(s >= selfcheck.UNUSABLE for s in scores)
+    # The encoder is handed those frames as ones to code without skeletal deformation.
+    from types import SimpleNamespace
+
+    from pccodec.api import _skeleton_joints
+    from pccodec.voxelize import Grid
+    clouds = [SimpleNamespace(positions=f) for f in (frames[0], box, sphere, two, frames[3])]
+    _, still = _skeleton_joints(None, clouds, Grid((-2.0, -2.0, -2.0), 0.01, 10, "test"), [],
+                                None)
+    assert still == [i for i, s in enumerate(scores) if s < selfcheck.UNUSABLE]
 
 
 def test_poor_frames_warning_names_the_worst():
@@ -122,3 +131,35 @@ def test_encoder_does_not_pay_for_a_skeleton_worse_than_none():
     kept = _no_worse_than_still(ref, motion, vox, depth, None)
     assert residual_count(ref.predict(kept)[0], codes) <= residual_count(
         ref.predict(identity_transforms())[0], codes)
+
+
+def test_frames_flagged_unusable_are_coded_without_their_skeleton():
+    # Frame 1's joints are not numbers at all: flagged unusable, the encoder never asks them
+    # for its motion (it codes the frame from the reference undeformed or moved by the
+    # reference's own skeleton); not flagged, it does, and says the skeleton is bad.
+    import io
+
+    from pccodec.errors import InputError
+    from pccodec.sequence_encoder import EncoderOptions, SequenceEncoder
+    from pccodec.voxelize import Grid
+
+    depth = 8
+    rng = np.random.default_rng(3)
+    joints = walk_pose(0.0) / 1.75 * 200 + [128, 20, 128]
+    vox = np.unique(np.round(sample_body(joints, 1.0, rng)).astype(np.int64), axis=0)
+
+    def joints_fn(i):
+        return np.full((20, 3), np.nan) if i == 1 else joints
+
+    def code(still):
+        out = io.BytesIO()
+        enc = SequenceEncoder(out, Grid((0.0, 0.0, 0.0), 1.0, depth, "test"), 3, (30, 1), False,
+                              EncoderOptions(reference="key"), joints_fn, still_frames=still)
+        for _ in range(3):
+            enc.add_frame(vox, None)
+        enc.close()
+        return out.getvalue()
+
+    assert len(code({1})) > 0
+    with pytest.raises(InputError, match="finite"):
+        code(())
