@@ -38,6 +38,10 @@ from ..motion.skeleton_model import JOINT_INDEX, NUM_JOINTS
 from . import segmentation as seg
 
 J = JOINT_INDEX
+# A foot spread along its toe direction at least as much as vertically (std) lies on the
+# floor and is read for the sequence's facing: walking feet 0.8-1.7, feet pointed down in a
+# jump 0.5-0.65 (the tuned 13_13 jump excerpt).
+FLAT_FOOT = 1.0
 
 
 @dataclass
@@ -412,8 +416,10 @@ def _subtree(tree: _Tree, node: int) -> np.ndarray:
 
 
 def _foot_direction(q: np.ndarray, tree: _Tree, leaf: int, stop: set[int], p: Params,
-                    ) -> tuple[np.ndarray, float] | None:
-    """Horizontal toe direction of one foot and how elongated the foot is.
+                    ) -> tuple[np.ndarray, float, float] | None:
+    """Horizontal toe direction of one foot, how elongated the foot is, and how flat (its
+    spread along that direction over its vertical spread: a foot pointed down in a jump
+    is not flat, and which of its ends is the toe is a guess then).
 
     The foot = the patches below the ankle; its long horizontal axis points forward, toward
     the end further from the ankle (the heel sticks out less behind the ankle than the toes
@@ -437,7 +443,8 @@ def _foot_direction(q: np.ndarray, tree: _Tree, leaf: int, stop: set[int], p: Pa
     proj = h @ axis
     if proj.max() < -proj.min():
         axis = -axis
-    return np.array([axis[0], 0.0, axis[1]]), float(np.sqrt(w[1] / max(w[0], 1e-12)))
+    flat = float(np.std(proj) / max(float(np.std(pts[:, 1])), 1e-9))
+    return (np.array([axis[0], 0.0, axis[1]]), float(np.sqrt(w[1] / max(w[0], 1e-12))), flat)
 
 
 def _end_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.ndarray,
@@ -459,7 +466,7 @@ def _end_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.
     return end.mean(axis=0) if len(end) >= 3 else _chain_at(fp, fs, fallback_s)
 
 
-def _facing(votes: list[tuple[np.ndarray, float]], hint: np.ndarray | None) -> np.ndarray | None:
+def _facing(votes: list[tuple[np.ndarray, float, float]], hint: np.ndarray | None) -> np.ndarray | None:
     """Combine the feet's directions. With a previous frame, a body does not turn round
     between two frames: feet pointing more than 90 degrees away from its facing are outvoted.
     Without one, disagreeing feet are settled by the more elongated foot."""
@@ -647,7 +654,8 @@ def _frame_facing(q: np.ndarray, pg: seg.PatchGraph, tree: _Tree, feet: list[int
     votes = [v for v in (_foot_direction(q, tree, f, trunk_set, p) for f in feet)
              if v is not None]
     fwd = _facing(votes, forward_hint)
-    own = _facing(votes, None)
+    # The sequence's facing is judged from the frames' own feet (extract.py): only flat ones.
+    own = _facing([v for v in votes if v[2] >= FLAT_FOOT], None)
     if fwd is not None:
         fwd = _torso_check(q, pg, trunk, d_sh, float(pg.dist[waist_node]), fwd, p)
     if fwd is None:
