@@ -203,3 +203,21 @@ def test_tilted_capture_still_works(walk):
     fx = FrameExtractor(None)
     joints = np.stack([fx.push(f @ rot.T)[0] for f in frames[:3]])
     assert metrics.joint_error(joints, gt[:3] @ rot.T).mean() < 0.08
+
+
+def test_a_forward_jump_is_read_facing_forward(tmp_path):
+    # CMU 13_13: in flight the feet point down, and toe and heel are a guess there; the
+    # sequence's facing is voted by the flat feet of take-off and landing (read backwards,
+    # every limb pair was swapped: 14 swaps).
+    from pccodec.datasets import REPO_ROOT
+    from pccodec.motion.skeleton_io import read_skeleton_json
+    from pccodec.ply import read_ply
+    from pccodec.synth.sequence import make_sequence
+
+    s = make_sequence(out_dir=tmp_path, bvh=REPO_ROOT / "assets" / "cmu-mocap"
+                      / "13_13_jump_excerpt.bvh", frames=7, fps=12.0, start=0.0, bits=8,
+                      density=2.0, fixed_sampling=True, png=False)
+    gt = read_skeleton_json(s.skeleton_path)
+    st = extract_stages([read_ply(p).positions for p in s.ply_paths])
+    assert metrics.lr_swaps(st.adjusted, gt.positions) == 0
+    assert not any("read again facing" in w for w in st.warnings)
