@@ -466,7 +466,8 @@ def _end_centroid(q: np.ndarray, tree: _Tree, leaf: int, fp: np.ndarray, fs: np.
     return end.mean(axis=0) if len(end) >= 3 else _chain_at(fp, fs, fallback_s)
 
 
-def _facing(votes: list[tuple[np.ndarray, float, float]], hint: np.ndarray | None) -> np.ndarray | None:
+def _facing(votes: list[tuple[np.ndarray, float, float]], hint: np.ndarray | None
+            ) -> np.ndarray | None:
     """Combine the feet's directions. With a previous frame, a body does not turn round
     between two frames: feet pointing more than 90 degrees away from its facing are outvoted.
     Without one, disagreeing feet are settled by the more elongated foot."""
