@@ -23,6 +23,30 @@ def spread3(v):
     return v
 
 
+@njit(cache=True, inline="always")
+def compact3(v):
+    """Inverse of spread3: every third bit of v gathered into the low 21 bits."""
+    v &= 0x1249249249249249
+    v = (v | (v >> 2)) & 0x10C30C30C30C30C3
+    v = (v | (v >> 4)) & 0x100F00F00F00F00F
+    v = (v | (v >> 8)) & 0x1F0000FF0000FF
+    v = (v | (v >> 16)) & 0x1F00000000FFFF
+    v = (v | (v >> 32)) & 0x1FFFFF
+    return v
+
+
+@njit(cache=True, nogil=True)
+def morton_voxels(codes):
+    """N×3 int64 positions of Morton codes: the inverse of morton_codes."""
+    out = np.empty((codes.shape[0], 3), dtype=np.int64)
+    for i in range(codes.shape[0]):
+        c = codes[i]
+        out[i, 0] = compact3(c >> 2)
+        out[i, 1] = compact3(c >> 1)
+        out[i, 2] = compact3(c)
+    return out
+
+
 @njit(cache=True, nogil=True)
 def _codes(vox):
     out = np.empty(vox.shape[0], dtype=np.int64)

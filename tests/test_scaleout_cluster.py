@@ -95,8 +95,15 @@ def test_bad_frame_on_a_worker_is_one_typed_line(tmp_path, small_walk, cluster):
 
 
 def test_interrupted_run_leaves_no_output_and_resumes(tmp_path, small_walk):
+    # Twelve one-frame segments, so that the run is still going when the first one is stored
+    # and Ctrl-C arrives (with four, a fast machine could finish before the signal).
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    plys = [frames / f"frame_{i:04d}.ply" for i in range(12)]
+    for i, ply in enumerate(plys):
+        ply.symlink_to(small_walk.ply_paths[i % len(small_walk.ply_paths)])
     store, out = tmp_path / "store", tmp_path / "o.spc"
-    cmd = [sys.executable, "-m", "pccodec.cli.spc_encode", str(small_walk.ply_paths[0].parent),
+    cmd = [sys.executable, "-m", "pccodec.cli.spc_encode", str(frames),
            "-o", str(out), "--workers", "2", "--segment", "1", "--intra-only", "--resume",
            str(store), "--json"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -114,13 +121,13 @@ def test_interrupted_run_leaves_no_output_and_resumes(tmp_path, small_walk):
     assert p.returncode == 130, err
     assert list(tmp_path.glob("o.spc*")) == []    # no partial stream, no temporary left
     kept = len(list(store.glob("seg-*.json")))
-    assert 1 <= kept < 4
+    assert 1 <= kept < len(plys)
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, check=True)
     info = json.loads(r.stdout)
     assert info["segments_reused"] == kept
-    assert len(info["segment_seconds"]) == 4 - kept       # only the others were coded
+    assert len(info["segment_seconds"]) == len(plys) - kept   # only the others were coded
     ref = tmp_path / "ref.spc"
-    encode_segmented(small_walk.ply_paths, ref, segment=1, intra_only=True)
+    encode_segmented(plys, ref, segment=1, intra_only=True)
     assert out.read_bytes() == ref.read_bytes()
 
 

@@ -199,10 +199,7 @@ def ycocg_to_rgb8(ycc):
     n = ycc.shape[0]
     out = np.empty((n, 3), dtype=np.uint8)
     for i in range(n):
-        t = ycc[i, 0] - (ycc[i, 2] >> 1)
-        g = ycc[i, 2] + t
-        b = t - (ycc[i, 1] >> 1)
-        r = b + ycc[i, 1]
+        r, g, b = pc.ycocg_inverse(ycc[i, 0], ycc[i, 1], ycc[i, 2])
         if r < 0 or r > 255 or g < 0 or g > 255 or b < 0 or b > 255:
             return out, False
         out[i, 0] = r

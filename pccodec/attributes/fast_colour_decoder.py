@@ -11,7 +11,7 @@ from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError
 from . import colour_common as cc
 from . import fast_colour_common as fc
-from .predictive_common import rgb_to_ycocg
+from .predictive_common import rgb_to_ycocg, ycocg_inverse
 
 
 @njit(cache=True, nogil=True)
@@ -87,10 +87,7 @@ def ycocg_to_rgb8_clamped(ycc):
     n = ycc.shape[0]
     out = np.empty((n, 3), dtype=np.uint8)
     for i in range(n):
-        t = ycc[i, 0] - (ycc[i, 2] >> 1)
-        g = ycc[i, 2] + t
-        b = t - (ycc[i, 1] >> 1)
-        r = b + ycc[i, 1]
+        r, g, b = ycocg_inverse(ycc[i, 0], ycc[i, 1], ycc[i, 2])
         out[i, 0] = min(max(r, 0), 255)
         out[i, 1] = min(max(g, 0), 255)
         out[i, 2] = min(max(b, 0), 255)

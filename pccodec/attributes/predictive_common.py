@@ -48,6 +48,15 @@ def rgb_to_ycocg(rgb: np.ndarray) -> np.ndarray:
     return np.stack([y, co, cg], axis=1)
 
 
+@njit(cache=True, inline="always")
+def ycocg_inverse(y, co, cg):
+    """One voxel's inverse YCoCg-R: (r, g, b), possibly outside 0..255 for lossy values."""
+    t = y - (cg >> 1)
+    g = cg + t
+    b = t - (co >> 1)
+    return b + co, g, b
+
+
 # --- Prediction and contexts (§5) ---------------------------------------------------------------
 @njit(cache=True, inline="always")
 def gather_neighbours(nb, nd, i, qs, ws):

@@ -12,6 +12,7 @@ from numba import njit
 from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
 from ..errors import CorruptStreamError, LimitExceededError
+from ..morton import morton_codes, morton_voxels
 from .fast_common import (LEVEL_SIZE_BYTES, N_GEOM_CONTEXTS, POPCOUNT, bit_context, level_class,
                           next_level, octree_levels)
 from .octree_common import MAX_DEPTH, MAX_POINTS
@@ -63,33 +64,9 @@ def decode_levels_kernel(data, starts, ends, lvcs, stop, n_max, pocc, pfirst, ps
     return codes, 0, stop
 
 
-@njit(cache=True, nogil=True)
-def _compact3(v):
-    v &= 0x1249249249249249
-    v = (v | (v >> 2)) & 0x10C30C30C30C30C3
-    v = (v | (v >> 4)) & 0x100F00F00F00F00F
-    v = (v | (v >> 8)) & 0x1F0000FF0000FF
-    v = (v | (v >> 16)) & 0x1F00000000FFFF
-    v = (v | (v >> 32)) & 0x1FFFFF
-    return v
-
-
-@njit(cache=True, nogil=True)
-def codes_to_voxels(codes):
-    """N×3 int64 positions of Morton codes (bitstream.md §8)."""
-    out = np.empty((codes.shape[0], 3), dtype=np.int64)
-    for i in range(codes.shape[0]):
-        c = codes[i]
-        out[i, 0] = _compact3(c >> 2)
-        out[i, 1] = _compact3(c >> 1)
-        out[i, 2] = _compact3(c)
-    return out
-
-
 def prediction_tree(prediction: np.ndarray | None, depth: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """(occ, first, start, non-empty) of the prediction's octree (§2)."""
-    from ..morton import morton_codes
     if prediction is None or len(prediction) == 0:
         return (np.zeros(0, np.uint8), np.zeros(0, np.int32), np.zeros(depth + 1, np.int64),
                 False)
@@ -155,4 +132,4 @@ def decode_fast_geometry(payload: bytes, depth: int, num_points: int,
     if stop == depth and codes.shape[0] != num_points:
         raise CorruptStreamError(f"geometry decodes {codes.shape[0]} points, the frame "
                                  f"announces {num_points}")
-    return codes_to_voxels(codes)
+    return morton_voxels(codes)

@@ -10,19 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..morton import spread3
-
-
-@njit(cache=True, inline="always")
-def _compact3(v):
-    """Inverse of _spread3: every third bit of v gathered into the low 21 bits."""
-    v &= 0x1249249249249249
-    v = (v | (v >> 2)) & 0x10C30C30C30C30C3
-    v = (v | (v >> 4)) & 0x100F00F00F00F00F
-    v = (v | (v >> 8)) & 0x1F0000FF0000FF
-    v = (v | (v >> 16)) & 0x1F00000000FFFF
-    v = (v | (v >> 32)) & 0x1FFFFF
-    return v
+from ..morton import compact3, spread3
 
 
 @njit(cache=True, nogil=True)
@@ -62,9 +50,9 @@ def _merge_kernel(codes, idx, cols, has_colour):
                 s1 += np.int64(cols[idx[j], 1])
                 s2 += np.int64(cols[idx[j], 2])
             j += 1
-        out_v[u, 0] = _compact3(codes[i] >> 2)
-        out_v[u, 1] = _compact3(codes[i] >> 1)
-        out_v[u, 2] = _compact3(codes[i])
+        out_v[u, 0] = compact3(codes[i] >> 2)
+        out_v[u, 1] = compact3(codes[i] >> 1)
+        out_v[u, 2] = compact3(codes[i])
         if has_colour:
             cnt = j - i
             out_c[u, 0] = (s0 + cnt // 2) // cnt
