@@ -106,8 +106,10 @@ def test_interrupted_run_leaves_no_output_and_resumes(tmp_path, small_walk):
     cmd = [sys.executable, "-m", "pccodec.cli.spc_encode", str(frames),
            "-o", str(out), "--workers", "2", "--segment", "1", "--intra-only", "--resume",
            str(store), "--json"]
+    # Ctrl-C as on a terminal: a shell that starts a job in the background (as CI runners may)
+    # passes it SIGINT ignored, and Python then installs no KeyboardInterrupt handler.
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         cwd=ROOT)
+                         cwd=ROOT, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 300
         while not list(store.glob("seg-*.json")) and p.poll() is None \
