@@ -11,11 +11,11 @@ from numba import njit
 
 from ..entropy import rangecoder as rc
 from ..entropy.model_common import OVERRUN_SLACK
-from ..errors import CorruptStreamError, LimitExceededError
+from ..errors import CorruptStreamError
 from ..morton import morton_codes, morton_voxels
 from .fast_common import (LEVEL_SIZE_BYTES, N_GEOM_CONTEXTS, POPCOUNT, bit_context, level_class,
                           next_level, octree_levels)
-from .octree_common import MAX_DEPTH, MAX_POINTS
+from .octree_common import check_geometry_size
 
 _E_TOO_MANY = 1
 _E_OVERRUN = 2
@@ -101,15 +101,7 @@ def decode_fast_geometry(payload: bytes, depth: int, num_points: int,
     """M×3 int64 voxels in Morton order. `max_depth` D < depth: the nodes of level D on the
     2^D grid, reading levels 0 .. D-1 only. `prediction`: the predicted voxels (predicted
     frames), as the encoder was given."""
-    if not 0 <= depth <= MAX_DEPTH:
-        raise LimitExceededError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
-    if not 0 <= num_points <= MAX_POINTS:
-        raise LimitExceededError(f"geometry point count {num_points} outside 0..{MAX_POINTS}")
-    if num_points > 8 ** depth:
-        raise CorruptStreamError(f"{num_points} points cannot fit a depth-{depth} grid")
-    stop = depth if max_depth is None else max_depth
-    if not 0 <= stop <= depth:
-        raise LimitExceededError(f"max_depth {max_depth} outside 0..{depth}")
+    stop = check_geometry_size(depth, num_points, max_depth)
     if num_points == 0 or depth == 0:
         if len(payload):
             raise CorruptStreamError("geometry payload of an empty frame or a 0-bit grid must "

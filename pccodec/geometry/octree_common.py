@@ -15,7 +15,7 @@ from numba import njit
 from ..entropy.mixer import apm_refine, mix, mix_update, new_apm, new_mixer, stretch
 from ..entropy.model_common import PROB_MAX, PROB_MIN
 from ..entropy.rangecoder import model_update, new_model
-from ..errors import InputError
+from ..errors import CorruptStreamError, InputError, LimitExceededError
 from ..intrinsics import HAS_FAST_PEXT, pext64
 from ..morton import spread3
 
@@ -638,3 +638,18 @@ def prediction_levels(prediction: np.ndarray | None, depth: int) -> list | None:
             p = p[np.argsort(keys, kind="stable")]
         return build_levels(p, depth)
     return build_levels(p[morton_order(p, depth)], depth)
+
+
+def check_geometry_size(depth: int, num_points: int, max_depth: int | None) -> int:
+    """The limits every geometry decoder checks before reading a payload; returns the level
+    decoding stops at (`max_depth`, or the full depth)."""
+    if not 0 <= depth <= MAX_DEPTH:
+        raise LimitExceededError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
+    if not 0 <= num_points <= MAX_POINTS:
+        raise LimitExceededError(f"geometry point count {num_points} outside 0..{MAX_POINTS}")
+    if num_points > 8 ** depth:
+        raise CorruptStreamError(f"{num_points} points cannot fit a depth-{depth} grid")
+    stop = depth if max_depth is None else max_depth
+    if not 0 <= stop <= depth:
+        raise LimitExceededError(f"max_depth {max_depth} outside 0..{depth}")
+    return stop

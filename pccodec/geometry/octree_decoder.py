@@ -14,10 +14,10 @@ from numba import njit
 from ..entropy import rangecoder as rc
 from ..entropy.mixer import apm_update
 from ..entropy.model_common import OVERRUN_SLACK
-from ..errors import CorruptStreamError, LimitExceededError
+from ..errors import CorruptStreamError
 from ..intrinsics import prefetch
-from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_FRESH, FLAG_PREDICTED, MAX_DEPTH,
-                            MAX_POINTS, N_INPUTS_INTRA, N_INPUTS_PRED, N_MIX_INPUTS, OWN,
+from .octree_common import (CONTRIB, FLAGS_KNOWN, FLAG_FRESH, FLAG_PREDICTED, N_INPUTS_INTRA,
+                            check_geometry_size, N_INPUTS_PRED, N_MIX_INPUTS, OWN,
                             ROOT_NEIGHBOURS, GeometryState, apm_context, child_contexts,
                             child_voxels, expand_level, learn, node_window, node_window_split,
                             popcount64, pred_windows, predict, prediction_levels, refine,
@@ -149,15 +149,7 @@ def decode_geometry(payload: bytes, depth: int, num_points: int, max_depth: int 
     encoder was given (or None for both). `state`: where the coder starts (fresh when None),
     as the encoder's did; it is left as the payload ends (TOOL_CONTEXT_CARRY).
     """
-    if not 0 <= depth <= MAX_DEPTH:
-        raise LimitExceededError(f"geometry depth {depth} outside 0..{MAX_DEPTH}")
-    if not 0 <= num_points <= MAX_POINTS:
-        raise LimitExceededError(f"geometry point count {num_points} outside 0..{MAX_POINTS}")
-    if num_points > 8 ** depth:
-        raise CorruptStreamError(f"{num_points} points cannot fit a depth-{depth} grid")
-    stop = depth if max_depth is None else max_depth
-    if not 0 <= stop <= depth:
-        raise LimitExceededError(f"max_depth {max_depth} outside 0..{depth}")
+    stop = check_geometry_size(depth, num_points, max_depth)
     data = np.frombuffer(bytes(payload), dtype=np.uint8)
     if data.shape[0] < 1:
         raise CorruptStreamError("geometry payload is empty (no header byte)", offset=0)
